@@ -1,0 +1,32 @@
+"""biped_oc: output-function optimization for underactuated planar biped walking.
+
+Implements, on Pinocchio, Gu, Yao and Lee, "Optimization of Output Functions with
+Nonholonomic Virtual Constraints in Underactuated Bipedal Walking Control".
+The viewer (:mod:`biped_oc.viz`) is not imported here.
+"""
+
+from .exceptions import (
+    BipedOCError,
+    GaitError,
+    IntegrationError,
+    ModelError,
+    SingularMatrixError,
+    StateError,
+)
+from .model import B, R, Biped, ImpactResult
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "B",
+    "R",
+    "Biped",
+    "ImpactResult",
+    "BipedOCError",
+    "GaitError",
+    "IntegrationError",
+    "ModelError",
+    "SingularMatrixError",
+    "StateError",
+    "__version__",
+]

@@ -1,0 +1,517 @@
+"""The planar five-link biped on Pinocchio: SSP dynamics, DSP impact map, derivatives.
+
+Paper: eq. (1)-(4). The robot description (a URDF whose root link is the stance
+foot) is loaded twice:
+
+* the **pinned** model (5 revolute joints, stance foot fixed at the origin) gives the
+  single-support dynamics ``M(q) qdd + h(q, v) = B u`` (eq. 1) with CRBA / RNEA /
+  ABA and their analytic derivatives;
+* the **free** model (the same chain on two prismatic joints x, z, so the stance foot
+  can leave the ground: assumption 2) gives the rigid, perfectly plastic impact at
+  the swing foot with Pinocchio's contact-Jacobian impulse solve and its derivatives.
+
+Coordinates (see the README table): ``q[0]`` is the absolute angle of the stance
+shin from the vertical (the unactuated coordinate), ``q[1:]`` the relative angles of
+stance knee, stance hip (torso w.r.t. stance thigh), swing hip (swing thigh w.r.t.
+torso) and swing knee. All angles are rotations about the world +y axis, so a
+positive angle tilts a link forward (+x, the walking direction). ``q = 0`` is the
+upright pose with both legs straight and together.
+
+Ground slope ``gamma`` [rad] (uphill positive) and a horizontal force ``F`` [N] at
+the centre of mass are environment parameters. The force at the centre of mass is
+the generalized force ``J_com^T F e_x``; it equals a uniform horizontal field of
+``F / m_total`` on every mass, so it is folded into Pinocchio's gravity vector and
+all RNEA/ABA derivatives include it exactly.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from . import _validation as val
+from .exceptions import ModelError, StateError
+
+NQ = 5
+"""Number of generalized coordinates of the pinned model."""
+NU = 4
+"""Number of actuators."""
+GRAVITY = 9.81
+"""Standard gravity [m/s^2]."""
+
+#: Input matrix B (5, 4) of eq. (1): the four actuated joints are q[1:].
+B = np.vstack([np.zeros((1, NU)), np.eye(NU)])
+
+#: Relabelling of the legs at an impact, q+ = R q (and v+ = R v): the old swing leg
+#: becomes the stance leg. R @ R = I.
+R = np.array(
+    [
+        [1.0, 1.0, 1.0, 1.0, 1.0],
+        [0.0, 0.0, 0.0, 0.0, -1.0],
+        [0.0, 0.0, 0.0, -1.0, 0.0],
+        [0.0, 0.0, -1.0, 0.0, 0.0],
+        [0.0, -1.0, 0.0, 0.0, 0.0],
+    ]
+)
+
+JOINT_NAMES = ("stance ankle (unactuated)", "stance knee", "stance hip", "swing hip", "swing knee")
+POINT_NAMES = ("stance_foot", "stance_knee", "hip", "torso_top", "swing_knee", "swing_foot", "com")
+MAX_SLOPE = np.pi / 4
+
+# Proximal settings for the constraint-model impulse API. With a planar robot the y
+# row of a 3-D point contact is zero, so mu = 0 gives NaN; mu = 1e-12 changes the
+# answer by ~1e-11 relative (see NOTES-ecosystem). Only the derivatives use it: the
+# value comes from the exact two-row matrix API.
+_PROX = pin.ProximalSettings(1e-15, 1e-12, 50)
+_XZ = [0, 2]
+
+
+def urdf_dir() -> Path:
+    """Folder of the shipped URDF files (inside the installed package, or the source tree)."""
+    packaged = resources.files("biped_oc") / "urdf"
+    if packaged.is_dir():
+        return Path(str(packaged))
+    source = Path(__file__).resolve().parent.parent / "urdf"
+    if source.is_dir():
+        return source
+    raise ModelError("cannot find the shipped urdf/ folder: reinstall biped-oc")
+
+
+def default_urdf() -> Path:
+    """Path of the shipped ``five_link_biped.urdf``."""
+    return urdf_dir() / "five_link_biped.urdf"
+
+
+@dataclass(frozen=True)
+class ImpactResult:
+    """Outcome of the DSP reset map (eq. 1) at one state.
+
+    Attributes:
+        q, v: state after the impact with the legs relabelled, shape ``(5,)`` [rad], [rad/s].
+        impulse: impulse on the new stance foot (tangential, normal to the ground), ``(2,)`` [N s].
+        trailing_velocity: velocity of the old stance foot right after the impact,
+            (tangential, normal), ``(2,)`` [m/s]; it must lift off (normal > 0).
+        q_minus, v_minus: state just before the impact, ``(5,)``.
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    impulse: np.ndarray
+    trailing_velocity: np.ndarray
+    q_minus: np.ndarray
+    v_minus: np.ndarray
+
+    def friction_ratio(self) -> float:
+        """|impulse_t / impulse_n| (``inf`` if the normal impulse is not positive)."""
+        return abs(self.impulse[0] / self.impulse[1]) if self.impulse[1] > 0 else float("inf")
+
+    def a2_violations(self, mu: float) -> list[str]:
+        """Reasons why assumption A2 (no rebound, no slip) fails; empty if it holds."""
+        out = []
+        if not self.impulse[1] > 0:
+            out.append(f"normal impulse {self.impulse[1]:.4g} N s is not positive")
+        elif self.friction_ratio() > mu:
+            out.append(f"impulse outside the friction cone: |I_t/I_n| = {self.friction_ratio():.4g} > mu = {mu}")
+        if not self.trailing_velocity[1] > 0:
+            out.append(f"trailing foot does not lift off (normal velocity {self.trailing_velocity[1]:.4g} m/s)")
+        return out
+
+    def a2_ok(self, mu: float) -> bool:
+        """True when assumption A2 holds with friction coefficient ``mu``."""
+        return not self.a2_violations(mu)
+
+
+# --------------------------------------------------------------------------- generic contact impulse
+def contact_jacobian(model: pin.Model, data: pin.Data, q: np.ndarray, frame_ids, rows=(0, 1, 2)) -> np.ndarray:
+    """Stacked world-aligned translational Jacobians of point contacts, shape ``(len(rows) * k, nv)``."""
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    return np.vstack([pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)[list(rows)] for f in frame_ids])
+
+
+def contact_impulse(model: pin.Model, data: pin.Data, q, v, frame_ids, rows=(0, 1, 2)):
+    """Rigid, perfectly plastic impact at point contacts (any Pinocchio model).
+
+    Solves ``M (v+ - v-) = J^T Lambda``, ``J v+ = 0`` with Pinocchio's
+    ``impulseDynamics`` on the contact Jacobian rows ``rows`` (use ``(0, 2)`` for a
+    robot in the x-z plane: the y row is zero and would make the system singular).
+
+    Returns:
+        ``(v_plus, Lambda)``: post-impact velocity ``(nv,)`` and the impulses ``(len(rows) * k,)``
+        in world axes [N s].
+    """
+    J = contact_jacobian(model, data, q, frame_ids, rows)
+    v_plus = pin.impulseDynamics(model, data, q, v, J, 0.0, 0.0).copy()
+    return v_plus, np.array(data.impulse_c, copy=True)
+
+
+def contact_impulse_derivatives(model: pin.Model, data: pin.Data, q, v, frame_ids):
+    """Analytic derivatives of the impact velocity from ``computeImpulseDynamicsDerivatives``.
+
+    Returns:
+        ``(dvplus_dq, dvplus_dv)``, each ``(nv, nv)`` (derivatives in the tangent space).
+    """
+    cmodels = pin.StdVec_RigidConstraintModel()
+    for f in frame_ids:
+        fr = model.frames[f]
+        cmodels.append(
+            pin.RigidConstraintModel(pin.ContactType.CONTACT_3D, model, fr.parentJoint, fr.placement, pin.LOCAL_WORLD_ALIGNED)
+        )
+    cdatas = pin.StdVec_RigidConstraintData()
+    for cm in cmodels:
+        cdatas.append(cm.createData())
+    pin.initConstraintDynamics(model, data, cmodels, cdatas)
+    pin.impulseDynamics(model, data, q, v, cmodels, cdatas, 0.0, _PROX)
+    pin.computeImpulseDynamicsDerivatives(model, data, cmodels, cdatas, 0.0, _PROX)
+    # Pinocchio stores d v+/dv - I in ddq_dv (NOTES-ecosystem).
+    return data.ddq_dq.copy(), data.ddq_dv.copy() + np.eye(model.nv)
+
+
+# --------------------------------------------------------------------------- topology check
+def _check_topology(model: pin.Model) -> None:
+    """Raise :class:`ModelError` unless ``model`` is a planar serial 5-link biped of our topology."""
+    nj = model.njoints - 1
+    if nj != NQ:
+        raise ModelError(
+            f"expected 5 actuated-or-not joints (stance ankle, stance knee, stance hip, swing hip, swing knee), "
+            f"the URDF has {nj} movable joints: {list(model.names)[1:]}"
+        )
+    for i in range(1, model.njoints):
+        name = model.names[i]
+        kind = model.joints[i].shortname()
+        if kind != "JointModelRY":
+            raise ModelError(f"joint {name!r} is {kind}; every joint must be revolute about +y (axis 0 1 0) for a robot in the x-z plane")
+        if model.parents[i] != i - 1:
+            raise ModelError(f"joint {name!r} hangs from joint {model.names[model.parents[i]]!r}: the chain must be serial")
+        M = model.jointPlacements[i]
+        if abs(M.translation[1]) > 1e-12 or not np.allclose(M.rotation, np.eye(3), atol=1e-12):
+            raise ModelError(f"joint {name!r} origin leaves the x-z plane or is rotated (rpy must be 0, y offset 0)")
+        if abs(M.translation[0]) > 1e-12:
+            raise ModelError(f"joint {name!r} origin has an x offset; links must be straight along z")
+        I = model.inertias[i]
+        if not I.mass > 0:
+            raise ModelError(f"link after joint {name!r} has no mass")
+        if abs(I.lever[0]) > 1e-12 or abs(I.lever[1]) > 1e-12:
+            raise ModelError(f"centre of mass of the link after {name!r} is not on the link axis")
+    if np.linalg.norm(model.jointPlacements[1].translation) > 1e-12:
+        raise ModelError("the first joint (stance ankle) must sit at the root link (the stance foot), offset 0")
+    if np.linalg.norm(model.jointPlacements[4].translation) > 1e-12:
+        raise ModelError("the swing hip must coincide with the stance hip (joint origin 0 0 0 on the torso)")
+    if not model.existFrame("swing_foot"):
+        raise ModelError("the URDF has no link named 'swing_foot' (the swing foot tip frame)")
+    if model.frames[model.getFrameId("swing_foot")].parentJoint != NQ:
+        raise ModelError("the 'swing_foot' frame must be attached to the swing shin (last joint)")
+    # leg symmetry: the relabelling swaps the legs, so they must be identical
+    shin, thigh = model.jointPlacements[2].translation[2], model.jointPlacements[3].translation[2]
+    sw_thigh = model.jointPlacements[5].translation[2]
+    sw_shin = model.frames[model.getFrameId("swing_foot")].placement.translation[2]
+    if not np.isclose(shin, -sw_shin) or not np.isclose(thigh, -sw_thigh):
+        raise ModelError(
+            f"legs differ (stance shin {shin}, swing shin {-sw_shin}, stance thigh {thigh}, swing thigh {-sw_thigh} m): "
+            "the relabelling at impact needs identical legs, the swing leg pointing along -z"
+        )
+    m = [model.inertias[i].mass for i in range(1, 6)]
+    if not (np.isclose(m[0], m[4]) and np.isclose(m[1], m[3])):
+        raise ModelError(f"leg masses differ ({m}): the relabelling at impact needs identical legs")
+
+
+def _free_model(pinned: pin.Model) -> pin.Model:
+    """The pinned chain mounted on prismatic x and z joints (old stance foot free to move)."""
+    base = pin.Model()
+    jx = base.addJoint(0, pin.JointModelPX(), pin.SE3.Identity(), "base_x")
+    base.appendBodyToJoint(jx, pin.Inertia.Zero(), pin.SE3.Identity())
+    jz = base.addJoint(jx, pin.JointModelPZ(), pin.SE3.Identity(), "base_z")
+    base.appendBodyToJoint(jz, pin.Inertia.Zero(), pin.SE3.Identity())
+    fz = base.addFrame(pin.Frame("base", jz, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    # Note: a composite (PX, PZ, RY) root joint would make the ankle redundant, and
+    # Pinocchio 4.1's impulse derivatives are wrong in its RY column; two prismatic
+    # joints avoid both.
+    return pin.appendModel(base, pinned, fz, pin.SE3.Identity())
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: str) -> pin.Model:
+    try:
+        model = pin.buildModelFromUrdf(path)
+    except Exception as exc:  # Pinocchio raises plain RuntimeError/ValueError on parse errors
+        raise ModelError(f"Pinocchio cannot load {path}: {exc}") from exc
+    _check_topology(model)
+    return model
+
+
+class _Workspace:
+    """Scratch buffers (Pinocchio ``Data``) of one :class:`Biped`. Not thread-safe."""
+
+    def __init__(self, model: pin.Model, free: pin.Model):
+        self.data = model.createData()
+        self.free_data = free.createData()
+
+
+class Biped:
+    """Planar five-link biped with point feet (Fig. 1, Table I).
+
+    The description (Pinocchio models, lengths, masses, environment) is immutable;
+    Pinocchio ``Data`` buffers live in a private workspace. Use
+    :meth:`with_environment` to get a copy with another slope or push force.
+
+    Args:
+        urdf: path of a URDF of this topology.
+        slope: ground slope [rad], uphill positive, in (-pi/4, pi/4).
+        force: horizontal force on the centre of mass [N], positive forward.
+        mu: friction coefficient for the A2 and friction-cone checks.
+    """
+
+    def __init__(self, urdf, *, slope: float = 0.0, force: float = 0.0, mu: float = 0.7):
+        self.urdf = Path(urdf).resolve()
+        if not self.urdf.is_file():
+            raise ModelError(f"URDF file not found: {self.urdf}")
+        self.slope = val.scalar(slope, "slope [rad]", -MAX_SLOPE, MAX_SLOPE)
+        self.force = val.scalar(force, "force [N]")
+        self.mu = val.scalar(mu, "friction coefficient mu", 0.0)
+        model = pin.Model(_load(str(self.urdf)))
+        self.total_mass = float(sum(model.inertias[i].mass for i in range(1, model.njoints)))
+        model.gravity = pin.Motion(np.array([self.force / self.total_mass, 0.0, -GRAVITY]), np.zeros(3))
+        self.model = model
+        self.free_model = _free_model(model)
+        self.masses = np.array([model.inertias[i].mass for i in range(1, 6)])
+        self.l_shin = float(model.jointPlacements[2].translation[2])
+        self.l_thigh = float(model.jointPlacements[3].translation[2])
+        self.l_torso = float(
+            model.frames[model.getFrameId("torso_top")].placement.translation[2] if model.existFrame("torso_top") else 0.0
+        )
+        self.leg_length = self.l_shin + self.l_thigh
+        self.tangent = np.array([np.cos(self.slope), np.sin(self.slope)])
+        self.normal = np.array([-np.sin(self.slope), np.cos(self.slope)])
+        self._foot = model.getFrameId("swing_foot")
+        self._free_foot = self.free_model.getFrameId("swing_foot")
+        self._torso_top = model.getFrameId("torso_top") if model.existFrame("torso_top") else None
+        self._ws = _Workspace(model, self.free_model)
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def default(cls, **kwargs) -> "Biped":
+        """The paper's robot from the shipped ``urdf/five_link_biped.urdf``."""
+        return cls(default_urdf(), **kwargs)
+
+    @classmethod
+    def from_urdf(cls, path, **kwargs) -> "Biped":
+        """Load any planar 5-link biped of this topology (raises :class:`ModelError` otherwise)."""
+        return cls(path, **kwargs)
+
+    def with_environment(self, *, slope: float | None = None, force: float | None = None) -> "Biped":
+        """A copy of this robot with another ground slope [rad] and/or COM force [N]."""
+        return Biped(
+            self.urdf,
+            slope=self.slope if slope is None else slope,
+            force=self.force if force is None else force,
+            mu=self.mu,
+        )
+
+    def __reduce__(self):  # picklable for process pools: rebuilt from the URDF path
+        return (_rebuild, (str(self.urdf), self.slope, self.force, self.mu))
+
+    def __repr__(self) -> str:
+        return f"Biped({self.urdf.name!r}, slope={self.slope:.4g} rad, force={self.force:.4g} N, mu={self.mu})"
+
+    # ------------------------------------------------------------------ input checks
+    @staticmethod
+    def _q(q) -> np.ndarray:
+        return val.vector(q, NQ, "q")
+
+    @staticmethod
+    def _v(v) -> np.ndarray:
+        return val.vector(v, NQ, "v")
+
+    # ------------------------------------------------------------------ SSP dynamics, eq. (1)
+    def mass_matrix(self, q) -> np.ndarray:
+        """Inertia matrix M(q), shape ``(5, 5)`` [kg m^2] (CRBA)."""
+        M = pin.crba(self.model, self._ws.data, self._q(q))
+        return np.triu(M) + np.triu(M, 1).T
+
+    def bias(self, q, v) -> np.ndarray:
+        """h(q, v) of eq. (1): Coriolis, centrifugal, gravity and COM push, shape ``(5,)`` [N m]."""
+        return pin.nonLinearEffects(self.model, self._ws.data, self._q(q), self._v(v)).copy()
+
+    def inverse_dynamics(self, q, v, a) -> np.ndarray:
+        """Generalized forces M a + h, shape ``(5,)`` [N m] (RNEA)."""
+        return pin.rnea(self.model, self._ws.data, self._q(q), self._v(v), val.vector(a, NQ, "a")).copy()
+
+    def inverse_dynamics_derivatives(self, q, v, a):
+        """Derivatives of RNEA: ``(dtau_dq, dtau_dv, M)``, each ``(5, 5)``."""
+        d = self._ws.data
+        pin.computeRNEADerivatives(self.model, d, self._q(q), self._v(v), val.vector(a, NQ, "a"))
+        M = np.triu(d.M) + np.triu(d.M, 1).T
+        return d.dtau_dq.copy(), d.dtau_dv.copy(), M
+
+    def bias_derivatives(self, q, v):
+        """``(dh_dq, dh_dv)``, each ``(5, 5)`` (RNEA derivatives at zero acceleration)."""
+        dq, dv, _ = self.inverse_dynamics_derivatives(q, v, np.zeros(NQ))
+        return dq, dv
+
+    def forward_dynamics(self, q, v, u) -> np.ndarray:
+        """Accelerations qdd = M^-1 (B u - h), shape ``(5,)`` [rad/s^2] (ABA)."""
+        tau = B @ val.vector(u, NU, "u")
+        return pin.aba(self.model, self._ws.data, self._q(q), self._v(v), tau).copy()
+
+    def forward_dynamics_derivatives(self, q, v, u):
+        """``(dqdd_dq, dqdd_dv, dqdd_du)`` with shapes ``(5, 5), (5, 5), (5, 4)`` (ABA derivatives)."""
+        d = self._ws.data
+        tau = B @ val.vector(u, NU, "u")
+        pin.computeABADerivatives(self.model, d, self._q(q), self._v(v), tau)
+        Minv = np.triu(d.Minv) + np.triu(d.Minv, 1).T
+        return d.ddq_dq.copy(), d.ddq_dv.copy(), Minv @ B
+
+    # ------------------------------------------------------------------ kinematics
+    def points(self, q) -> dict[str, np.ndarray]:
+        """World (x, z) positions [m] of the named points, stance foot at the origin."""
+        q = self._q(q)
+        m, d = self.model, self._ws.data
+        pin.forwardKinematics(m, d, q)
+        pin.updateFramePlacements(m, d)
+        xz = lambda p: np.array([p[0], p[2]])  # noqa: E731
+        out = {
+            "stance_foot": np.zeros(2),
+            "stance_knee": xz(d.oMi[2].translation),
+            "hip": xz(d.oMi[3].translation),
+            "torso_top": xz(d.oMf[self._torso_top].translation) if self._torso_top is not None else xz(d.oMi[3].translation),
+            "swing_knee": xz(d.oMi[5].translation),
+            "swing_foot": xz(d.oMf[self._foot].translation),
+            "com": xz(pin.centerOfMass(m, d, q)),
+        }
+        return out
+
+    def swing_foot(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """Swing-foot position (x, z) [m] and its Jacobian ``(2, 5)`` in world axes."""
+        q = self._q(q)
+        m, d = self.model, self._ws.data
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        p = d.oMf[self._foot].translation
+        J = pin.getFrameJacobian(m, d, self._foot, pin.LOCAL_WORLD_ALIGNED)
+        return np.array([p[0], p[2]]), J[_XZ].copy()
+
+    def swing_foot_height(self, q) -> float:
+        """psi(q) of eq. (2)/(4): swing-foot height normal to the (sloped) ground [m]."""
+        p, _ = self.swing_foot(q)
+        return float(self.normal @ p)
+
+    def swing_foot_height_gradient(self, q) -> np.ndarray:
+        """d psi / d q, shape ``(5,)`` [m/rad]."""
+        _, J = self.swing_foot(q)
+        return self.normal @ J
+
+    def swing_foot_ground(self, q, v) -> np.ndarray:
+        """Swing foot in ground axes: (tangential position, height, tangential velocity, normal velocity)."""
+        p, J = self.swing_foot(q)
+        dp = J @ self._v(v)
+        return np.array([self.tangent @ p, self.normal @ p, self.tangent @ dp, self.normal @ dp])
+
+    def com(self, q, v=None, a=None):
+        """Centre of mass (x, z) [m]; with ``v`` (and ``a``) also its velocity (and acceleration)."""
+        m, d = self.model, self._ws.data
+        q = self._q(q)
+        if v is None:
+            c = pin.centerOfMass(m, d, q)
+            return np.array([c[0], c[2]])
+        if a is None:
+            pin.centerOfMass(m, d, q, self._v(v))
+            return np.array([d.com[0][0], d.com[0][2]]), np.array([d.vcom[0][0], d.vcom[0][2]])
+        pin.centerOfMass(m, d, q, self._v(v), val.vector(a, NQ, "a"))
+        return (
+            np.array([d.com[0][0], d.com[0][2]]),
+            np.array([d.vcom[0][0], d.vcom[0][2]]),
+            np.array([d.acom[0][0], d.acom[0][2]]),
+        )
+
+    def ground_reaction(self, q, v, a) -> np.ndarray:
+        """Ground force on the stance foot (tangential, normal) [N] during single support.
+
+        From Newton's law for the whole robot: F = m (a_com - g), where ``g`` includes
+        the COM push (as a uniform field, see the module docstring).
+        """
+        _, _, acom = self.com(q, v, a)
+        g = np.array([self.force / self.total_mass, -GRAVITY])
+        F = self.total_mass * (acom - g)
+        return np.array([self.tangent @ F, self.normal @ F])
+
+    def energy(self, q, v) -> tuple[float, float]:
+        """(kinetic, potential) energy [J]; the potential includes the COM push field."""
+        m, d = self.model, self._ws.data
+        q, v = self._q(q), self._v(v)
+        return float(pin.computeKineticEnergy(m, d, q, v)), float(pin.computePotentialEnergy(m, d, q))
+
+    def angular_momentum_about(self, q, v, point) -> float:
+        """Angular momentum about the y axis through the world point (x, z) [kg m^2/s], pinned model."""
+        pos = self.points(q)
+        return _angular_momentum(self, q, v, np.asarray(point, dtype=float), pos)
+
+    # ------------------------------------------------------------------ impact, eq. (1)
+    def relabel(self, q) -> np.ndarray:
+        """Swap the legs: q+ = R q (the same map relabels velocities)."""
+        return R @ val.vector(q, NQ, "q")
+
+    def _free_state(self, q, v):
+        return np.r_[0.0, 0.0, q], np.r_[0.0, 0.0, v]
+
+    def impact(self, q, v) -> ImpactResult:
+        """DSP reset map I_q of eq. (1): rigid plastic impact at the swing foot, then relabelling.
+
+        The stance foot is free during the impact (it gets no impulse: assumption 2).
+        The swing foot should be on the ground; this is not required, so the map can be
+        differentiated off the switching surface.
+        """
+        q, v = self._q(q), self._v(v)
+        qf, vf = self._free_state(q, v)
+        vf_plus, lam = contact_impulse(self.free_model, self._ws.free_data, qf, vf, [self._free_foot], _XZ)
+        return ImpactResult(
+            q=R @ q,
+            v=R @ vf_plus[2:],
+            impulse=np.array([self.tangent @ lam, self.normal @ lam]),
+            trailing_velocity=np.array([self.tangent @ vf_plus[:2], self.normal @ vf_plus[:2]]),
+            q_minus=q,
+            v_minus=v,
+        )
+
+    def impact_jacobian(self, q, v) -> np.ndarray:
+        """Delta_x: d(q+, v+)/d(q, v) of :meth:`impact`, shape ``(10, 10)`` (impulse-dynamics derivatives)."""
+        q, v = self._q(q), self._v(v)
+        qf, vf = self._free_state(q, v)
+        dq, dv = contact_impulse_derivatives(self.free_model, self._ws.free_data, qf, vf, [self._free_foot])
+        J = np.zeros((2 * NQ, 2 * NQ))
+        J[:NQ, :NQ] = R
+        J[NQ:, :NQ] = R @ dq[2:, 2:]
+        J[NQ:, NQ:] = R @ dv[2:, 2:]
+        return J
+
+    def check_state(self, q, v=None, *, tol: float = 1e-9) -> None:
+        """Raise :class:`StateError` if the swing foot or a knee/hip point is under the ground."""
+        pts = self.points(q)
+        for name in ("stance_knee", "hip", "torso_top", "swing_knee", "swing_foot"):
+            h = float(self.normal @ pts[name])
+            if h < -tol:
+                raise StateError(f"state is under the ground: {name} is {h:.4g} m below the ground surface (q = {np.asarray(q)})")
+
+
+def _angular_momentum(robot: Biped, q, v, point, pos) -> float:
+    # sum over point masses of m (r - p) x v_i, y component: (dz * vx - dx * vz)
+    m, d = robot.model, robot._ws.data
+    q, v = robot._q(q), robot._v(v)
+    pin.forwardKinematics(m, d, q, v)
+    L = 0.0
+    for i in range(1, m.njoints):
+        inert = m.inertias[i]
+        c = d.oMi[i].act(inert.lever)
+        vc = pin.getVelocity(m, d, i, pin.LOCAL_WORLD_ALIGNED)
+        vel = vc.linear + np.cross(vc.angular, c - d.oMi[i].translation)
+        r = np.array([c[0], c[2]]) - point
+        L += inert.mass * (r[1] * vel[0] - r[0] * vel[2])
+    return float(L)
+
+
+def _rebuild(urdf, slope, force, mu):
+    return Biped(urdf, slope=slope, force=force, mu=mu)
