@@ -9,7 +9,10 @@ from .exceptions import StateError
 
 def vector(x, n: int, name: str) -> np.ndarray:
     """Return ``x`` as a finite float array of shape ``(n,)`` or raise :class:`StateError`."""
-    a = np.asarray(x, dtype=float)
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise StateError(f"{name} must be an array of {n} numbers, got {x!r}") from exc
     if a.shape != (n,):
         raise StateError(f"{name} must have shape ({n},), got shape {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -19,7 +22,10 @@ def vector(x, n: int, name: str) -> np.ndarray:
 
 def matrix(x, shape: tuple[int, int], name: str) -> np.ndarray:
     """Return ``x`` as a finite float array of the given 2-D shape or raise :class:`StateError`."""
-    a = np.asarray(x, dtype=float)
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise StateError(f"{name} must be a {shape} array of numbers") from exc
     if a.shape != shape:
         raise StateError(f"{name} must have shape {shape}, got shape {a.shape}")
     if not np.all(np.isfinite(a)):

@@ -218,6 +218,18 @@ def _check_topology(model: pin.Model) -> None:
     m = [model.inertias[i].mass for i in range(1, 6)]
     if not (np.isclose(m[0], m[4]) and np.isclose(m[1], m[3])):
         raise ModelError(f"leg masses differ ({m}): the relabelling at impact needs identical legs")
+    # ... and the same mass distribution: a stance link's COM sits `lever` above its lower
+    # joint, the matching swing link's COM `length + lever` above it (its lever is negative,
+    # measured down from the upper joint); the rotational inertia about y must match too.
+    for st, sw, length, what in ((1, 5, shin, "shin"), (2, 4, thigh, "thigh")):
+        I_st, I_sw = model.inertias[st], model.inertias[sw]
+        c_st, c_sw = I_st.lever[2], length + I_sw.lever[2]
+        if not np.isclose(c_st, c_sw) or not np.isclose(I_st.inertia[1, 1], I_sw.inertia[1, 1]):
+            raise ModelError(
+                f"leg mass distributions differ: stance {what} COM {c_st:.4g} m above its lower joint and Iyy "
+                f"{I_st.inertia[1, 1]:.4g} kg m^2, swing {what} COM {c_sw:.4g} m and Iyy {I_sw.inertia[1, 1]:.4g} kg m^2: "
+                "the relabelling at impact needs identical legs"
+            )
 
 
 def _free_model(pinned: pin.Model) -> pin.Model:
