@@ -1,0 +1,369 @@
+"""A time-parameterized desired gait that is an exact periodic orbit of the hybrid model.
+
+Section II-B: the desired gait ``q_d(rho)`` with the phase ``rho = t - T_k`` of eq. (16).
+
+* The four actuated coordinates ``q[1:]`` are Bezier polynomials in ``s = rho / T`` of
+  degree ``M >= 5`` (coefficients ``alpha``, shape ``(4, M + 1)``).
+* The unactuated coordinate ``q[0]`` is not free: it solves the first row of eq. (1),
+  ``M[0, :] qdd + h[0] = 0`` (B has a zero first row), a one-dimensional "zero
+  dynamics" driven by the actuated trajectories. It is integrated from
+  ``(q0(0), dq0(0))`` with DOP853 at ``rtol = atol = 1e-13`` and stored as a piecewise
+  septic Hermite interpolant (values, rates, accelerations and jerks at the nodes, the
+  last two from the equations of motion), so ``q_d`` satisfies the equations of motion
+  to ~1e-11 at every phase, not only at nodes.
+* Periodicity: ``impact(q_d(T), dq_d(T)) = (q_d(0), dq_d(0))`` to ~1e-11 after design.
+
+The gait is valid on ``[0, (1 + margin) T]`` (a late landing still has a reference).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from scipy.integrate import solve_ivp
+from scipy.special import comb
+
+from . import _validation as val
+from .exceptions import GaitError
+from .model import NQ, NU, Biped
+
+DEFAULT_MARGIN = 0.25
+"""Validity margin beyond T, as a fraction of T."""
+_NODES_PER_STEP = 400
+
+
+# --------------------------------------------------------------------------- Bezier polynomials
+def bezier(alpha: np.ndarray, s, order: int = 3) -> list[np.ndarray]:
+    """Bezier polynomial and its derivatives with respect to ``s``.
+
+    Args:
+        alpha: coefficients, shape ``(n, M + 1)``.
+        s: scalar or array ``(N,)`` of curve parameters (any real value: the
+            polynomial extends beyond [0, 1]).
+        order: highest derivative returned.
+
+    Returns:
+        ``[b, b', ..., b^(order)]``, each of shape ``(N, n)`` (or ``(n,)`` for a scalar s).
+    """
+    alpha = np.asarray(alpha, dtype=float)
+    s_arr = np.atleast_1d(np.asarray(s, dtype=float))
+    out = []
+    coeffs = alpha
+    for k in range(order + 1):
+        m = coeffs.shape[1] - 1
+        if m < 0:
+            val_k = np.zeros((s_arr.size, alpha.shape[0]))
+        else:
+            i = np.arange(m + 1)
+            basis = comb(m, i) * s_arr[:, None] ** i * (1.0 - s_arr[:, None]) ** (m - i)
+            val_k = basis @ coeffs.T
+        out.append(val_k if np.ndim(s) else val_k[0])
+        coeffs = m * np.diff(coeffs, axis=1) if m > 0 else np.zeros((alpha.shape[0], 0))
+    return out
+
+
+# --------------------------------------------------------------------------- zero dynamics
+def zero_dynamics_acceleration(robot: Biped, q, v, qdd_a) -> float:
+    """qdd[0] such that row 0 of eq. (1) holds: ``M[0, :] qdd + h[0] = 0`` (no input on q[0])."""
+    m, d = robot.model, robot._ws.data
+    a = np.r_[0.0, qdd_a]
+    tau0 = pin.rnea(m, d, q, v, a)[0]
+    M00 = pin.crba(m, d, q)[0, 0]
+    return -tau0 / M00
+
+
+def zero_dynamics_jerk(robot: Biped, q, v, a, qddd_a) -> float:
+    """d/dt of qdd[0] along a solution: from d/dt rnea_0(q, v, a) = 0 (RNEA derivatives)."""
+    m, d = robot.model, robot._ws.data
+    pin.computeRNEADerivatives(m, d, q, v, a)
+    row_q, row_v = d.dtau_dq[0], d.dtau_dv[0]
+    M0 = np.triu(d.M) + np.triu(d.M, 1).T
+    return -(row_q @ v + row_v @ a + M0[0, 1:] @ qddd_a) / M0[0, 0]
+
+
+def _septic_hermite(d: np.ndarray, h: float) -> list[np.ndarray]:
+    """Local coefficients of the septic Hermite interpolant on a uniform grid.
+
+    Args:
+        d: ``(N, 4)`` values and first three derivatives at the nodes.
+        h: node spacing.
+
+    Returns:
+        4 arrays; the k-th, shape ``(N - 1, 8 - k)``, holds the coefficients (lowest power
+        first) of ``h^k d^k p / dx^k`` in the local variable ``t = (x - x_i) / h`` in [0, 1].
+    """
+    # conditions p^(j)(0) = h^j f^(j)(x_i), p^(j)(1) = h^j f^(j)(x_i+1), j = 0..3
+    A = np.zeros((8, 8))
+    for j in range(4):
+        for k in range(j, 8):
+            fall = np.prod(np.arange(k - j + 1, k + 1)) if j else 1.0
+            A[j, k] = fall if k == j else 0.0
+            A[4 + j, k] = fall
+    scale = h ** np.arange(4)
+    rhs = np.hstack([d[:-1] * scale, d[1:] * scale])  # (N-1, 8)
+    c = np.linalg.solve(A, rhs.T).T
+    out = [c]
+    for _ in range(3):
+        c = c[:, 1:] * np.arange(1, c.shape[1])
+        out.append(c)
+    return out
+
+
+def _monomial_derivatives(alpha: np.ndarray, T: float, order: int) -> list[np.ndarray]:
+    """Power-basis coefficients in rho of a Bezier curve in s = rho / T and of its derivatives.
+
+    Returns ``order + 1`` arrays; the k-th has shape ``(M + 1 - k, n)`` (lowest power first).
+    """
+    M = alpha.shape[1] - 1
+    conv = np.zeros((M + 1, M + 1))  # conv[k, i]: coefficient of s^k in the i-th Bernstein polynomial
+    for i in range(M + 1):
+        for k in range(i, M + 1):
+            conv[k, i] = comb(M, i) * comb(M - i, k - i) * (-1) ** (k - i)
+    c = (conv @ alpha.T) / T ** np.arange(M + 1)[:, None]
+    out = [c]
+    for _ in range(order):
+        c = c[1:] * np.arange(1, c.shape[0])[:, None]
+        out.append(c)
+    return out
+
+
+@dataclass(frozen=True)
+class GaitParameters:
+    """The numbers that define a gait (what the gait file stores).
+
+    Attributes:
+        alpha: Bezier coefficients of q[1:] in s = rho / T, shape ``(4, M + 1)`` [rad].
+        T: nominal step time [s].
+        q0: initial unactuated angle q[0](0) [rad].
+        dq0: initial unactuated rate dq[0]/dt(0) [rad/s].
+        margin: validity beyond T, fraction of T.
+    """
+
+    alpha: np.ndarray
+    T: float
+    q0: float
+    dq0: float
+    margin: float = DEFAULT_MARGIN
+
+    def vector(self) -> np.ndarray:
+        """Design vector ``(alpha.ravel(), q0, dq0)``."""
+        return np.r_[self.alpha.ravel(), self.q0, self.dq0]
+
+    @classmethod
+    def from_vector(cls, z, degree: int, T: float, margin: float = DEFAULT_MARGIN) -> "GaitParameters":
+        n = NU * (degree + 1)
+        return cls(np.asarray(z[:n]).reshape(NU, degree + 1).copy(), float(T), float(z[n]), float(z[n + 1]), margin)
+
+    def digest(self) -> str:
+        """SHA-256 of the defining numbers (identifies the gait in result files)."""
+        payload = json.dumps(
+            {"alpha": np.round(self.alpha, 15).tolist(), "T": self.T, "q0": self.q0, "dq0": self.dq0},
+            sort_keys=True,
+        )
+        return hashlib.sha256(payload.encode()).hexdigest()
+
+
+class Gait:
+    """Desired gait q_d(rho): Bezier actuated joints + exact zero-dynamics q[0].
+
+    Args:
+        robot: the biped whose equations of motion the gait satisfies.
+        params: :class:`GaitParameters`.
+        info: free-form metadata (how the gait was made), stored in the gait file.
+    """
+
+    def __init__(self, robot: Biped, params: GaitParameters, info: dict | None = None):
+        if params.alpha.shape[0] != NU or params.alpha.shape[1] < 6:
+            raise GaitError(f"alpha must have shape (4, M+1) with degree M >= 5, got {params.alpha.shape}")
+        if not params.T > 0:
+            raise GaitError(f"step time T must be positive, got {params.T}")
+        self.robot = robot
+        self.params = params
+        self.info = dict(info or {})
+        self.T = params.T
+        self.degree = params.alpha.shape[1] - 1
+        self.rho_max = (1.0 + params.margin) * params.T
+        self._act = _monomial_derivatives(params.alpha, params.T, 3)
+        self._knots, node_derivs = self._integrate_unactuated()
+        self._h = self._knots[1] - self._knots[0]
+        self._q0c = _septic_hermite(node_derivs, self._h)
+
+    # ------------------------------------------------------------------ construction helpers
+    def actuated(self, rho, order: int = 3) -> list[np.ndarray]:
+        """Actuated joints q[1:] and their rho-derivatives (Bezier), each ``(4,)`` or ``(N, 4)``."""
+        r = np.asarray(rho, dtype=float)
+        powers = np.atleast_1d(r)[:, None] ** np.arange(self.degree + 1)
+        out = [powers[:, : c.shape[0]] @ c for c in self._act[: order + 1]]
+        return out if r.ndim else [o[0] for o in out]
+
+    def _unactuated(self, r: np.ndarray, k: int) -> np.ndarray:
+        """k-th derivative of q0 at phases r (1-D array) from the piecewise septic Hermite."""
+        i = np.clip((r / self._h).astype(int), 0, self._knots.size - 2)
+        t = (r - self._knots[i]) / self._h
+        c = self._q0c[k][i]  # (n, 8 - k), lowest power first
+        out = c[:, -1]
+        for j in range(c.shape[1] - 2, -1, -1):
+            out = out * t + c[:, j]
+        return out / self._h**k
+
+    def _rhs(self, rho, y):
+        b = bezier(self.params.alpha, rho / self.T, 2)
+        qa, dqa, ddqa = b[0], b[1] / self.T, b[2] / self.T**2
+        q = np.r_[y[0], qa]
+        v = np.r_[y[1], dqa]
+        return np.array([y[1], zero_dynamics_acceleration(self.robot, q, v, ddqa)])
+
+    def _integrate_unactuated(self):
+        """Integrate the zero dynamics; return the nodes and (q0, dq0, ddq0, dddq0) there, ``(N, 4)``."""
+        # node-to-node integration so that the node values are as accurate as the
+        # integrator's steps (dense output would put ~1e-10 inconsistencies between
+        # q0 and dq0, which the Hermite derivatives amplify by 1/h^k)
+        nodes = np.linspace(0.0, self.rho_max, int(_NODES_PER_STEP * (1 + self.params.margin)) + 1)
+        y = np.empty((2, nodes.size))
+        y[:, 0] = (self.params.q0, self.params.dq0)
+        for i in range(nodes.size - 1):
+            sol = solve_ivp(self._rhs, (nodes[i], nodes[i + 1]), y[:, i], method="DOP853", rtol=1e-13, atol=1e-14)
+            if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
+                raise GaitError(f"integration of the zero dynamics failed at rho = {nodes[i]:.4g} s: {sol.message}")
+            y[:, i + 1] = sol.y[:, -1]
+        qa, dqa, ddqa, dddqa = self.actuated(nodes, 3)
+        derivs = np.empty((nodes.size, 4))
+        for i in range(nodes.size):
+            q = np.r_[y[0, i], qa[i]]
+            v = np.r_[y[1, i], dqa[i]]
+            a0 = zero_dynamics_acceleration(self.robot, q, v, ddqa[i])
+            j0 = zero_dynamics_jerk(self.robot, q, v, np.r_[a0, ddqa[i]], dddqa[i])
+            derivs[i] = (y[0, i], y[1, i], a0, j0)
+        return nodes, derivs
+
+    # ------------------------------------------------------------------ evaluation
+    def _check_phase(self, rho) -> np.ndarray:
+        r = np.asarray(rho, dtype=float)
+        if r.ndim == 0 and 0.0 <= r <= self.rho_max:
+            return r
+        if not np.all(np.isfinite(r)):
+            raise GaitError(f"phase rho must be finite, got {rho}")
+        tol = 1e-12 * self.T
+        if np.any(r < -tol) or np.any(r > self.rho_max + tol):
+            raise GaitError(
+                f"phase rho = {rho} is outside the gait's domain [0, {self.rho_max:.6g}] s "
+                f"(T = {self.T:.6g} s plus a {self.params.margin:.0%} margin)"
+            )
+        return np.clip(r, 0.0, self.rho_max)
+
+    def evaluate(self, rho, order: int = 2) -> tuple[np.ndarray, ...]:
+        """Desired q_d, dq_d, ddq_d (and dddq_d if ``order = 3``) at the phase(s) rho [s].
+
+        Returns:
+            ``order + 1`` arrays of shape ``(5,)`` for a scalar rho, ``(N, 5)`` for an array,
+            in [rad], [rad/s], [rad/s^2], [rad/s^3].
+        """
+        r = self._check_phase(rho)
+        r1 = np.atleast_1d(r)
+        act = self.actuated(r1, order)
+        out = tuple(np.column_stack([self._unactuated(r1, k), act[k]]) for k in range(order + 1))
+        return out if np.ndim(r) else tuple(o[0] for o in out)
+
+    def state(self, rho) -> np.ndarray:
+        """Desired state x_d = (q_d, dq_d), shape ``(10,)``."""
+        q, v, _ = self.evaluate(rho)
+        return np.r_[q, v]
+
+    def torque(self, rho) -> np.ndarray:
+        """Feed-forward torque u_d(rho) = (M qdd_d + h)[1:], shape ``(4,)`` or ``(N, 4)`` [N m]."""
+        q, v, a = self.evaluate(rho)
+        if q.ndim == 1:
+            return self.robot.inverse_dynamics(q, v, a)[1:]
+        return np.array([self.robot.inverse_dynamics(qi, vi, ai)[1:] for qi, vi, ai in zip(q, v, a)])
+
+    # ------------------------------------------------------------------ self-checks
+    def periodicity_residual(self) -> np.ndarray:
+        """impact(x_d(T)) - x_d(0), shape ``(10,)``: zero for a periodic gait."""
+        qT, vT, _ = self.evaluate(self.T)
+        q0, v0, _ = self.evaluate(0.0)
+        res = self.robot.impact(qT, vT)
+        return np.r_[res.q - q0, res.v - v0]
+
+    def dynamics_residual(self, rho) -> np.ndarray:
+        """Relative residual of the unactuated row of eq. (1) at phases rho, shape ``(N,)``.
+
+        ``|M[0,:] qdd_d + h[0]| / (|M[0,:]| |qdd_d| + |h[0]|)``, computed with RNEA.
+        """
+        q, v, a = self.evaluate(np.atleast_1d(rho))
+        out = []
+        for qi, vi, ai in zip(q, v, a):
+            tau0 = self.robot.inverse_dynamics(qi, vi, ai)[0]
+            h0 = self.robot.bias(qi, vi)[0]
+            M0 = self.robot.mass_matrix(qi)[0]
+            out.append(abs(tau0) / (np.abs(M0) @ np.abs(ai) + abs(h0)))
+        return np.array(out)
+
+    def impact(self):
+        """The impact at the end of the nominal step (an :class:`~biped_oc.model.ImpactResult`)."""
+        qT, vT, _ = self.evaluate(self.T)
+        return self.robot.impact(qT, vT)
+
+    def step_length(self) -> float:
+        """Distance along the ground from stance foot to swing foot at T [m]."""
+        qT, vT, _ = self.evaluate(self.T)
+        return float(self.robot.swing_foot_ground(qT, vT)[0])
+
+    def speed(self) -> float:
+        """Average walking speed along the ground [m/s]."""
+        return self.step_length() / self.T
+
+    def digest(self) -> str:
+        """Hash of the gait's defining numbers."""
+        return self.params.digest()
+
+    # ------------------------------------------------------------------ files
+    def to_dict(self) -> dict:
+        p = self.params
+        return {
+            "format": "biped_oc.gait/1",
+            "alpha": p.alpha.tolist(),
+            "T": p.T,
+            "q0": p.q0,
+            "dq0": p.dq0,
+            "margin": p.margin,
+            "digest": p.digest(),
+            "robot": {"urdf": self.robot.urdf.name, "slope": self.robot.slope, "force": self.robot.force, "mu": self.robot.mu},
+            "info": self.info,
+        }
+
+    def save(self, path) -> Path:
+        """Write the gait as JSON (atomically)."""
+        from .io import write_json_atomic
+
+        return write_json_atomic(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path, robot: Biped | None = None) -> "Gait":
+        """Load a gait file written by :meth:`save`."""
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise GaitError(f"cannot read gait file {path}: {exc}") from exc
+        if d.get("format") != "biped_oc.gait/1":
+            raise GaitError(f"{path} is not a biped_oc gait file (format {d.get('format')!r})")
+        params = GaitParameters(np.array(d["alpha"], dtype=float), float(d["T"]), float(d["q0"]), float(d["dq0"]), float(d["margin"]))
+        if robot is None:
+            r = d.get("robot", {})
+            robot = Biped.default(mu=r.get("mu", 0.7))
+        return cls(robot, params, d.get("info"))
+
+    @classmethod
+    def default(cls, robot: Biped | None = None) -> "Gait":
+        """The gait shipped with the package (``biped_oc/data/default_gait.json``)."""
+        return cls.load(default_gait_path(), robot)
+
+
+def default_gait_path() -> Path:
+    return Path(str(resources.files("biped_oc") / "data" / "default_gait.json"))

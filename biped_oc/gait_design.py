@@ -1,0 +1,395 @@
+"""Gait design: a minimum-torque periodic walking gait of the hybrid model (Section II-B).
+
+Decision variables: the Bezier coefficients ``alpha`` of the four actuated joints and
+the initial unactuated state ``(q0(0), dq0(0))``; the step time is pinned to
+``T = step_length / speed``. The unactuated angle is obtained by shooting the
+one-dimensional zero dynamics (fixed-step RK4, smooth in the variables, so SLSQP's
+finite-difference gradients are clean).
+
+minimize   (1/T) * integral_0^T |u(rho)|^2 d rho
+subject to impact(x(T)) = x(0)                       (periodicity through eq. 1, 10 eqs)
+           swing foot on the ground at T, at the requested step length (2 eqs)
+           swing-foot height > 0 in (0, T), >= clearance at T/2
+           dh/dt(T) <= -v_min (transversality A1), trailing foot lifts off (A2)
+           impulse and single-support ground force in the friction cone, F_n >= F_min
+           |u| <= torque_limit, knees not hyperextended
+
+After SLSQP a Newton polish on the exact (DOP853, rtol 1e-13) shooting drives the
+periodicity residual to ~1e-11, and the final gait is checked densely (2000 phases).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import minimize
+
+from .exceptions import GaitError
+from .gait import DEFAULT_MARGIN, Gait, GaitParameters, bezier, zero_dynamics_acceleration
+from .model import GRAVITY, NQ, NU, R, Biped
+
+
+@dataclass(frozen=True)
+class GaitSpec:
+    """What the designer asks for (SI units).
+
+    Attributes:
+        speed: average walking speed [m/s].
+        step_length: step length along the ground [m].
+        degree: Bezier degree of the actuated joints (>= 5).
+        mu: friction coefficient for the constraints (a 10 % safety factor is applied).
+        torque_limit: |u_i| bound [N m].
+        clearance: swing-foot height at mid-step, lower bound [m].
+        min_normal_force: lower bound of the normal ground force in single support [N].
+        min_foot_speed: lower bound of the swing foot's normal speed at landing and of
+            the trailing foot's lift-off speed [m/s] (A1, A2 with a margin).
+        nodes: RK4 steps of the shooting.
+        path_every: path constraints every this many RK4 nodes.
+        max_iter: SLSQP iterations.
+    """
+
+    speed: float = 0.6
+    step_length: float = 0.35
+    degree: int = 5
+    mu: float = 0.7
+    torque_limit: float = 150.0
+    clearance: float = 0.03
+    min_normal_force: float = 30.0
+    min_foot_speed: float = 0.05
+    nodes: int = 200
+    path_every: int = 4
+    max_iter: int = 300
+
+    @property
+    def T(self) -> float:
+        return self.step_length / self.speed
+
+    def validate(self, robot: Biped) -> None:
+        """Raise :class:`GaitError` for requests that cannot be a walking gait of this robot."""
+        if not np.isfinite(self.speed) or self.speed <= 0:
+            raise GaitError(f"speed must be positive, got {self.speed} m/s")
+        if not np.isfinite(self.step_length) or self.step_length <= 0:
+            raise GaitError(f"step length must be positive, got {self.step_length} m")
+        if self.degree < 5:
+            raise GaitError(f"Bezier degree must be >= 5, got {self.degree}")
+        vmax = np.sqrt(GRAVITY * robot.leg_length)
+        if self.speed >= vmax:
+            raise GaitError(
+                f"speed {self.speed} m/s is beyond walking for a {robot.leg_length} m leg: at sqrt(g l) = {vmax:.2f} m/s "
+                "(Froude number 1) the stance foot leaves the ground"
+            )
+        if self.step_length >= 1.5 * robot.leg_length:
+            raise GaitError(
+                f"step length {self.step_length} m is not reachable with {robot.leg_length} m legs "
+                f"(keep it below {1.5 * robot.leg_length:.2f} m)"
+            )
+        if self.clearance >= 0.5 * robot.leg_length:
+            raise GaitError(f"clearance {self.clearance} m is too large for {robot.leg_length} m legs")
+
+
+def initial_guess(robot: Biped, spec: GaitSpec) -> GaitParameters:
+    """A straight-legged symmetric step with a flexed swing knee mid-step."""
+    th = np.arcsin(0.5 * spec.step_length / robot.leg_length)
+    torso = 0.05
+    # absolute angles: stance leg -th, torso `torso`, swing thigh +th (trailing leg)
+    q_start = np.array([-th, 0.0, th + torso, th - torso, 0.0])
+    q_end = R @ q_start
+    M = spec.degree
+    s = np.linspace(0.0, 1.0, M + 1)
+    alpha = q_start[1:, None] * (1 - s) + q_end[1:, None] * s
+    bump = np.sin(np.pi * s)
+    alpha[3] += 0.9 * bump  # swing knee flexes
+    alpha[2] -= 0.3 * bump  # swing hip swings the thigh forward
+    alpha[0] -= 0.1 * bump  # stance knee flexes a little
+    return GaitParameters(alpha, spec.T, float(q_start[0]), float(2 * th / spec.T))
+
+
+class _Problem:
+    """Shooting transcription of the gait problem; caches the last evaluation."""
+
+    def __init__(self, robot: Biped, spec: GaitSpec):
+        self.robot, self.spec = robot, spec
+        self.T = spec.T
+        self.rho = np.linspace(0.0, self.T, spec.nodes + 1)
+        self.path_idx = np.arange(0, spec.nodes + 1, spec.path_every)
+        self._cache_z = self._jac_z = None
+        self._cache = self._jac = None
+
+    def params(self, z) -> GaitParameters:
+        return GaitParameters.from_vector(z, self.spec.degree, self.T)
+
+    def _basis(self, s):
+        """Bezier basis matrices at parameters s for derivative orders 0, 1, 2 (scaled to rho)."""
+        eye = np.eye(self.spec.degree + 1)
+        return [b.T / self.T**k for k, b in enumerate(bezier(eye, s, 2))]  # each (M+1, N)
+
+    def shoot(self, p: GaitParameters):
+        """RK4 of the zero dynamics: arrays q, v, a of shape (N + 1, 5) at the nodes."""
+        if not hasattr(self, "_Bn"):
+            N = self.spec.nodes
+            self._Bn = self._basis(self.rho / self.T)
+            self._Bm = self._basis((self.rho[:-1] + 0.5 * self.T / N) / self.T)
+        h = self.T / self.spec.nodes
+        An = [p.alpha @ b for b in self._Bn]  # (4, N+1) each
+        Am = [p.alpha @ b for b in self._Bm]  # (4, N)
+        robot = self.robot
+
+        def f(y, A, i):
+            return np.array([y[1], zero_dynamics_acceleration(robot, np.r_[y[0], A[0][:, i]], np.r_[y[1], A[1][:, i]], A[2][:, i])])
+
+        y = np.array([p.q0, p.dq0])
+        ys = [y]
+        for i in range(self.spec.nodes):
+            k1 = f(y, An, i)
+            k2 = f(y + h / 2 * k1, Am, i)
+            k3 = f(y + h / 2 * k2, Am, i)
+            k4 = f(y + h * k3, An, i + 1)
+            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            ys.append(y)
+        ys = np.array(ys)
+        q = np.column_stack([ys[:, 0], An[0].T])
+        v = np.column_stack([ys[:, 1], An[1].T])
+        a0 = np.array([zero_dynamics_acceleration(robot, q[i], v[i], An[2][:, i]) for i in self.path_idx])
+        a = np.full((q.shape[0], NQ), np.nan)
+        a[self.path_idx] = np.column_stack([a0, An[2][:, self.path_idx].T])
+        return q, v, a
+
+    def evaluate(self, z):
+        if self._cache_z is not None and np.array_equal(z, self._cache_z):
+            return self._cache
+        p = self.params(z)
+        out = self._evaluate(p, *self.shoot(p))
+        self._cache_z, self._cache = np.array(z, copy=True), out
+        return out
+
+    def jacobian(self, z, h: float = 1e-7):
+        """Forward-difference Jacobians of cost, eq and ineq in one sweep (cached)."""
+        if self._jac_z is not None and np.array_equal(z, self._jac_z):
+            return self._jac
+        f0 = self.evaluate(z)
+        rows = {k: np.empty((np.size(f0[k]), z.size)) for k in f0}
+        for i in range(z.size):
+            zi = np.array(z, dtype=float)
+            zi[i] += h
+            p = self.params(zi)
+            fi = self._evaluate(p, *self.shoot(p))
+            for k in f0:
+                rows[k][:, i] = (np.atleast_1d(fi[k]) - np.atleast_1d(f0[k])) / h
+        self._jac_z, self._jac = np.array(z, copy=True), rows
+        return rows
+
+    def _evaluate(self, p, q, v, a):
+        robot, spec = self.robot, self.spec
+        mu = 0.9 * spec.mu
+        idx = self.path_idx
+        u, F, hsw, knees = [], [], [], []
+        for i in idx:
+            u.append(robot.inverse_dynamics(q[i], v[i], a[i])[1:])
+            F.append(robot.ground_reaction(q[i], v[i], a[i]))
+            hsw.append(robot.swing_foot_height(q[i]))
+        u, F, hsw = np.array(u), np.array(F), np.array(hsw)
+        cost = np.trapezoid(np.sum(u**2, axis=1), self.rho[idx]) / self.T / spec.torque_limit**2
+        # end of step: foot on the ground at the requested step length, periodic through the impact
+        foot = robot.swing_foot_ground(q[-1], v[-1])
+        imp = robot.impact(q[-1], v[-1])
+        eq = np.r_[
+            (imp.q - q[0]),
+            (imp.v - v[0]) * 0.1,
+            (foot[0] - spec.step_length) * 10.0,
+            foot[1] * 10.0,
+        ]
+        s = self.rho[idx] / self.T
+        inner = (s > 0) & (s < 1)
+        mid = int(np.argmin(np.abs(s - 0.5)))
+        profile = 0.25 * spec.clearance * np.sin(np.pi * s[inner])
+        ineq = np.r_[
+            (hsw[inner] - profile) * 10.0,
+            (hsw[mid] - spec.clearance) * 10.0,
+            (-foot[3] - spec.min_foot_speed),  # A1 with margin: swing foot descends at T
+            (imp.trailing_velocity[1] - spec.min_foot_speed),  # A2: trailing foot lifts off
+            (mu * imp.impulse[1] - abs(imp.impulse[0])) / 10.0,
+            (F[:, 1] - spec.min_normal_force) / 100.0,
+            (mu * F[:, 1] - F[:, 0]) / 100.0,
+            (mu * F[:, 1] + F[:, 0]) / 100.0,
+            (1.0 - np.abs(u.ravel()) / spec.torque_limit),
+            -p.alpha[0],  # stance knee never hyperextends: q1 <= 0 (Bezier convex hull)
+            p.alpha[3],  # swing knee never hyperextends: q4 >= 0
+        ]
+        return {"cost": cost, "eq": eq, "ineq": ineq}
+
+
+def _fd_jacobian(fun, z, h=1e-7):
+    f0 = fun(z)
+    J = np.empty((f0.size, z.size))
+    for i in range(z.size):
+        zi = z.copy()
+        zi[i] += h
+        J[:, i] = (fun(zi) - f0) / h
+    return J
+
+
+def _exact_residual(robot: Biped, spec: GaitSpec, z) -> np.ndarray:
+    """Periodicity and landing residuals with DOP853 at rtol 1e-13 (unscaled, SI units)."""
+    p = GaitParameters.from_vector(z, spec.degree, spec.T)
+    T = spec.T
+
+    def rhs(r, y):
+        b = bezier(p.alpha, r / T, 2)
+        return np.array([y[1], zero_dynamics_acceleration(robot, np.r_[y[0], b[0]], np.r_[y[1], b[1] / T], b[2] / T**2)])
+
+    sol = solve_ivp(rhs, (0.0, T), [p.q0, p.dq0], method="DOP853", rtol=1e-13, atol=1e-13)
+    b0 = bezier(p.alpha, 0.0, 1)
+    bT = bezier(p.alpha, 1.0, 1)
+    q0 = np.r_[p.q0, b0[0]]
+    v0 = np.r_[p.dq0, b0[1] / T]
+    qT = np.r_[sol.y[0, -1], bT[0]]
+    vT = np.r_[sol.y[1, -1], bT[1] / T]
+    imp = robot.impact(qT, vT)
+    foot = robot.swing_foot_ground(qT, vT)
+    return np.r_[imp.q - q0, imp.v - v0, foot[0] - spec.step_length, foot[1]]
+
+
+def polish(robot: Biped, spec: GaitSpec, z, tol: float = 1e-11, max_iter: int = 6):
+    """Minimum-norm Newton steps on the exact periodicity residual. Returns (z, residual norm)."""
+    z = np.array(z, dtype=float)
+    r = _exact_residual(robot, spec, z)
+    for _ in range(max_iter):
+        if np.max(np.abs(r)) <= tol:
+            break
+        J = _fd_jacobian(lambda zz: _exact_residual(robot, spec, zz), z, 1e-7)
+        z = z - np.linalg.lstsq(J, r, rcond=None)[0]
+        r = _exact_residual(robot, spec, z)
+    return z, float(np.max(np.abs(r)))
+
+
+def check_gait(gait: Gait, spec: GaitSpec, n: int = 2000) -> dict:
+    """Dense check of the path constraints and of A1/A2 on a finished gait.
+
+    Returns a report dict with the measured extremes and ``violations`` (list of str).
+    """
+    robot = gait.robot
+    rho = np.linspace(0.0, gait.T, n + 1)
+    q, v, a = gait.evaluate(rho)
+    u = np.array([robot.inverse_dynamics(qi, vi, ai) for qi, vi, ai in zip(q, v, a)])
+    F = np.array([robot.ground_reaction(qi, vi, ai) for qi, vi, ai in zip(q, v, a)])
+    foot = np.array([robot.swing_foot_ground(qi, vi) for qi, vi in zip(q, v)])
+    imp = gait.impact()
+    inner = slice(1, n)
+    rep = {
+        "speed": gait.speed(),
+        "step_length": gait.step_length(),
+        "T": gait.T,
+        "peak_torque": float(np.max(np.abs(u[:, 1:]))),
+        "rms_torque": float(np.sqrt(np.mean(np.sum(u[:, 1:] ** 2, axis=1)))),
+        "periodicity_residual": float(np.max(np.abs(gait.periodicity_residual()))),
+        "dynamics_residual": float(np.max(gait.dynamics_residual(rho[:: max(1, n // 200)]))),
+        "min_inner_foot_height": float(np.min(foot[inner, 1])),
+        "mid_step_clearance": float(foot[n // 2, 1]),
+        "max_foot_height": float(np.max(foot[:, 1])),
+        "min_normal_force": float(np.min(F[:, 1])),
+        "max_friction_ratio": float(np.max(np.abs(F[:, 0] / F[:, 1]))),
+        "landing_normal_speed": float(foot[-1, 3]),
+        "liftoff_normal_speed": float(imp.trailing_velocity[1]),
+        "impact_impulse": imp.impulse.tolist(),
+        "impact_friction_ratio": imp.friction_ratio(),
+        "max_stance_knee": float(np.max(q[:, 1])),
+        "min_swing_knee": float(np.min(q[:, 4])),
+    }
+    viol = []
+    if rep["periodicity_residual"] > 1e-9:
+        viol.append(f"periodicity residual {rep['periodicity_residual']:.2e} > 1e-9")
+    if rep["min_inner_foot_height"] <= 0:
+        viol.append(f"swing foot touches the ground inside the step (min height {rep['min_inner_foot_height']:.3g} m)")
+    if rep["mid_step_clearance"] < spec.clearance - 1e-6:
+        viol.append(f"mid-step clearance {rep['mid_step_clearance']:.4f} m < {spec.clearance} m")
+    if rep["min_normal_force"] <= 0:
+        viol.append(f"normal ground force {rep['min_normal_force']:.3g} N <= 0 (the stance foot lifts)")
+    if rep["max_friction_ratio"] > spec.mu:
+        viol.append(f"friction ratio {rep['max_friction_ratio']:.3f} > mu = {spec.mu}")
+    if rep["peak_torque"] > spec.torque_limit * (1 + 1e-3):
+        viol.append(f"peak torque {rep['peak_torque']:.1f} N m > {spec.torque_limit} N m")
+    if rep["landing_normal_speed"] >= 0:
+        viol.append("A1 fails: the swing foot does not descend at landing")
+    viol += ["A2 fails: " + m for m in imp.a2_violations(spec.mu)]
+    if rep["max_stance_knee"] > 1e-3 or rep["min_swing_knee"] < -1e-3:
+        viol.append("a knee hyperextends")
+    rep["violations"] = viol
+    return rep
+
+
+@dataclass
+class DesignResult:
+    gait: Gait
+    report: dict
+    success: bool
+
+
+def design_gait(robot: Biped | None = None, spec: GaitSpec | None = None, *, progress: bool = False,
+                start: GaitParameters | None = None) -> DesignResult:
+    """Design a periodic gait (see module docstring). Raises :class:`GaitError` on failure.
+
+    Args:
+        robot: the biped (default: the paper's).
+        spec: the request (default :class:`GaitSpec()`).
+        progress: show a progress bar of the SLSQP iterations.
+        start: initial guess (default :func:`initial_guess`).
+    """
+    from .io import versions
+
+    robot = robot or Biped.default()
+    spec = spec or GaitSpec()
+    spec.validate(robot)
+    t0 = time.perf_counter()
+    prob = _Problem(robot, spec)
+    p0 = start or initial_guess(robot, spec)
+    if p0.alpha.shape[1] != spec.degree + 1:
+        raise GaitError(f"start has degree {p0.alpha.shape[1] - 1}, spec asks for {spec.degree}")
+    z0 = p0.vector()
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=spec.max_iter, desc="gait design (SLSQP)", unit="it")
+
+    def cb(zk):
+        if bar is not None:
+            ev = prob.evaluate(zk)
+            viol = max(np.max(np.abs(ev["eq"])), max(0.0, -np.min(ev["ineq"])))
+            bar.set_postfix(cost=f"{ev['cost']:.4f}", viol=f"{viol:.1e}")
+            bar.update(1)
+
+    cons = [
+        {"type": "eq", "fun": lambda z: prob.evaluate(z)["eq"], "jac": lambda z: prob.jacobian(z)["eq"]},
+        {"type": "ineq", "fun": lambda z: prob.evaluate(z)["ineq"], "jac": lambda z: prob.jacobian(z)["ineq"]},
+    ]
+    res = minimize(
+        lambda z: prob.evaluate(z)["cost"], z0, jac=lambda z: prob.jacobian(z)["cost"][0],
+        method="SLSQP", constraints=cons, options={"maxiter": spec.max_iter, "ftol": 1e-10}, callback=cb,
+    )
+    if bar is not None:
+        bar.close()
+    z, resid = polish(robot, spec, res.x)
+    params = GaitParameters.from_vector(z, spec.degree, spec.T, DEFAULT_MARGIN)
+    try:
+        gait = Gait(robot, params)
+    except GaitError as exc:
+        raise GaitError(f"gait design failed: the designed gait cannot be integrated ({exc})") from exc
+    report = check_gait(gait, spec)
+    report.update(
+        slsqp_status=int(res.status), slsqp_message=str(res.message), slsqp_iterations=int(res.nit),
+        exact_residual=resid, design_time_s=time.perf_counter() - t0,
+    )
+    info = {"spec": asdict(spec), "report": report, "versions": versions(),
+            "made_by": "biped_oc.gait_design.design_gait (SLSQP on RK4 shooting + Newton polish on DOP853)"}
+    gait = Gait(robot, params, info)
+    success = not report["violations"]
+    if not success:
+        raise GaitError(
+            f"gait design for speed {spec.speed} m/s, step {spec.step_length} m did not reach a valid gait "
+            f"(SLSQP: {res.message}): " + "; ".join(report["violations"])
+        )
+    return DesignResult(gait, report, success)

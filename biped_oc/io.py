@@ -1,0 +1,85 @@
+"""Result files: atomic JSON / NPZ writes and the version record stored in every file.
+
+No pickle anywhere: JSON for small records, NPZ (read with ``allow_pickle=False``) for arrays.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import tempfile
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+_PACKAGES = ("biped-oc", "pin", "numpy", "scipy", "meshcat", "example-robot-data", "cma")
+
+
+def versions() -> dict:
+    """Versions of Python and of the packages that shape the results."""
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for name in _PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def _to_jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        if np.iscomplexobj(obj):
+            return {"real": obj.real.tolist(), "imag": obj.imag.tolist()}
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    if isinstance(obj, complex):
+        return {"real": obj.real, "imag": obj.imag}
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return str(obj)
+    return obj
+
+
+def _atomic_write(path: Path, write) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def write_json_atomic(path, obj) -> Path:
+    """Write ``obj`` (numpy arrays allowed) as indented JSON, atomically (temp file + rename)."""
+    text = json.dumps(_to_jsonable(obj), indent=1, sort_keys=False)
+    return _atomic_write(Path(path), lambda fh: fh.write(text.encode()))
+
+
+def write_npz_atomic(path, **arrays) -> Path:
+    """Write arrays to an ``.npz`` file atomically; object arrays are refused."""
+    for k, a in arrays.items():
+        if np.asarray(a).dtype == object:
+            raise TypeError(f"array {k!r} has dtype object: not storable without pickle")
+    return _atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
+
+
+def read_npz(path) -> dict:
+    """Read an ``.npz`` file with ``allow_pickle=False``."""
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
