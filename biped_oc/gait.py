@@ -193,6 +193,14 @@ class Gait:
         self._knots, node_derivs = self._integrate_unactuated()
         self._h = self._knots[1] - self._knots[0]
         self._q0c = _septic_hermite(node_derivs, self._h)
+        # scalar fast path: zero-padded stacks of all derivative orders
+        self._q0c_all = np.zeros((self._q0c[0].shape[0], 4, 8))
+        for k in range(4):
+            self._q0c_all[:, k, : 8 - k] = self._q0c[k]
+        self._hinv = self._h ** -np.arange(4.0)
+        self._act_all = np.zeros((4, self.degree + 1, NU))
+        for k in range(4):
+            self._act_all[k, : self.degree + 1 - k] = self._act[k]
 
     # ------------------------------------------------------------------ construction helpers
     def actuated(self, rho, order: int = 3) -> list[np.ndarray]:
@@ -264,11 +272,34 @@ class Gait:
             ``order + 1`` arrays of shape ``(5,)`` for a scalar rho, ``(N, 5)`` for an array,
             in [rad], [rad/s], [rad/s^2], [rad/s^3].
         """
+        if order not in (0, 1, 2, 3):
+            raise GaitError(f"order must be 0, 1, 2 or 3 (the q0 interpolant is septic Hermite), got {order!r}")
         r = self._check_phase(rho)
+        if r.ndim == 0:
+            return self._evaluate_scalar(float(r), order)
         r1 = np.atleast_1d(r)
         act = self.actuated(r1, order)
         out = tuple(np.column_stack([self._unactuated(r1, k), act[k]]) for k in range(order + 1))
         return out if np.ndim(r) else tuple(o[0] for o in out)
+
+    def evaluate_exact(self, rho) -> tuple[np.ndarray, ...]:
+        """Like ``evaluate(rho, order=3)`` for an array of phases, with ddq_d[0] and dddq_d[0]
+        taken from the equations of motion (RNEA) instead of the interpolant.
+
+        Returns four ``(N, 5)`` arrays. Used on the stability analysis' orbit grid.
+        """
+        q, v, a, j = (x.copy() for x in self.evaluate(np.atleast_1d(rho), order=3))
+        for i in range(q.shape[0]):
+            a[i, 0] = zero_dynamics_acceleration(self.robot, q[i], v[i], a[i, 1:])
+            j[i, 0] = zero_dynamics_jerk(self.robot, q[i], v[i], a[i], j[i, 1:])
+        return q, v, a, j
+
+    def _evaluate_scalar(self, r: float, order: int):
+        i = min(int(r / self._h), self._q0c_all.shape[0] - 1)
+        t = (r - self._knots[i]) / self._h
+        u0 = (self._q0c_all[i] @ t ** np.arange(8.0)) * self._hinv
+        act = np.einsum("kmj,m->kj", self._act_all, r ** np.arange(self.degree + 1.0))
+        return tuple(np.r_[u0[k], act[k]] for k in range(order + 1))
 
     def state(self, rho) -> np.ndarray:
         """Desired state x_d = (q_d, dq_d), shape ``(10,)``."""
@@ -351,12 +382,16 @@ class Gait:
             d = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise GaitError(f"cannot read gait file {path}: {exc}") from exc
-        if d.get("format") != "biped_oc.gait/1":
-            raise GaitError(f"{path} is not a biped_oc gait file (format {d.get('format')!r})")
-        params = GaitParameters(np.array(d["alpha"], dtype=float), float(d["T"]), float(d["q0"]), float(d["dq0"]), float(d["margin"]))
+        if not isinstance(d, dict) or d.get("format") != "biped_oc.gait/1":
+            found = d.get("format") if isinstance(d, dict) else type(d).__name__
+            raise GaitError(f"{path} is not a biped_oc gait file (format {found!r})")
+        try:
+            params = GaitParameters(np.array(d["alpha"], dtype=float), float(d["T"]), float(d["q0"]), float(d["dq0"]), float(d["margin"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise GaitError(f"gait file {path} is incomplete or malformed ({type(exc).__name__}: {exc})") from exc
         if robot is None:
             r = d.get("robot", {})
-            robot = Biped.default(mu=r.get("mu", 0.7))
+            robot = Biped.default(slope=r.get("slope", 0.0), force=r.get("force", 0.0), mu=r.get("mu", 0.7))
         return cls(robot, params, d.get("info"))
 
     @classmethod

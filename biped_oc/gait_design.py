@@ -285,7 +285,8 @@ def check_gait(gait: Gait, spec: GaitSpec, n: int = 2000) -> dict:
         "peak_torque": float(np.max(np.abs(u[:, 1:]))),
         "rms_torque": float(np.sqrt(np.mean(np.sum(u[:, 1:] ** 2, axis=1)))),
         "periodicity_residual": float(np.max(np.abs(gait.periodicity_residual()))),
-        "dynamics_residual": float(np.max(gait.dynamics_residual(rho[:: max(1, n // 200)]))),
+        # midpoints of the check grid: never the Hermite nodes of q0, where the residual is zero by construction
+        "dynamics_residual": float(np.max(gait.dynamics_residual((0.5 * (rho[:-1] + rho[1:]))[:: max(1, n // 200)]))),
         "min_inner_foot_height": float(np.min(foot[inner, 1])),
         "mid_step_clearance": float(foot[n // 2, 1]),
         "max_foot_height": float(np.max(foot[:, 1])),

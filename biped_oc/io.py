@@ -14,6 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
+
+def _read_umask() -> int:
+    mask = os.umask(0o022)  # the only way to read it; restored at once (at import, single-threaded)
+    os.umask(mask)
+    return mask
+
+
+#: Permissions of written files: what ``open()`` would give (mkstemp alone makes them 0600).
+_FILE_MODE = 0o666 & ~_read_umask()
+
 _PACKAGES = ("biped-oc", "pin", "numpy", "scipy", "meshcat", "example-robot-data", "cma")
 
 
@@ -53,6 +63,7 @@ def _atomic_write(path: Path, write) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, _FILE_MODE)
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()

@@ -60,6 +60,14 @@ def robot() -> Biped:
     return Biped.default()
 
 
+@pytest.fixture(scope="session")
+def gait(robot):
+    """The shipped default gait (``Gait.default()``) on the shared robot (immutable; ~1.3 s to build)."""
+    from biped_oc.gait import Gait
+
+    return Gait.default(robot)
+
+
 @pytest.fixture
 def seed() -> int:
     """Default seed; parametrize ``seed`` in a test to draw several states."""

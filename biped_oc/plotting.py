@@ -1,0 +1,254 @@
+"""Figures of a desired gait (PNG, matplotlib's Agg canvas).
+
+Not imported by ``import biped_oc``: matplotlib is loaded only when this module is.
+The figures are built on :class:`matplotlib.figure.Figure` objects with an Agg
+canvas, never through ``pyplot``, so nothing touches a global backend or a display.
+
+:func:`plot_gait` writes one PNG per quantity: joint angles, joint rates, torques,
+ground reaction, swing-foot height and a stick-figure strip of the step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from .gait import Gait
+from .io import _atomic_write
+from .model import GRAVITY, JOINT_NAMES
+
+#: Colours of the stick figure.
+STANCE_COLOR, SWING_COLOR, TORSO_COLOR = "tab:blue", "tab:red", "0.25"
+DPI = 130
+
+
+@dataclass(frozen=True)
+class GaitSamples:
+    """A gait sampled on ``[0, T]``: what the figures show.
+
+    Attributes:
+        rho: phases ``(N,)`` [s].
+        q, v, a: desired angles, rates, accelerations ``(N, 5)`` [rad], [rad/s], [rad/s^2].
+        u: feed-forward torques ``(N, 4)`` [N m].
+        F: ground reaction on the stance foot (tangential, normal) ``(N, 2)`` [N].
+        foot: swing foot in ground axes (tangential position, height, tangential velocity,
+            normal velocity) ``(N, 4)`` [m], [m/s].
+    """
+
+    rho: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    u: np.ndarray
+    F: np.ndarray
+    foot: np.ndarray
+
+
+def sample_gait(gait: Gait, n: int = 400) -> GaitSamples:
+    """Evaluate ``gait`` and the derived quantities at ``n + 1`` phases on ``[0, T]``."""
+    robot = gait.robot
+    rho = np.linspace(0.0, gait.T, n + 1)
+    q, v, a = gait.evaluate(rho)
+    tau = np.array([robot.inverse_dynamics(*x) for x in zip(q, v, a)])
+    F = np.array([robot.ground_reaction(*x) for x in zip(q, v, a)])
+    foot = np.array([robot.swing_foot_ground(qi, vi) for qi, vi in zip(q, v)])
+    return GaitSamples(rho, q, v, a, tau[:, 1:], F, foot)
+
+
+# --------------------------------------------------------------------------- helpers
+def _figure(nrows: int = 1, ncols: int = 1, size=(7.5, 4.2), **kw):
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    return fig, axes
+
+
+def _phase_axis(ax, T: float) -> None:
+    """Phase on the x axis, limited to the step, with a grid."""
+    ax.set_xlim(0.0, T)
+    ax.set_xlabel(r"phase $\rho$ [s]")
+    ax.grid(True, alpha=0.3)
+
+
+def _curves(ax, rho, Y, labels, ylabel: str, T: float, joints) -> None:
+    """Columns of ``Y`` ``(N, k)`` against the phase, one labelled curve each (legend outside, right).
+
+    ``joints`` are the joint indices of the columns: joint i always gets colour ``Ci``.
+    """
+    for y, label, j in zip(np.asarray(Y).T, labels, joints):
+        ax.plot(rho, y, label=label, lw=1.6, color=f"C{j}")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_ylabel(ylabel)
+    _phase_axis(ax, T)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
+
+
+def _curves_figure(s: GaitSamples, Y, joints, ylabel: str, title: str, T: float) -> Figure:
+    """One axes of per-joint curves; ``joints`` indexes :data:`~biped_oc.model.JOINT_NAMES`."""
+    fig, ax = _figure(size=(9.0, 4.2))
+    _curves(ax[0, 0], s.rho, Y, [JOINT_NAMES[j] for j in joints], ylabel, T, joints)
+    fig.suptitle(title)
+    return fig
+
+
+def _title(gait: Gait, what: str) -> str:
+    return f"{what}: gait at {gait.speed():.3g} m/s, step {gait.step_length():.3g} m, T = {gait.T:.4g} s"
+
+
+# --------------------------------------------------------------------------- panels
+def figure_joint_angles(gait: Gait, s: GaitSamples) -> Figure:
+    """(a) Desired joint angles q_d over a step."""
+    return _curves_figure(s, s.q, range(5), r"joint angle $q_d$ [rad]", _title(gait, "Joint angles"), gait.T)
+
+
+def figure_joint_rates(gait: Gait, s: GaitSamples) -> Figure:
+    """(b) Desired joint rates dq_d over a step."""
+    return _curves_figure(s, s.v, range(5), r"joint rate $\dot q_d$ [rad/s]", _title(gait, "Joint rates"), gait.T)
+
+
+def figure_torques(gait: Gait, s: GaitSamples) -> Figure:
+    """(c) Feed-forward torques u_d of the four actuated joints."""
+    return _curves_figure(s, s.u, range(1, 5), r"torque $u_d$ [N m]", _title(gait, "Joint torques"), gait.T)
+
+
+def figure_ground_reaction(gait: Gait, s: GaitSamples, mu: float) -> Figure:
+    """(d) Normal ground force with the robot's weight, and the friction ratio with mu."""
+    fig, ax = _figure(2, 1, size=(7.5, 5.4), sharex=True)
+    weight = gait.robot.total_mass * GRAVITY
+    top, bottom = ax[0, 0], ax[1, 0]
+    top.plot(s.rho, s.F[:, 1], color="tab:green", lw=1.6, label=r"normal force $F_n$")
+    top.axhline(weight, color="0.4", ls="--", lw=1, label=f"weight m g = {weight:.0f} N")
+    top.axhline(0.0, color="k", lw=0.8)
+    top.set_ylabel("normal force [N]")
+    top.legend(loc="best", fontsize="small")
+    _phase_axis(top, gait.T)
+    top.set_xlabel("")
+    with np.errstate(divide="ignore", invalid="ignore"):  # F_n = 0 (an invalid gait) gives inf
+        ratio = np.abs(s.F[:, 0] / s.F[:, 1])
+    bottom.plot(s.rho, ratio, color="tab:purple", lw=1.6, label=r"$|F_t / F_n|$")
+    bottom.axhline(mu, color="tab:red", ls="--", lw=1.2, label=rf"friction coefficient $\mu$ = {mu:g}")
+    bottom.set_ylim(0.0, 1.15 * max(mu, float(np.max(ratio, where=np.isfinite(ratio), initial=0.0))))
+    bottom.set_ylabel("friction ratio [-]")
+    bottom.legend(loc="best", fontsize="small")
+    _phase_axis(bottom, gait.T)
+    fig.suptitle(_title(gait, "Ground reaction on the stance foot"))
+    return fig
+
+
+def figure_swing_foot(gait: Gait, s: GaitSamples, clearance: float | None) -> Figure:
+    """(e) Swing-foot height against the phase and against the position along the ground."""
+    fig, ax = _figure(1, 2, size=(10.0, 4.0))
+    left, right = ax[0, 0], ax[0, 1]
+    height = s.foot[:, 1]
+    mid = s.rho.size // 2
+    for a in (left, right):
+        a.axhline(0.0, color="k", lw=0.8)
+    left.plot(s.rho, height, color="tab:red", lw=1.6, label="swing-foot height")
+    right.plot(s.foot[:, 0], height, color="tab:red", lw=1.6, label="swing-foot path")
+    if clearance is not None:
+        left.axhline(clearance, color="0.4", ls="--", lw=1, label=f"required clearance {clearance:g} m")
+        left.plot([s.rho[mid]], [height[mid]], "o", color="tab:red", ms=5, label=f"mid-step {height[mid]:.3f} m")
+    left.set_ylabel("height above the ground [m]")
+    _phase_axis(left, gait.T)
+    right.set_xlabel("position along the ground, from the stance foot [m]")
+    right.set_ylabel("height above the ground [m]")
+    right.grid(True, alpha=0.3)
+    lo, hi = min(float(height.min()), 0.0), max(float(height.max()), clearance or 0.0)
+    for a in (left, right):
+        a.legend(loc="upper right", fontsize="small")
+        a.set_ylim(lo - 0.1 * (hi - lo), hi + 0.35 * (hi - lo))  # room for the legend
+    fig.suptitle(_title(gait, "Swing foot"))
+    return fig
+
+
+def figure_stick_strip(gait: Gait, frames: int = 8) -> Figure:
+    """(f) The robot drawn at ``frames`` phases of the step, each shifted forward along the ground.
+
+    The stance foot of pose k is put at ``k * spacing`` along the ground, with the spacing
+    wide enough for consecutive poses not to overlap much.
+    """
+    robot = gait.robot
+    rho = np.linspace(0.0, gait.T, frames)
+    poses = [robot.points(q) for q in gait.evaluate(rho)[0]]
+    along = np.array([[robot.tangent @ xy for xy in p.values()] for p in poses])  # (frames, points)
+    spacing = 1.1 * float(np.max(along.max(axis=1) - along.min(axis=1)))
+    shifted = [{name: xy + k * spacing * robot.tangent for name, xy in p.items()} for k, p in enumerate(poses)]
+    xy = np.array([v for p in shifted for v in p.values()])
+    pad = 0.1
+    (x0, z0), (x1, z1) = xy.min(axis=0) - pad, xy.max(axis=0) + pad
+    z0 = min(z0, -0.25)
+    height = 5.2  # [in]; the axes get ~1.4 in less (title, x label, legend), the width follows the data
+    width = (height - 1.4) * (x1 - x0) / (z1 - z0) + 0.9
+    fig, ax = _figure(size=(min(max(width, 6.0), 24.0), height))
+    ax = ax[0, 0]
+    for k, (r, p) in enumerate(zip(rho, shifted)):
+        _draw_robot(ax, p, label=k == 0)
+        ax.annotate(rf"$\rho$ = {r:.3f} s", p["stance_foot"], xytext=(0, -8), textcoords="offset points",
+                    ha="center", va="top", fontsize="small")
+    ground = np.array([x0, x1]) / robot.tangent[0]
+    ax.plot(ground * robot.tangent[0], ground * robot.tangent[1], color="0.35", lw=1.5, zorder=0, label="ground")
+    ax.set_aspect("equal")
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(z0, z1)
+    ax.set_xlabel(f"x [m] (pose k drawn {spacing:.2f} k m forward)")
+    ax.set_ylabel("z [m]")
+    fig.legend(loc="outside lower center", fontsize="small", ncols=5, frameon=False)
+    fig.suptitle(_title(gait, f"The step at {frames} phases"))
+    return fig
+
+
+def _draw_robot(ax, pt: dict, label: bool) -> None:
+    """One pose: stance leg, swing leg and torso as polylines, the COM as a dot."""
+    chains = (
+        (("stance_foot", "stance_knee", "hip"), STANCE_COLOR, "stance leg"),
+        (("hip", "swing_knee", "swing_foot"), SWING_COLOR, "swing leg"),
+        (("hip", "torso_top"), TORSO_COLOR, "torso"),
+    )
+    for names, color, name in chains:
+        xy = np.array([pt[n] for n in names])
+        ax.plot(xy[:, 0], xy[:, 1], "-o", color=color, lw=2.2, ms=3, label=name if label else None)
+    ax.plot(*pt["com"], "o", mfc="white", mec="k", ms=5, label="centre of mass" if label else None)
+
+
+# --------------------------------------------------------------------------- entry point
+def plot_gait(gait: Gait, outdir, *, mu: float | None = None, clearance: float | None = None,
+              n: int = 400, frames: int = 8) -> list[Path]:
+    """Write the figures of ``gait`` as PNG files into ``outdir`` (created if needed).
+
+    Args:
+        gait: the desired gait.
+        outdir: output folder.
+        mu: friction coefficient drawn on the friction-ratio plot (default: the one the
+            gait was designed for, from ``gait.info['spec']``, else the robot's).
+        clearance: required mid-step clearance [m] drawn on the swing-foot plot
+            (default: from ``gait.info['spec']``, else none).
+        n: phase samples on ``[0, T]``.
+        frames: poses in the stick-figure strip.
+
+    Returns:
+        The paths written, in the order (a)-(f) of the module docstring.
+    """
+    spec = gait.info.get("spec", {}) if isinstance(gait.info, dict) else {}
+    mu = float(spec.get("mu", gait.robot.mu)) if mu is None else float(mu)
+    if clearance is None and "clearance" in spec:
+        clearance = float(spec["clearance"])
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    s = sample_gait(gait, n)
+    figures = {
+        "gait_joint_angles": figure_joint_angles(gait, s),
+        "gait_joint_rates": figure_joint_rates(gait, s),
+        "gait_torques": figure_torques(gait, s),
+        "gait_ground_reaction": figure_ground_reaction(gait, s, mu),
+        "gait_swing_foot": figure_swing_foot(gait, s, clearance),
+        "gait_stick_figure": figure_stick_strip(gait, frames),
+    }
+    paths = []
+    for name, fig in figures.items():
+        path = _atomic_write(outdir / f"{name}.png", lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=DPI))
+        paths.append(path)
+    return paths
