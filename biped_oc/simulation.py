@@ -1,0 +1,396 @@
+"""Hybrid closed-loop walking simulation (Section IV).
+
+Each step integrates the single-support closed loop in the phase ``rho = t - T_k``
+(eq. 16) from the post-impact state until the swing foot strikes the ground
+(eq. 2: height zero while descending, ahead of the stance foot), applies the reset
+map (impact + relabelling) and restarts the phase at 0.
+
+* Integrator: ``Radau`` (implicit, order 5, L-stable) with the controller's analytic
+  closed-loop Jacobian by default; K_p = 40000 makes the closed loop stiff, so
+  explicit methods need sub-millisecond steps (``biped-oc bench`` measures them).
+* Events: swing-foot strike and scuff (solve_ivp root finding, so strike times are
+  exact to the root tolerance), hip too low. Normal force, friction cone and
+  torque are checked on every integrator step.
+* Disturbances: a horizontal force at the COM and the ground slope, each a number
+  or a function of the step index. The controller uses its own (nominal) model and
+  does not know the push; the plant does.
+* A fall ends the simulation with ``fell = True`` and ``fall_reason``; no exception.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from . import _validation as val
+from .controller import Controller
+from .exceptions import BipedOCError, StateError
+from .model import NQ, Biped
+
+Schedule = float | Callable[[int], float]
+
+
+@dataclass
+class StepRecord:
+    """One completed step (all times absolute [s], states in the package's coordinates).
+
+    Attributes:
+        index: step number (0 for the first).
+        t_start, t_impact, duration: start time, landing time, t_impact - t_start [s].
+        q_minus, v_minus: state just before the impact ``(5,)``.
+        q_plus, v_plus: state just after it, legs relabelled ``(5,)``.
+        step_length: stance foot to swing foot along the ground at landing [m].
+        speed: step_length / duration [m/s].
+        impulse: impact impulse on the new stance foot (tangential, normal) [N s].
+        peak_torque: max |u| during the step [N m].
+        slope, force: environment of the step [rad], [N].
+        stance_foot: world (x, z) of the stance foot during this step [m].
+    """
+
+    index: int
+    t_start: float
+    t_impact: float
+    duration: float
+    q_minus: np.ndarray
+    v_minus: np.ndarray
+    q_plus: np.ndarray
+    v_plus: np.ndarray
+    step_length: float
+    speed: float
+    impulse: np.ndarray
+    peak_torque: float
+    slope: float
+    force: float
+    stance_foot: np.ndarray
+
+
+@dataclass
+class SimulationResult:
+    """Outcome of :func:`simulate`: per-step records and dense trajectories.
+
+    Dense arrays (one row per integrator step): ``t`` (N,) [s], ``rho`` (N,) [s],
+    ``step`` (N,) step index, ``q``, ``v`` (N, 5), ``u`` (N, 4) [N m], ``y`` (N, 4),
+    ``stance_foot`` (N, 2) world position of the stance foot [m], ``slope`` (N,) [rad].
+    """
+
+    fell: bool
+    fall_reason: str | None
+    fall_time: float | None
+    steps: list[StepRecord]
+    t: np.ndarray
+    rho: np.ndarray
+    step: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    stance_foot: np.ndarray
+    slope: np.ndarray
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def peak_torque(self) -> float:
+        return float(np.max(np.abs(self.u))) if self.u.size else 0.0
+
+    def speeds(self) -> np.ndarray:
+        return np.array([s.speed for s in self.steps])
+
+    def post_impact_states(self) -> np.ndarray:
+        """``(n_steps, 10)`` post-impact states (q+, v+)."""
+        return np.array([np.r_[s.q_plus, s.v_plus] for s in self.steps])
+
+    def save(self, path) -> None:
+        """Write an NPZ file (no pickle) that :func:`load_result` and the viewer read."""
+        from .io import versions, write_npz_atomic
+        import json
+
+        rec = {k: np.array([getattr(s, k) for s in self.steps]) for k in StepRecord.__dataclass_fields__}
+        meta = {"fell": self.fell, "fall_reason": self.fall_reason, "fall_time": self.fall_time,
+                "settings": self.settings, "versions": versions()}
+        write_npz_atomic(
+            path, t=self.t, rho=self.rho, step=self.step, q=self.q, v=self.v, u=self.u, y=self.y,
+            stance_foot=self.stance_foot, slope=self.slope,
+            meta=np.array(json.dumps(meta, default=str)),
+            **{f"step_{k}": v for k, v in rec.items()},
+        )
+
+
+def load_result(path) -> SimulationResult:
+    """Read a file written by :meth:`SimulationResult.save`."""
+    import json
+
+    from .io import read_npz
+
+    d = read_npz(path)
+    meta = json.loads(str(d["meta"]))
+    n = d["step_index"].size
+    steps = [StepRecord(**{k: (d[f"step_{k}"][i] if d[f"step_{k}"].ndim > 1 else d[f"step_{k}"][i].item())
+                           for k in StepRecord.__dataclass_fields__}) for i in range(n)]
+    return SimulationResult(meta["fell"], meta["fall_reason"], meta["fall_time"], steps, d["t"], d["rho"], d["step"],
+                            d["q"], d["v"], d["u"], d["y"], d["stance_foot"], d["slope"], meta.get("settings", {}))
+
+
+def _schedule(s: Schedule, name: str) -> Callable[[int], float]:
+    if callable(s):
+        return s
+    v = val.scalar(s, name)
+    return lambda k: v
+
+
+class _Fall(Exception):
+    def __init__(self, reason: str, t: float):
+        super().__init__(reason)
+        self.reason, self.t = reason, t
+
+
+class _StepIntegrator:
+    """Integrates one single-support phase of the closed loop on a given plant."""
+
+    def __init__(self, controller: Controller, plant: Biped, opts: dict):
+        self.c, self.plant, self.o = controller, plant, opts
+        self.same_model = plant.force == controller.robot.force and opts["torque_limit"] is None
+
+    def accel(self, rho, q, v, check: bool = False):
+        cl = self.c.solve(rho, q, v, check=check)
+        if self.same_model:
+            return cl.a, cl.u, cl.y
+        u = cl.u if self.o["torque_limit"] is None else np.clip(cl.u, -self.o["torque_limit"], self.o["torque_limit"])
+        return self.plant.forward_dynamics(q, v, u), u, cl.y
+
+    def rhs(self, rho, x):
+        a, _, _ = self.accel(rho, x[:NQ], x[NQ:])
+        return np.r_[x[NQ:], a]
+
+    def jac(self, rho, x):
+        da, _ = self.c.acceleration_jacobian(rho, x[:NQ], x[NQ:])
+        J = np.zeros((2 * NQ, 2 * NQ))
+        J[:NQ, NQ:] = np.eye(NQ)
+        J[NQ:] = da[:, 1:]
+        return J
+
+    # events -------------------------------------------------------------
+    def foot(self, x):
+        return self.plant.swing_foot_ground(x[:NQ], x[NQ:])
+
+    def hip_height(self, x):
+        return float(self.plant.normal @ self.plant.points(x[:NQ])["hip"])
+
+    def run(self, x0, rho0, rho1, events):
+        kw = {"jac": self.jac} if self.o["method"] in ("Radau", "BDF", "LSODA") else {}
+        sol = solve_ivp(self.rhs, (rho0, rho1), x0, method=self.o["method"], rtol=self.o["rtol"], atol=self.o["atol"],
+                        events=events, max_step=self.o["max_step"], **kw)
+        if sol.status == -1:
+            raise _Fall(f"integrator failed: {sol.message}", rho0)
+        return sol
+
+
+def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule = 0.0, slope: Schedule = 0.0,
+             method: str = "Radau", rtol: float = 1e-8, atol: float = 1e-9, max_step: float = np.inf,
+             torque_limit: float | None = None, hip_min: float | None = None, start_tolerance: float = 0.03,
+             ground_checks: bool = True,
+             t0: float = 0.0, stance_foot=(0.0, 0.0)) -> SimulationResult:
+    """Simulate the hybrid closed loop for ``steps`` steps from the post-impact state (q0, v0).
+
+    Args:
+        controller: the :class:`~biped_oc.controller.Controller` (its robot is the nominal model).
+        q0, v0: initial state at phase 0, shape ``(5,)`` [rad], [rad/s].
+        steps: number of steps to complete.
+        force: COM push [N]: a number or a function of the step index.
+        slope: ground slope [rad]: a number or a function of the step index.
+        method: ``solve_ivp`` method ("Radau", "BDF", "LSODA", "DOP853", "RK45").
+        rtol, atol: integrator tolerances.
+        max_step: largest integrator step [s].
+        torque_limit: saturate |u| at this value [N m] (None: no limit, as in the paper).
+        hip_min: fall when the hip's height over the ground drops below this [m]
+            (default 0.55 leg length).
+        ground_checks: fall when the normal ground force is not positive or the force leaves
+            the friction cone (``robot.mu``) during single support. The paper's simulations
+            have no such limits; set False to reproduce that idealization.
+        start_tolerance: how far below the ground the trailing (lifting) foot may start [m].
+            Initial errors off the post-impact set move it: the Fig. 2 errors put it
+            1.2 cm under the ground in this package's coordinates.
+        t0: absolute start time [s]; stance_foot: world (x, z) of the initial stance foot [m].
+
+    Returns:
+        :class:`SimulationResult` (``fell`` and ``fall_reason`` say whether and why it fell).
+    """
+    base = controller.robot
+    q = val.vector(q0, NQ, "q0")
+    v = val.vector(v0, NQ, "v0")
+    force_of, slope_of = _schedule(force, "force [N]"), _schedule(slope, "slope [rad]")
+    hip_min = 0.55 * base.leg_length if hip_min is None else float(hip_min)
+    opts = {"method": method, "rtol": rtol, "atol": atol, "max_step": max_step, "torque_limit": torque_limit,
+            "ground_checks": bool(ground_checks)}
+    settings = dict(opts, steps=steps, hip_min=hip_min, q0=q.tolist(), v0=v.tolist(),
+                    force=None if callable(force) else force, slope=None if callable(slope) else slope,
+                    outputs=getattr(controller.outputs, "to_dict", lambda: repr(controller.outputs))(),
+                    Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest())
+    plants: dict = {}
+    rec, dense = [], {k: [] for k in ("t", "rho", "step", "q", "v", "u", "y", "stance_foot", "slope")}
+    t, foot_w = float(t0), np.asarray(stance_foot, dtype=float)
+    fall = None
+    for k in range(steps):
+        env = (slope_of(k), force_of(k))
+        if env not in plants:
+            try:
+                plants[env] = base.with_environment(slope=env[0], force=env[1])
+            except BipedOCError as exc:
+                fall = _Fall(f"invalid environment at step {k}: {exc}", t)
+                break
+        plant = plants[env]
+        if k == 0:
+            _check_start(plant, q, v, start_tolerance)
+        integ = _StepIntegrator(controller, plant, opts)
+        try:
+            x_minus, rho_imp, samples = _one_step(integ, np.r_[q, v], hip_min)
+        except _Fall as f:
+            fall, samples = f, getattr(f, "samples", None)
+        if samples is not None:
+            _append(dense, samples, t, k, foot_w, env[0])
+        if fall is not None:
+            fall.t += t
+            break
+        qm, vm = x_minus[:NQ], x_minus[NQ:]
+        imp = plant.impact(qm, vm)
+        bad = imp.a2_violations(plant.mu)
+        foot_g = plant.swing_foot_ground(qm, vm)
+        if bad:
+            fall = _Fall("A2 violated at landing: " + "; ".join(bad), t + rho_imp)
+            break
+        p_sw = plant.points(qm)["swing_foot"]
+        rec.append(StepRecord(
+            index=k, t_start=t, t_impact=t + rho_imp, duration=rho_imp, q_minus=qm, v_minus=vm, q_plus=imp.q,
+            v_plus=imp.v, step_length=float(foot_g[0]), speed=float(foot_g[0] / rho_imp), impulse=imp.impulse,
+            peak_torque=float(np.max(np.abs(samples["u"]))), slope=env[0], force=env[1], stance_foot=foot_w.copy(),
+        ))
+        t += rho_imp
+        foot_w = foot_w + p_sw
+        q, v = imp.q, imp.v
+    arrays = {}
+    for key, width in (("q", NQ), ("v", NQ), ("u", 4), ("y", 4), ("stance_foot", 2)):
+        arrays[key] = np.vstack(dense[key]) if dense[key] else np.zeros((0, width))
+    for key in ("t", "rho", "step", "slope"):
+        arrays[key] = np.concatenate(dense[key]) if dense[key] else np.zeros(0)
+    arrays["step"] = arrays["step"].astype(int)
+    return SimulationResult(
+        fell=fall is not None, fall_reason=None if fall is None else fall.reason,
+        fall_time=None if fall is None else float(fall.t), steps=rec, settings=settings, **arrays,
+    )
+
+
+def _check_start(plant: Biped, q, v, tol):
+    pts = plant.points(q)
+    for name in ("stance_knee", "hip", "torso_top", "swing_knee"):
+        if plant.normal @ pts[name] < 0:
+            raise StateError(f"initial state is under the ground: {name} at height {plant.normal @ pts[name]:.4g} m")
+    h = plant.normal @ pts["swing_foot"]
+    if h < -tol:
+        raise StateError(f"initial state is under the ground: the trailing foot is {-h:.4g} m below it (tolerance {tol} m)")
+
+
+def _one_step(integ: _StepIntegrator, x0, hip_min):
+    """Integrate one SSP. Returns (pre-impact state, impact phase, dense samples)."""
+    T_lim = integ.c.gait.rho_max
+
+    def scuff(r, x):
+        return integ.foot(x)[1]
+
+    scuff.terminal, scuff.direction = True, -1.0
+
+    def passed(r, x):
+        return integ.foot(x)[0]
+
+    passed.terminal, passed.direction = True, 1.0
+
+    def hip(r, x):
+        return integ.hip_height(x) - hip_min
+
+    hip.terminal, hip.direction = True, -1.0
+
+    chunks = []
+    try:
+        # phase A: swing foot behind the stance foot (the trailing foot starts on the ground)
+        solA = integ.run(x0, 0.0, T_lim, [scuff, passed, hip])
+        chunks.append(solA)
+        if solA.t_events[0].size:
+            raise _Fall("swing foot scuffed the ground behind the stance foot", float(solA.t_events[0][0]))
+        if solA.t_events[2].size:
+            raise _Fall("hip too low (the robot collapses)", float(solA.t_events[2][0]))
+        if not solA.t_events[1].size:
+            raise _Fall(f"no landing within the time limit ({T_lim:.3f} s): the swing foot never passed the stance foot", T_lim)
+        rA = float(solA.t_events[1][0])
+        if integ.foot(solA.y_events[1][0])[1] < 0:
+            raise _Fall("swing foot below the ground when it passes the stance foot", rA)
+        # phase B: swing foot ahead: the first downward crossing of the ground is the landing
+        solB = integ.run(solA.y_events[1][0], rA, T_lim, [scuff, hip])
+        chunks.append(solB)
+        if solB.t_events[1].size:
+            raise _Fall("hip too low (the robot collapses)", float(solB.t_events[1][0]))
+        if not solB.t_events[0].size:
+            raise _Fall(f"no landing within the time limit ({T_lim:.3f} s)", T_lim)
+        r_imp = float(solB.t_events[0][0])
+        x_minus = solB.y_events[0][0]
+    except _Fall as f:
+        f.samples = _samples(integ, chunks, cut=f.t) if chunks else None
+        raise
+    except BipedOCError as exc:  # singular decoupling matrix etc.
+        f = _Fall(f"controller failed: {exc}", 0.0)
+        f.samples = _samples(integ, chunks) if chunks else None
+        raise f from exc
+    samples = _samples(integ, chunks, end=(r_imp, x_minus))
+    if integ.o["ground_checks"]:
+        _check_path(integ, samples)
+    return x_minus, r_imp, samples
+
+
+def _samples(integ: _StepIntegrator, chunks, end=None, cut=None):
+    """Integrator step points of the phase chunks with torques, outputs and ground forces."""
+    rho = np.concatenate([c.t for c in chunks])
+    X = np.hstack([c.y for c in chunks]).T
+    if end is not None:
+        rho, X = np.r_[rho, end[0]], np.vstack([X, end[1]])
+    if cut is not None:
+        keep = rho <= cut
+        rho, X = rho[keep], X[keep]
+    _, idx = np.unique(rho, return_index=True)
+    rho, X = rho[idx], X[idx]
+    u, y, F = [], [], []
+    for r, x in zip(rho, X):
+        a, uu, yy = integ.accel(r, x[:NQ], x[NQ:], check=True)
+        u.append(uu)
+        y.append(yy)
+        F.append(integ.plant.ground_reaction(x[:NQ], x[NQ:], a))
+    return {"rho": rho, "q": X[:, :NQ], "v": X[:, NQ:], "u": np.array(u), "y": np.array(y), "F": np.array(F)}
+
+
+def _check_path(integ: _StepIntegrator, s) -> None:
+    """Normal force and friction cone along the step (raises _Fall at the first violation)."""
+    Fn, Ft = s["F"][:, 1], s["F"][:, 0]
+    mu = integ.plant.mu
+    bad_n = np.flatnonzero(Fn <= 0)
+    bad_f = np.flatnonzero(np.abs(Ft) > mu * np.maximum(Fn, 0))
+    first = min([b[0] for b in (bad_n, bad_f) if b.size], default=None)
+    if first is None:
+        return
+    r = float(s["rho"][first])
+    reason = (f"normal ground force <= 0 ({Fn[first]:.4g} N): the stance foot lifts off" if bad_n.size and bad_n[0] == first
+              else f"friction cone violated: |F_t/F_n| = {abs(Ft[first] / Fn[first]):.3f} > mu = {mu}")
+    f = _Fall(reason, r)
+    f.samples = {k: v[: first + 1] for k, v in s.items()}
+    raise f
+
+
+def _append(dense, s, t, k, foot_w, slope):
+    n = s["rho"].size
+    dense["t"].append(t + s["rho"])
+    dense["rho"].append(s["rho"])
+    dense["step"].append(np.full(n, k))
+    dense["q"].append(s["q"])
+    dense["v"].append(s["v"])
+    dense["u"].append(s["u"])
+    dense["y"].append(s["y"])
+    dense["stance_foot"].append(np.tile(foot_w, (n, 1)))
+    dense["slope"].append(np.full(n, slope))
