@@ -192,6 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--duration", type=float, default=None, metavar="SECONDS", help="live mode: stop after this many seconds")
     a.set_defaults(func=_animate)
     _add_gait_parser(sub)
+    from .cli_walk import add_simulate_parser, add_stability_parser
+
+    add_simulate_parser(sub)
+    add_stability_parser(sub)
     return p
 
 

@@ -247,8 +247,70 @@ def plot_gait(gait: Gait, outdir, *, mu: float | None = None, clearance: float |
         "gait_swing_foot": figure_swing_foot(gait, s, clearance),
         "gait_stick_figure": figure_stick_strip(gait, frames),
     }
-    paths = []
-    for name, fig in figures.items():
-        path = _atomic_write(outdir / f"{name}.png", lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=DPI))
-        paths.append(path)
-    return paths
+    return save_figures(figures, outdir)
+
+
+def save_figures(figures: dict, outdir) -> list[Path]:
+    """Write ``{name: Figure}`` as ``outdir/name.png`` (atomically); return the paths."""
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    return [
+        _atomic_write(outdir / f"{name}.png", lambda fh, fig=fig: fig.savefig(fh, format="png", dpi=DPI))
+        for name, fig in figures.items()
+    ]
+
+
+# --------------------------------------------------------------------------- walks (Fig. 2-3 analogues)
+def figure_walk_angles(result, gait: Gait, title: str) -> Figure:
+    """Joint angles of a simulated walk against the desired gait q_d(rho) of each step."""
+    fig, axes = _figure(5, 1, size=(9.0, 9.0), sharex=True)
+    qd = gait.evaluate(np.clip(result.rho, 0.0, gait.rho_max))[0]
+    for j in range(5):
+        ax = axes[j, 0]
+        ax.plot(result.t, result.q[:, j], color=f"C{j}", lw=1.4, label="actual")
+        ax.plot(result.t, qd[:, j], color="k", lw=0.8, ls="--", label=r"desired $q_d(\rho)$")
+        ax.set_ylabel(f"$q_{j}$ [rad]")
+        ax.set_title(JOINT_NAMES[j], fontsize="small", loc="left")
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize="small")
+    axes[-1, 0].set_xlabel("time t [s]")
+    fig.suptitle(title)
+    return fig
+
+
+def figure_walk_outputs(results: dict, title: str) -> Figure:
+    """Outputs y(t) of each walk (one row per walk), log of |y| to show the decay."""
+    fig, axes = _figure(len(results), 1, size=(9.0, 2.6 * len(results) + 0.6), sharex=True)
+    for ax, (label, res) in zip(axes[:, 0], results.items()):
+        for i in range(res.y.shape[1]):
+            ax.semilogy(res.t, np.abs(res.y[:, i]) + 1e-16, lw=1.0, label=f"$|y_{i + 1}|$")
+        ax.set_ylabel("|y|")
+        ax.set_title(label, fontsize="small", loc="left")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize="small", ncol=4)
+    axes[-1, 0].set_xlabel("time t [s]")
+    fig.suptitle(title)
+    return fig
+
+
+def figure_walk_steps(results: dict, gait: Gait, title: str, lambdas: dict | None = None) -> Figure:
+    """Walking speed per step and distance of the post-impact state to the orbit's, per step."""
+    from .studies import predicted_decay, step_distances
+
+    fig, axes = _figure(1, 2, size=(11.0, 4.2))
+    for k, (label, res) in enumerate(results.items()):
+        n = np.arange(1, len(res.steps) + 1)
+        axes[0, 0].plot(n, res.speeds(), "o-", color=f"C{k}", label=label)
+        d = step_distances(gait, res)
+        axes[0, 1].semilogy(n, d, "o-", color=f"C{k}", label=f"{label}: simulation")
+        if lambdas and label in lambdas and d.size:
+            axes[0, 1].semilogy(n, predicted_decay(lambdas[label], d[0], d.size), "--", color=f"C{k}",
+                                label=fr"{label}: $d_1 \lambda_s^{{k-1}}$, $\lambda_s$ = {lambdas[label]:.3g}")
+    axes[0, 0].axhline(gait.speed(), color="k", lw=0.8, ls="--", label="gait speed")
+    axes[0, 0].set(xlabel="step", ylabel="walking speed [m/s]")
+    axes[0, 1].set(xlabel="step", ylabel="|x+ - x_d(0+)| [rad, rad/s]")
+    for ax in axes[0]:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.suptitle(title)
+    return fig

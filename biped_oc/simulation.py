@@ -190,7 +190,7 @@ class _StepIntegrator:
 def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule = 0.0, slope: Schedule = 0.0,
              method: str = "Radau", rtol: float = 1e-8, atol: float = 1e-9, max_step: float = np.inf,
              torque_limit: float | None = None, hip_min: float | None = None, start_tolerance: float = 0.03,
-             ground_checks: bool = True,
+             ground_checks: bool = True, callback: Callable[[StepRecord], None] | None = None,
              t0: float = 0.0, stance_foot=(0.0, 0.0)) -> SimulationResult:
     """Simulate the hybrid closed loop for ``steps`` steps from the post-impact state (q0, v0).
 
@@ -213,6 +213,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
             Initial errors off the post-impact set move it: the Fig. 2 errors put it
             1.2 cm under the ground in this package's coordinates.
         t0: absolute start time [s]; stance_foot: world (x, z) of the initial stance foot [m].
+        callback: called with each completed :class:`StepRecord` (progress display).
 
     Returns:
         :class:`SimulationResult` (``fell`` and ``fall_reason`` say whether and why it fell).
@@ -266,6 +267,8 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
             v_plus=imp.v, step_length=float(foot_g[0]), speed=float(foot_g[0] / rho_imp), impulse=imp.impulse,
             peak_torque=float(np.max(np.abs(samples["u"]))), slope=env[0], force=env[1], stance_foot=foot_w.copy(),
         ))
+        if callback is not None:
+            callback(rec[-1])
         t += rho_imp
         foot_w = foot_w + p_sw
         q, v = imp.q, imp.v
