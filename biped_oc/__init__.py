@@ -14,6 +14,11 @@ from .exceptions import (
     StateError,
 )
 from .model import B, R, Biped, ImpactResult
+from .gait import Gait
+from .outputs import OutputFunction, Outputs
+from .controller import Controller
+from .simulation import SimulationResult, simulate
+from .stability import MonodromyResult, monodromy
 
 __version__ = "0.1.0"
 
@@ -22,6 +27,14 @@ __all__ = [
     "R",
     "Biped",
     "ImpactResult",
+    "Gait",
+    "Outputs",
+    "OutputFunction",
+    "Controller",
+    "simulate",
+    "SimulationResult",
+    "monodromy",
+    "MonodromyResult",
     "BipedOCError",
     "GaitError",
     "IntegrationError",
