@@ -196,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_simulate_parser(sub)
     add_stability_parser(sub)
+    from .cli_optimize import add_optimize_parser
+
+    add_optimize_parser(sub)
     return p
 
 

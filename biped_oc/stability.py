@@ -47,7 +47,7 @@ from .outputs import Outputs, Reference
 
 NX = 2 * NQ + 1
 DEFAULT_INTERVALS = 160
-UNIT_TOL = 1e-6
+UNIT_TOL = 1e-4  # the flow eigenvalue is 1 to ~1e-7 at 160 steps, ~4e-6 at 80
 # Radau IIA, 3 stages, order 5, L-stable and stiffly accurate (Hairer & Wanner, IV.5)
 _S6 = np.sqrt(6.0)
 RADAU_C = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])

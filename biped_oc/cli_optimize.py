@@ -1,0 +1,72 @@
+"""``biped-oc optimize``: the two-step output-function optimization (thin CLI)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def _executor(args):
+    if args.dask:
+        try:
+            from distributed import Client
+        except ImportError as exc:  # pragma: no cover - depends on the extra
+            raise SystemExit("--dask needs the optional extra: pip install 'biped-oc[dask]'") from exc
+        client = Client(args.dask)
+        print(f"using the dask cluster at {args.dask} ({len(client.scheduler_info()['workers'])} workers)", file=sys.stderr)
+        return client.get_executor(), client
+    return None, None
+
+
+def _optimize(args) -> int:
+    from .io import write_json_atomic
+    from .optimization import Settings, optimize
+    from .outputs import Outputs
+
+    out = Path(args.output)
+    ckpt_dir = out.parent / (out.stem + ".checkpoints")
+    ex, client = _executor(args)
+    results = {}
+    try:
+        H_Tp = None
+        if 2 in args.case and 1 not in args.case:
+            H_Tp = (Outputs.load(args.h_tp_from, 1, args.objective) if args.h_tp_from else Outputs.default(1, args.objective)).H_Tp.tolist()
+        for case in sorted(args.case):
+            st = Settings(case=case, objective=args.objective, budget=args.budget[case - 1] if len(args.budget) > 1 else args.budget[0],
+                          seed=args.seed, H_Tp=H_Tp if case == 2 else None)
+            ckpt = None if args.no_checkpoint else ckpt_dir / f"case{case}_{args.objective}.json"
+            if ckpt and not args.resume and ckpt.exists():
+                ckpt.unlink()
+            r = optimize(st, ex, checkpoint=ckpt, progress=True, workers=args.workers)
+            results[f"case{case}"] = r.to_dict()
+            b = r.best
+            print(f"Case {case} ({args.objective}): lambda_s = {b['lambda_s']:.5g}, transient gain {b['gain']:.4g}, "
+                  f"decoupling cond {b['cond']:.4g}" + (f", s* = {b['s_star']:.3g}" if "s_star" in b else "")
+                  + f"  [{r.evaluations} evaluations, {r.elapsed_s:.0f} s]")
+            if case == 1:
+                H_Tp = r.outputs.H_Tp.tolist()
+            write_json_atomic(out, {"format": "biped_oc.outputs/1", args.objective: {
+                k: {"name": v["settings"]["objective"] + f" objective case {v['case']}", "H_Tp": v["H_Tp"], "H_Tv": v["H_Tv"],
+                    "lambda_s": v["best"]["lambda_s"], "s_star": v["best"].get("s_star"), "run": v}
+                for k, v in results.items()}})
+    finally:
+        if client is not None:
+            client.close()
+    print(f"wrote {out} (load with Outputs.load(path, case, {args.objective!r}))")
+    return 0
+
+
+def add_optimize_parser(sub) -> None:
+    p = sub.add_parser("optimize", help="the paper's two-step output optimization (Case 1 H_Tp, then Case 2 H_Tv)")
+    p.add_argument("--objective", choices=["paper", "robust"], default="paper")
+    p.add_argument("--case", type=int, nargs="+", choices=[1, 2], default=[1, 2])
+    p.add_argument("--budget", type=int, nargs="+", default=[2000, 3000], help="evaluations (Case 1 [Case 2])")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--workers", type=int, default=2, help="local process pool size")
+    p.add_argument("--dask", metavar="ADDRESS", help="evaluate on a dask.distributed cluster (scheduler address)")
+    p.add_argument("--h-tp-from", help="outputs file with the Case 1 H_Tp when only --case 2 is run")
+    p.add_argument("--output", default="results/optimize/outputs.json")
+    p.add_argument("--resume", action="store_true", help="continue from the checkpoints of an interrupted run")
+    p.add_argument("--no-checkpoint", action="store_true")
+    p.set_defaults(func=_optimize)

@@ -1,0 +1,140 @@
+"""Output optimization on short budgets: parameterizations, objective, checkpoints, executors."""
+
+from __future__ import annotations
+
+import json
+from concurrent.futures import Executor, Future
+from dataclasses import asdict
+
+import numpy as np
+import pytest
+
+from biped_oc.controller import Controller
+from biped_oc.optimization import (
+    Settings,
+    case1_outputs,
+    case1_parameters,
+    case2_outputs,
+    case2_start,
+    evaluate,
+    optimize,
+)
+from biped_oc.outputs import Outputs
+from biped_oc.stability import monodromy
+
+
+class SerialExecutor(Executor):
+    """Runs in the calling process and counts the calls (to test caching and resume)."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def submit(self, fn, *args, **kwargs):
+        self.calls += 1
+        f = Future()
+        f.set_result(fn(*args, **kwargs))
+        return f
+
+
+def test_case1_parameterization_round_trip():
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        x = rng.normal(size=5)
+        out = case1_outputs(x)
+        n = case1_parameters(out)
+        assert abs(abs(n @ x) / np.linalg.norm(x) - 1.0) < 1e-12  # same direction
+        assert np.allclose(out.Yp @ n, 0.0, atol=1e-12)
+        assert abs(np.linalg.det(out.H_Tp)) == pytest.approx(1.0)  # orthogonal: nonsingular
+
+
+def test_case1_depends_only_on_the_null_direction(robot, gait):
+    """Scaling the parameter vector or changing the first row of H_Tp leaves the eigenvalues unchanged."""
+    x = case1_parameters(Outputs.default(1))
+    a = monodromy(Controller(robot, gait, case1_outputs(x)))
+    b = monodromy(Controller(robot, gait, case1_outputs(-3.7 * x)))
+    out = Outputs.default(1)
+    H = out.H_Tp.copy()
+    H[0] += np.array([0.3, -0.2, 0.1, 0.5, 0.05])
+    c = monodromy(Controller(robot, gait, Outputs(H)))
+    for m in (b, c):
+        np.testing.assert_allclose(np.abs(m.step_eigenvalues[:2]), np.abs(a.step_eigenvalues[:2]), rtol=1e-8)
+
+
+def test_case2_parameterization_keeps_H_Tp_and_is_nonsingular():
+    H_Tp = Outputs.default(1).H_Tp
+    x = case2_start(H_Tp, 20.0)
+    out = case2_outputs(H_Tp, x)
+    assert out.case == 2
+    np.testing.assert_allclose(out.Yv, out.Yp / 20.0, atol=1e-14)
+    np.testing.assert_array_equal(out.H_Tp, H_Tp)
+
+
+def test_settings_are_validated():
+    with pytest.raises(ValueError, match="needs the fixed H_Tp"):
+        Settings(case=2).validate()
+    with pytest.raises(ValueError, match="objective"):
+        Settings(objective="fastest").validate()
+
+
+def test_paper_objective_is_lambda_s_and_penalizes_instability(robot, gait):
+    s = Settings(case=1, intervals=160)
+    x = case1_parameters(Outputs.default(1))
+    r = evaluate(asdict(s), x)
+    assert r["f"] == pytest.approx(monodromy(Controller(robot, gait, Outputs.default(1))).lambda_s, rel=1e-9)
+    bad = evaluate(asdict(s), case1_parameters(Outputs(np.eye(5))))  # plain relative angles: unstable
+    assert bad["f"] > 10 and not bad["stable"]
+
+
+def test_short_run_decreases_objective_and_resumes_from_checkpoint(tmp_path):
+    st = Settings(case=1, objective="paper", budget=48, seed=7, popsize=8, restarts=1, sigma0=0.2)
+    ck = tmp_path / "ck.json"
+    ex = SerialExecutor()
+    res = optimize(st, ex, checkpoint=ck)
+    start = evaluate(asdict(st), st.start())["f"]
+    assert res.best["lambda_s"] <= start + 1e-9
+    assert res.history[-1]["best_f"] <= res.history[0]["gen_min"]
+    assert ex.calls <= res.evaluations  # every candidate evaluated at most once (cache)
+    # the checkpoint holds every evaluation; a rerun replays them without recomputing
+    stored = json.loads(ck.read_text())
+    assert len(stored["evaluations"]) == res.evaluations
+    ex2 = SerialExecutor()
+    res2 = optimize(st, ex2, checkpoint=ck)
+    assert ex2.calls == 0
+    assert res2.best["x"] == res.best["x"]
+    # an "interrupted" run: keep only the first half of the evaluations, then resume
+    keep = dict(list(stored["evaluations"].items())[: res.evaluations // 2])
+    ck.write_text(json.dumps({"settings": stored["settings"], "evaluations": keep}))
+    ex3 = SerialExecutor()
+    res3 = optimize(st, ex3, checkpoint=ck)
+    assert ex3.calls == res.evaluations - len(keep)
+    assert res3.best["x"] == res.best["x"]  # the same seeded run
+
+
+def test_checkpoint_with_other_settings_is_refused(tmp_path):
+    ck = tmp_path / "ck.json"
+    ck.write_text(json.dumps({"settings": asdict(Settings(seed=99)), "evaluations": {}}))
+    with pytest.raises(ValueError, match="other settings"):
+        optimize(Settings(seed=1, budget=8, restarts=1), SerialExecutor(), checkpoint=ck)
+
+
+def test_result_file_round_trip(tmp_path):
+    from biped_oc.io import write_json_atomic
+
+    st = Settings(case=1, budget=16, popsize=8, restarts=1, seed=2)
+    res = optimize(st, SerialExecutor())
+    path = write_json_atomic(tmp_path / "r.json", res.to_dict())
+    d = json.loads(path.read_text())
+    assert d["settings"] == asdict(st)
+    assert d["best"]["gait_digest"] and d["versions"]["pin"]
+    out = Outputs(np.array(d["H_Tp"]), None if d["H_Tv"] is None else np.array(d["H_Tv"]))
+    np.testing.assert_allclose(out.H_Tp, res.outputs.H_Tp)
+
+
+def test_dask_executor_path(tmp_path):
+    distributed = pytest.importorskip("distributed", reason="dask.distributed is not installed (pip install 'biped-oc[dask]')")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            st = Settings(case=1, budget=16, popsize=8, restarts=1, seed=5)
+            res = optimize(st, client.get_executor())
+            ref = optimize(st, SerialExecutor())
+    assert res.best["x"] == ref.best["x"]  # the executor does not change the run
