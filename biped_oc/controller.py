@@ -66,7 +66,7 @@ def _gains(K, name: str) -> np.ndarray:
     k = val.vector(k, NU, name)
     if np.any(k <= 0):
         raise ValueError(f"{name} must be positive definite, got diag {k}")
-    return k
+    return k.copy()  # never an alias of the caller's array
 
 
 class Controller:

@@ -90,13 +90,12 @@ class Outputs(OutputFunction):
     """
 
     def __init__(self, H_Tp, H_Tv=None, name: str = ""):
-        self.H_Tp = val.matrix(H_Tp, (NQ, NQ), "H_Tp")
+        self.H_Tp = val.matrix(H_Tp, (NQ, NQ), "H_Tp").copy()  # no alias of the caller's array
         _check_nonsingular(self.H_Tp, "H_Tp")
-        if H_Tv is None or not np.any(np.asarray(H_Tv, dtype=float)):
-            self.H_Tv = np.zeros((NQ, NQ))
+        self.H_Tv = np.zeros((NQ, NQ)) if H_Tv is None else val.matrix(H_Tv, (NQ, NQ), "H_Tv").copy()
+        if not np.any(self.H_Tv):
             self.case = 1
         else:
-            self.H_Tv = val.matrix(H_Tv, (NQ, NQ), "H_Tv")
             _check_nonsingular(self.H_Tv, "H_Tv (Case 2 needs it nonsingular; pass None or zeros for Case 1)")
             self.case = 2
         self.relative_degree = 2 if self.case == 1 else 1
