@@ -181,12 +181,14 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="print the model at one state: mass matrix, bias, points, impact")
     d.set_defaults(func=_demo)
     a = sub.add_parser("animate", help="play the default gait or a saved simulation (.npz) in meshcat (browser)")
-    a.add_argument("file", nargs="?", help="simulation result (.npz from SimulationResult.save) or gait (.json); default: the default gait")
+    a.add_argument("file", nargs="?",
+                   help="simulation result (.npz from SimulationResult.save) or gait (.json); default: the default gait")
     a.add_argument("--steps", type=int, default=None, help="steps to show (gait: default 6; result: default all)")
     a.add_argument("--speed", type=float, default=1.0, help="playback speed, 1 = real time (default 1)")
     a.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
     a.add_argument("--ghost", action="store_true", help="also draw the desired gait, semi-transparent")
-    a.add_argument("--camera", choices=("follow", "fixed"), default="follow", help="camera follows the robot or frames the whole walk")
+    a.add_argument("--camera", choices=("follow", "fixed"), default="follow",
+                   help="camera follows the robot (default) or frames the whole walk")
     a.add_argument("--loop", action="store_true", help="repeat the animation")
     a.add_argument("--html", metavar="OUT.html", help="write a self-contained HTML animation and exit")
     a.add_argument("--duration", type=float, default=None, metavar="SECONDS", help="live mode: stop after this many seconds")
@@ -196,9 +198,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_simulate_parser(sub)
     add_stability_parser(sub)
-    from .cli_optimize import add_optimize_parser
+    from .cli_optimize import add_optimize_parser, add_reproduce_parser
 
     add_optimize_parser(sub)
+    add_reproduce_parser(sub)
+    from .bench import add_bench_parser  # numpy only at import
+
+    add_bench_parser(sub)
     return p
 
 

@@ -70,3 +70,29 @@ def add_optimize_parser(sub) -> None:
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints of an interrupted run")
     p.add_argument("--no-checkpoint", action="store_true")
     p.set_defaults(func=_optimize)
+
+
+# --------------------------------------------------------------------------- reproduce
+def _reproduce(args) -> int:
+    from .reproduce import Plan, Reproduction
+
+    ex, client = _executor(args)
+    try:
+        plan = Plan.quick() if args.quick else Plan()
+        Reproduction(args.out, plan, ex, workers=args.workers, fresh=args.fresh,
+                     log=lambda m: print(m, file=sys.stderr, flush=True)).run()
+    finally:
+        if client is not None:
+            client.close()
+    print(f"open {Path(args.out) / 'index.html'}")
+    return 0
+
+
+def add_reproduce_parser(sub) -> None:
+    p = sub.add_parser("reproduce", help="the whole chain from scratch: gait, both optimizations, walks, basins, ramps, report")
+    p.add_argument("--out", default="results/reproduce", help="report folder (default results/reproduce)")
+    p.add_argument("--quick", action="store_true", help="a reduced run (CI)")
+    p.add_argument("--fresh", action="store_true", help="recompute every stage (default: resume finished stages)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--dask", metavar="ADDRESS", help="run walks and evaluations on a dask.distributed cluster")
+    p.set_defaults(func=_reproduce)

@@ -112,7 +112,7 @@ class Settings:
     restarts: int = 4
     top_k: int = 2
     basin_steps: int = 15
-    basin_max: float = 3.0
+    basin_max: float = 6.0
     basin_tol: float = 0.1
 
     def validate(self) -> None:
