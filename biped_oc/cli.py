@@ -164,9 +164,11 @@ def _animate(args) -> int:
             if args.html:
                 print(f"wrote {player.export_html(args.html)}")
                 return 0
-            print(f"meshcat viewer: {player.url}  (Ctrl-C to stop)", flush=True)
             try:
-                time.sleep(args.duration) if args.duration is not None else time.sleep(10**9)
+                print(f"meshcat viewer: {player.url}  (Ctrl-C to stop)", flush=True)
+                end = time.monotonic() + (float("inf") if args.duration is None else args.duration)
+                while time.monotonic() < end:  # short sleeps: SIGINT may land in a zmq thread
+                    time.sleep(min(0.2, max(end - time.monotonic(), 0.0)))
             except KeyboardInterrupt:
                 pass
     except (BipedOCError, OSError) as exc:
