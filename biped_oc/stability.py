@@ -156,9 +156,10 @@ def orbit_grid(controller: Controller, intervals: int = DEFAULT_INTERVALS) -> Or
     gait = controller.gait
     cache = gait.__dict__.setdefault("_orbit_grids", {})
     key = (intervals, id(controller.robot))
-    if key not in cache:
-        cache[key] = OrbitGrid(gait, controller.robot, intervals)
-    return cache[key]
+    # the entry keeps the robot alive: its id cannot be recycled by another robot
+    if key not in cache or cache[key][0] is not controller.robot:
+        cache[key] = (controller.robot, OrbitGrid(gait, controller.robot, intervals))
+    return cache[key][1]
 
 
 def _residual_jacobians(controller: Controller, grid: OrbitGrid):
