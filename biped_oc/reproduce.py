@@ -54,8 +54,8 @@ class Plan:
     walk_steps: int = 15
     grid: int = 7
     grid_steps: int = 10
-    grid_a: float = 4.0
-    grid_b: float = 0.4
+    grid_a: float = 3.5
+    grid_b: float = 0.06
     ramp_steps: int = 40
     seed: int = 1
 
