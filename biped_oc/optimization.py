@@ -196,6 +196,11 @@ def evaluate(settings: dict, x, gait_path: str | None = None, intervals: int | N
 
 
 # --------------------------------------------------------------------------- the basin measure s*
+#: How far under the ground the trailing (lifting) foot may start in basin studies [m].
+#: The Fig. 2 error direction lowers it by 1.17 cm per unit of s in this package's
+#: coordinates; with simulate()'s default of 3 cm every s* would be capped near 2.6.
+BASIN_START_TOLERANCE = 0.1
+
 def walks(controller_spec: dict, scale: float, steps: int, tol: float = 1e-3, gait_path: str | None = None) -> dict:
     """Walk ``steps`` steps from ``scale`` times the Fig. 2 errors (a top-level worker function).
 
@@ -208,7 +213,8 @@ def walks(controller_spec: dict, scale: float, steps: int, tol: float = 1e-3, ga
     out = Outputs.from_dict(controller_spec["outputs"])
     c = Controller(robot, gait, out, Kp=controller_spec.get("Kp", 40000.0))
     try:
-        res, summ = fig2_walk(c, scale, steps, ground_checks=False, rtol=1e-6, atol=1e-8)
+        res, summ = fig2_walk(c, scale, steps, ground_checks=False, rtol=1e-6, atol=1e-8,
+                              start_tolerance=BASIN_START_TOLERANCE)
     except BipedOCError as exc:
         return {"scale": scale, "ok": False, "reason": str(exc)}
     ok = (not summ.fell) and summ.final_distance is not None and summ.final_distance < tol

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .io import versions, write_json_atomic
-from .optimization import Settings, _context, basin, optimize
+from .optimization import BASIN_START_TOLERANCE, Settings, _context, basin, optimize
 from .outputs import Outputs
 from .studies import E_Q, E_V
 
@@ -76,7 +76,8 @@ def walk_from(spec: dict, dq, dv, steps: int, gait_path: str, tol: float = 1e-3)
     c = Controller(robot, gait, Outputs.from_dict(spec), Kp=40000.0)
     q0, v0, _ = gait.evaluate(0.0)
     try:
-        res = simulate(c, q0 + np.asarray(dq), v0 + np.asarray(dv), steps=steps, ground_checks=False, rtol=1e-6, atol=1e-8)
+        res = simulate(c, q0 + np.asarray(dq), v0 + np.asarray(dv), steps=steps, ground_checks=False, rtol=1e-6, atol=1e-8,
+                       start_tolerance=BASIN_START_TOLERANCE)
     except Exception as exc:  # a state under the ground etc.: a failed point, with its reason
         return {"ok": False, "reason": str(exc), "steps": 0}
     d = step_distances(gait, res)
@@ -92,7 +93,7 @@ def full_walk(spec: dict, scale: float, steps: int, gait_path: str, out_npz: str
 
     robot, gait = _context(gait_path)
     c = Controller(robot, gait, Outputs.from_dict(spec), Kp=40000.0)
-    res, summ = fig2_walk(c, scale, steps, ground_checks=False)
+    res, summ = fig2_walk(c, scale, steps, ground_checks=False, start_tolerance=BASIN_START_TOLERANCE)
     res.save(out_npz)
     return {**summ.to_dict(), "speeds": res.speeds().tolist(), "lambda_s": monodromy(c).lambda_s, "npz": out_npz,
             "max_abs_y_last_step": float(np.max(np.abs(res.y[res.step == res.step.max()]))) if res.y.size else None}
