@@ -89,7 +89,7 @@ class Settings:
             the first starts at ``x0``, the others at seeded random points.
         intervals: Radau steps of the monodromy during the search (the result is re-evaluated at 160).
         H_Tp: fixed H_Tp for Case 2 (5, 5).
-        x0: start parameters (None: the defaults above).
+        x0: start parameters (None: Case 1 the shipped "hand_picked" design, Case 2 ``Y_v = Y_p / 20``).
         Kp: proportional gain.
         lambda_floor, w_gain, w_cond: robust-objective constants.
         top_k: robust: number of best distinct candidates whose basin s* is measured.
@@ -139,10 +139,8 @@ class Settings:
             return base * (1.0 + 0.5 * rng.normal(size=base.size))
         if self.x0 is not None:
             return np.asarray(self.x0, dtype=float)
-        if self.case == 1:
-            from .outputs import Outputs as _O
-
-            return case1_parameters(_O.default(1))
+        if self.case == 1:  # a fixed start, independent of what the package ships as default
+            return case1_parameters(Outputs.default(1, "hand_picked"))
         return case2_start(self.H_Tp)
 
 
