@@ -46,10 +46,13 @@ def _optimize(args) -> int:
                   + f"  [{r.evaluations} evaluations, {r.elapsed_s:.0f} s]")
             if case == 1:
                 H_Tp = r.outputs.H_Tp.tolist()
-            write_json_atomic(out, {"format": "biped_oc.outputs/1", args.objective: {
+            doc = json.loads(out.read_text()) if out.exists() else {"format": "biped_oc.outputs/1"}
+            doc.setdefault(args.objective, {})
+            doc[args.objective].update({
                 k: {"name": v["settings"]["objective"] + f" objective case {v['case']}", "H_Tp": v["H_Tp"], "H_Tv": v["H_Tv"],
                     "lambda_s": v["best"]["lambda_s"], "s_star": v["best"].get("s_star"), "run": v}
-                for k, v in results.items()}})
+                for k, v in results.items()})
+            write_json_atomic(out, doc)  # other objectives and cases already in the file are kept
     finally:
         if client is not None:
             client.close()

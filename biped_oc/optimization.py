@@ -81,7 +81,8 @@ class Settings:
     Attributes:
         case: 1 (search H_Tp) or 2 (search H_Tv, H_Tp fixed).
         objective: "paper" or "robust".
-        budget: maximum number of objective evaluations.
+        budget: number of objective evaluations; each restart stops after the CMA-ES
+            generation in which its share is reached (so a run may exceed it by a population).
         seed: CMA-ES seed.
         sigma0: initial CMA-ES step (Case 2: relative to the RMS of the start parameters).
         popsize: CMA-ES population (None: the default 4 + 3 ln n).
@@ -124,6 +125,8 @@ class Settings:
             raise ValueError("Case 2 needs the fixed H_Tp (the Case 1 result): the paper's two-step procedure")
         if self.budget < 1:
             raise ValueError("budget must be positive")
+        if int(self.seed) != self.seed or self.seed < 1:
+            raise ValueError(f"seed must be a positive integer (cma treats 0 as 'seed from the clock'), got {self.seed}")
 
     def outputs(self, x) -> Outputs:
         if self.case == 1:
@@ -144,9 +147,16 @@ class Settings:
         return case2_start(self.H_Tp)
 
 
-@functools.lru_cache(maxsize=4)
 def _context(gait_path: str | None):
-    """Per-process robot and gait (cached: workers build them once)."""
+    """Per-process robot and gait (cached: workers build them once; a rewritten gait file is reloaded)."""
+    import os
+
+    stamp = None if gait_path is None else (os.stat(gait_path).st_mtime_ns, os.stat(gait_path).st_size)
+    return _context_cached(gait_path, stamp)
+
+
+@functools.lru_cache(maxsize=4)
+def _context_cached(gait_path: str | None, stamp):
     from .gait import Gait
     from .model import Biped
 
@@ -189,6 +199,7 @@ def evaluate(settings: dict, x, gait_path: str | None = None, intervals: int | N
         f = 10.0 + min(lam, 1e3)
     return {
         "f": float(f), "lambda_s": lam, "gain": gain, "cond": m.decoupling_cond, "stable": m.stable,
+        "monodromy_moduli": np.abs(m.eigenvalues).tolist(), "unit_distance": m.unit_distance,
         "step_moduli": np.abs(m.step_eigenvalues).tolist(), "x": x.tolist(),
     }
 
@@ -360,6 +371,10 @@ def optimize(settings: Settings, executor: Executor | None = None, *, checkpoint
                     bar.update(len(X))
                     bar.set_postfix(best=f"{history[-1]['best_f']:.4g}", restart=restart)
         ranked = sorted(cache.values(), key=lambda r: r["f"])
+        if "error" in ranked[0] or not ranked[0].get("stable", False):
+            raise RuntimeError(
+                f"no stable candidate in {len(ranked)} evaluations (best: {ranked[0].get('error') or ranked[0]['f']}); "
+                "increase the budget or change the start")
         best = evaluate(sdict, ranked[0]["x"], gait_path, intervals=160)
         result_basin, candidates = None, []
         if settings.objective == "robust":

@@ -44,10 +44,9 @@ def table_rows(results: dict) -> list[dict]:
     for name, d in results["designs"].items():
         walks = [w for w in results["convergence"]["walks"] if w["design"] == name and w["scale"] == 1.0]
         b = d["best"]
-        moduli = sorted(b["step_moduli"], reverse=True)
         rows.append({
             "design": DESIGN_LABELS.get(name, name), "key": name, "lambda_s": b["lambda_s"],
-            "eigenvalues": [1.0] + moduli[:7], "s_star": b.get("s_star"), "gain": b.get("gain"), "cond": b.get("cond"),
+            "eigenvalues": b.get("monodromy_moduli", [1.0] + sorted(b["step_moduli"], reverse=True))[:8], "s_star": b.get("s_star"), "gain": b.get("gain"), "cond": b.get("cond"),
             "fig2_walk": (("fell: " + walks[0]["fall_reason"]) if walks and walks[0]["fell"] else
                           (f"walked {walks[0]['steps']} steps" if walks else "-")),
             "peak_torque": walks[0]["peak_torque"] if walks else None,
@@ -175,7 +174,7 @@ td,th{{border:1px solid #bbb;padding:4px}} figure{{display:inline-block;margin:8
 {_fmt(g['peak_torque'])} N m, periodicity residual {_fmt(g['periodicity_residual'])}.
 Walks use the paper's idealization (no friction or unilateral-contact limits during single support).</p>
 <h2>Designs beside the paper</h2>
-<table><tr><th>design</th><th>|eigenvalues| (ours: 1 then the step map's)</th><th>paper</th><th>lambda_s</th>
+<table><tr><th>design</th><th>|eigenvalues| of the monodromy matrix (ours)</th><th>paper</th><th>lambda_s</th>
 <th>paper lambda_s</th><th>s*</th><th>transient gain</th><th>decoupling cond</th><th>Fig. 2 walk</th>
 <th>peak |u| [N m]</th><th>falls at force + [N]</th><th>force - [N]</th><th>slope + [deg]</th><th>slope - [deg]</th></tr>
 {''.join(trs)}</table>

@@ -130,19 +130,28 @@ class Reproduction:
         self.fresh = fresh
         self.log = log
         self.timing = {}
+        self._dirty = fresh  # once a stage is recomputed, every later stage is too
+        if fresh:
+            import shutil
+
+            shutil.rmtree(self.out / "checkpoints", ignore_errors=True)
 
     def _stage(self, name: str, fn):
         path = self.out / f"stage_{name}.json"
-        if path.exists() and not self.fresh:
-            self.log(f"[{name}] done before: {path.name} (resume)")
+        plan = asdict(self.plan)
+        if path.exists() and not self._dirty:
             stored = json.loads(path.read_text())
-            self.timing[name] = stored["elapsed_s"]
-            return stored["data"]
+            if stored.get("plan") == plan:
+                self.log(f"[{name}] done before: {path.name} (resume)")
+                self.timing[name] = stored["elapsed_s"]
+                return stored["data"]
+            self.log(f"[{name}] was made with another plan: recomputing it and the later stages")
+        self._dirty = True
         self.log(f"[{name}] running ...")
         t0 = time.perf_counter()
         res = fn()
         self.timing[name] = time.perf_counter() - t0
-        write_json_atomic(path, {"elapsed_s": self.timing[name], "data": res})
+        write_json_atomic(path, {"elapsed_s": self.timing[name], "plan": plan, "data": res})
         self.log(f"[{name}] done in {self.timing[name]:.0f} s")
         return json.loads(path.read_text())["data"]
 
@@ -190,7 +199,8 @@ class Reproduction:
                 st = Settings(case=case, objective=objective, budget=p.budget1 if case == 1 else p.budget2, seed=p.seed,
                               restarts=p.restarts, H_Tp=H_Tp, basin_max=p.basin_max, basin_tol=p.basin_tol,
                               basin_steps=p.walk_steps)
-                r = optimize(st, self.ex, checkpoint=self.out / "checkpoints" / f"{objective}_case{case}.json",
+                gait_tag = json.loads((self.out / "stage_gait.json").read_text())["data"]["digest"][:12]
+                r = optimize(st, self.ex, checkpoint=self.out / "checkpoints" / f"{objective}_case{case}_{gait_tag}.json",
                              progress=True, gait_path=self.gait_path, workers=self.workers)
                 if case == 1:
                     H_Tp = r.outputs.H_Tp.tolist()

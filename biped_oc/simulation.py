@@ -152,8 +152,10 @@ class _StepIntegrator:
     def __init__(self, controller: Controller, plant: Biped, opts: dict):
         self.c, self.plant, self.o = controller, plant, opts
         self.same_model = plant.force == controller.robot.force and opts["torque_limit"] is None
+        self.last_rho = 0.0
 
     def accel(self, rho, q, v, check: bool = False):
+        self.last_rho = rho
         cl = self.c.solve(rho, q, v, check=check)
         if self.same_model:
             return cl.a, cl.u, cl.y
@@ -336,12 +338,14 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
             raise _Fall(f"no landing within the time limit ({T_lim:.3f} s)", T_lim)
         r_imp = float(solB.t_events[0][0])
         x_minus = solB.y_events[0][0]
+        if integ.foot(x_minus)[0] <= 0:
+            raise _Fall("swing foot came down behind the stance foot", r_imp)
     except _Fall as f:
-        f.samples = _samples(integ, chunks, cut=f.t) if chunks else None
+        f.samples = _safe_samples(integ, chunks, cut=f.t)
         raise
-    except BipedOCError as exc:  # singular decoupling matrix etc.
-        f = _Fall(f"controller failed: {exc}", 0.0)
-        f.samples = _samples(integ, chunks) if chunks else None
+    except BipedOCError as exc:  # singular decoupling matrix etc., raised inside the integrator
+        f = _Fall(f"controller failed: {exc}", float(integ.last_rho))
+        f.samples = _safe_samples(integ, chunks, cut=f.t)
         raise f from exc
     samples = _samples(integ, chunks, end=(r_imp, x_minus))
     if integ.o["ground_checks"]:
@@ -349,8 +353,21 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
     return x_minus, r_imp, samples
 
 
+def _safe_samples(integ: _StepIntegrator, chunks, cut=None):
+    """:func:`_samples` of a failed step: the samples up to a controller failure, if any."""
+    if not chunks:
+        return None
+    try:
+        return _samples(integ, chunks, cut=cut)
+    except _Fall as f:
+        return f.samples
+
+
 def _samples(integ: _StepIntegrator, chunks, end=None, cut=None):
-    """Integrator step points of the phase chunks with torques, outputs and ground forces."""
+    """Integrator step points of the phase chunks with torques, outputs and ground forces.
+
+    Raises _Fall (with the samples before it) when the decoupling matrix is singular at one.
+    """
     rho = np.concatenate([c.t for c in chunks])
     X = np.hstack([c.y for c in chunks]).T
     if end is not None:
@@ -361,8 +378,14 @@ def _samples(integ: _StepIntegrator, chunks, end=None, cut=None):
     _, idx = np.unique(rho, return_index=True)
     rho, X = rho[idx], X[idx]
     u, y, F = [], [], []
-    for r, x in zip(rho, X):
-        a, uu, yy = integ.accel(r, x[:NQ], x[NQ:], check=True)
+    for i, (r, x) in enumerate(zip(rho, X)):
+        try:
+            a, uu, yy = integ.accel(r, x[:NQ], x[NQ:], check=True)
+        except BipedOCError as exc:
+            f = _Fall(f"controller failed: {exc}", float(r))
+            f.samples = None if i == 0 else {"rho": rho[:i], "q": X[:i, :NQ], "v": X[:i, NQ:], "u": np.array(u),
+                                             "y": np.array(y), "F": np.array(F)}
+            raise f from exc
         u.append(uu)
         y.append(yy)
         F.append(integ.plant.ground_reaction(x[:NQ], x[NQ:], a))

@@ -334,3 +334,32 @@ def test_save_and_load_a_fall(controllers, x_d0, tmp_path):
     assert res.fell and res.steps == []
     res.save(tmp_path / "fall.npz")
     _assert_same_result(load_result(tmp_path / "fall.npz"), res)
+
+
+def test_controller_failure_mid_step_is_a_fall_with_its_time(robot, gait, monkeypatch):
+    """A decoupling matrix that becomes singular inside a step ends the walk as a fall, at that phase."""
+    import biped_oc.controller as ctl
+    from biped_oc.exceptions import SingularMatrixError
+
+    c = ctl.Controller(robot, gait, Outputs.default(2))
+    solve = c.solve
+
+    def failing(rho, q, v, *, check=True):
+        if rho > 0.3:
+            raise SingularMatrixError("decoupling matrix singular (test)", where=f"rho={rho}")
+        return solve(rho, q, v, check=check)
+
+    monkeypatch.setattr(c, "solve", failing)
+    q0, v0, _ = gait.evaluate(0.0)
+    res = simulate(c, q0, v0, steps=2)
+    assert res.fell and "controller failed" in res.fall_reason
+    assert 0.29 < res.fall_time < 0.32
+    assert res.steps == []
+
+    # the condition check at the accepted steps (check=True) is a fall too, not an exception
+    monkeypatch.setattr(c, "solve", solve)
+    monkeypatch.setattr(ctl, "DECOUPLING_COND_MAX", 0.5 * max(
+        np.linalg.cond(Outputs.default(2).Yv @ np.linalg.solve(robot.mass_matrix(q), np.vstack([np.zeros((1, 4)), np.eye(4)])))
+        for q in gait.evaluate(np.linspace(0, gait.T, 9))[0]))
+    res = simulate(c, q0, v0, steps=1)
+    assert res.fell and "controller failed" in res.fall_reason and "singular" in res.fall_reason
