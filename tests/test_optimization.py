@@ -74,6 +74,8 @@ def test_settings_are_validated():
         Settings(case=2).validate()
     with pytest.raises(ValueError, match="objective"):
         Settings(objective="fastest").validate()
+    with pytest.raises(ValueError, match="seed must be a positive integer"):
+        Settings(seed=0).validate()
 
 
 def test_paper_objective_is_lambda_s_and_penalizes_instability(robot, gait):
