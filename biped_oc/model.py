@@ -500,13 +500,18 @@ class Biped:
         J[NQ:, NQ:] = R @ dv[2:, 2:]
         return J
 
-    def check_state(self, q, v=None, *, tol: float = 1e-9) -> None:
-        """Raise :class:`StateError` if the swing foot or a knee/hip point is under the ground."""
+    def check_state(self, q, *, foot_tolerance: float = 1e-9, what: str = "state") -> None:
+        """Raise :class:`StateError` if a knee, the hip or the torso top is under the ground,
+        or the swing foot more than ``foot_tolerance`` [m] under it (``what`` names the state)."""
         pts = self.points(q)
-        for name in ("stance_knee", "hip", "torso_top", "swing_knee", "swing_foot"):
+        for name in ("stance_knee", "hip", "torso_top", "swing_knee"):
             h = float(self.normal @ pts[name])
-            if h < -tol:
-                raise StateError(f"state is under the ground: {name} is {h:.4g} m below the ground surface (q = {np.asarray(q)})")
+            if h < 0:
+                raise StateError(f"{what} is under the ground: {name} at height {h:.4g} m")
+        h = float(self.normal @ pts["swing_foot"])
+        if h < -foot_tolerance:
+            raise StateError(f"{what} is under the ground: the trailing foot is {-h:.4g} m below it "
+                             f"(tolerance {foot_tolerance} m)")
 
 
 def _angular_momentum(robot: Biped, q, v, point, pos) -> float:

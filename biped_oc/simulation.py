@@ -245,7 +245,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
                 break
         plant = plants[env]
         if k == 0:
-            _check_start(plant, q, v, start_tolerance)
+            plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
         integ = _StepIntegrator(controller, plant, opts)
         try:
             x_minus, rho_imp, samples = _one_step(integ, np.r_[q, v], hip_min)
@@ -284,16 +284,6 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
         fell=fall is not None, fall_reason=None if fall is None else fall.reason,
         fall_time=None if fall is None else float(fall.t), steps=rec, settings=settings, **arrays,
     )
-
-
-def _check_start(plant: Biped, q, v, tol):
-    pts = plant.points(q)
-    for name in ("stance_knee", "hip", "torso_top", "swing_knee"):
-        if plant.normal @ pts[name] < 0:
-            raise StateError(f"initial state is under the ground: {name} at height {plant.normal @ pts[name]:.4g} m")
-    h = plant.normal @ pts["swing_foot"]
-    if h < -tol:
-        raise StateError(f"initial state is under the ground: the trailing foot is {-h:.4g} m below it (tolerance {tol} m)")
 
 
 def _one_step(integ: _StepIntegrator, x0, hip_min):
