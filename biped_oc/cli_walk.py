@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -16,13 +17,18 @@ def _outputs_for(args, case: int):
     return Outputs.load(path, case, args.which)
 
 
-def _controller(args, case: int):
-    from .controller import Controller
+def _robot_and_gait(args):
+    """The robot and the gait of the command (loaded once: a gait load integrates its zero dynamics)."""
     from .gait import Gait
     from .model import Biped
 
     robot = Biped.default()
-    gait = Gait.load(args.gait, robot) if args.gait else Gait.default(robot)
+    return robot, (Gait.load(args.gait, robot) if args.gait else Gait.default(robot))
+
+
+def _controller(args, case: int, robot, gait):
+    from .controller import Controller
+
     return Controller(robot, gait, _outputs_for(args, case), Kp=args.kp)
 
 
@@ -46,8 +52,9 @@ def _simulate(args) -> int:
     out = Path(args.out)
     results, lambdas, summary = {}, {}, {"settings": vars(args).copy(), "versions": versions(), "walks": {}}
     summary["settings"].pop("func", None)
+    robot, gait = _robot_and_gait(args)
     for case in args.case:
-        c = _controller(args, case)
+        c = _controller(args, case, robot, gait)
         mono = monodromy(c)
         label = f"Case {case}"
         lambdas[label] = mono.lambda_s
@@ -62,10 +69,10 @@ def _simulate(args) -> int:
         status = f"FELL after {walk.steps} steps: {walk.fall_reason}" if walk.fell else f"walked {walk.steps} steps"
         print(f"{label}: lambda_s = {mono.lambda_s:.4f}; {status}; peak |u| = {walk.peak_torque:.4g} N m"
               + (f"; final speed {walk.final_speed:.4f} m/s, distance to orbit {walk.final_distance:.3g}" if walk.steps else ""))
-    figs = {f"walk_angles_case{k[-1]}": figure_walk_angles(r, r_gait(args), f"{k}: joint angles vs desired gait")
+    figs = {f"walk_angles_case{k[-1]}": figure_walk_angles(r, gait, f"{k}: joint angles vs desired gait")
             for k, r in results.items() if r.t.size}
     figs["walk_outputs"] = figure_walk_outputs({k: r for k, r in results.items() if r.t.size}, "Outputs y(t)")
-    figs["walk_steps"] = figure_walk_steps(results, r_gait(args), f"Walk from {args.scale:g} x Fig. 2 errors", lambdas)
+    figs["walk_steps"] = figure_walk_steps(results, gait, f"Walk from {args.scale:g} x Fig. 2 errors", lambdas)
     paths = save_figures(figs, out)
     write_json_atomic(out / "summary.json", summary)
     print(f"wrote {len(paths)} figures, {len(results)} trajectories (.npz, play with `biped-oc animate FILE`) "
@@ -73,28 +80,16 @@ def _simulate(args) -> int:
     return 0
 
 
-def r_gait(args):
-    from .gait import Gait
-
-    return Gait.load(args.gait) if args.gait else Gait.default()
-
-
 def add_simulate_parser(sub) -> None:
     p = sub.add_parser("simulate", help="the 15-step walk of Fig. 2 from initial errors, Case 1 and Case 2")
     _common(p)
     p.add_argument("--steps", type=int, default=15)
     p.add_argument("--scale", type=float, default=1.0, help="multiple s of the Fig. 2 initial errors (default 1)")
-    p.add_argument("--ground-checks", action=argparse_bool(), default=False,
+    p.add_argument("--ground-checks", action=argparse.BooleanOptionalAction, default=False,
                    help="fall on F_n <= 0 or leaving the friction cone (off by default, as in the paper)")
     p.add_argument("--rtol", type=float, default=1e-8)
     p.add_argument("--out", default="results/simulate", help="output folder (default results/simulate)")
     p.set_defaults(func=_simulate)
-
-
-def argparse_bool():
-    import argparse
-
-    return argparse.BooleanOptionalAction
 
 
 # --------------------------------------------------------------------------- stability
@@ -107,8 +102,9 @@ def _stability(args) -> int:
     from .stability import monodromy
 
     report = {}
+    robot, gait = _robot_and_gait(args)
     for case in args.case:
-        c = _controller(args, case)
+        c = _controller(args, case, robot, gait)
         m = monodromy(c, args.intervals)
         report[f"case{case}"] = {"outputs": c.outputs.to_dict(), **m.to_dict()}
         if not args.json:
