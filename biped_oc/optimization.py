@@ -210,25 +210,38 @@ def evaluate(settings: dict, x, gait_path: str | None = None, intervals: int | N
 #: coordinates; with simulate()'s default of 3 cm every s* would be capped near 2.6.
 BASIN_START_TOLERANCE = 0.1
 
-def walks(controller_spec: dict, scale: float, steps: int, tol: float = 1e-3, gait_path: str | None = None) -> dict:
-    """Walk ``steps`` steps from ``scale`` times the Fig. 2 errors (a top-level worker function).
+def walk_from(outputs: dict, dq, dv, steps: int, gait_path: str | None = None, tol: float = 1e-3,
+              Kp: float = 40000.0) -> dict:
+    """Walk ``steps`` steps from the gait's post-impact state plus (dq, dv) (a top-level worker function).
 
-    Success: no fall and the final post-impact state within ``tol`` of the gait's.
+    Success: no fall and the final post-impact state within ``tol`` of the gait's. A start
+    the simulator refuses (e.g. a knee under the ground) is a failure with its reason.
     """
     from .controller import Controller
-    from .studies import fig2_walk
+    from .simulation import simulate
+    from .studies import step_distances
 
     robot, gait = _context(gait_path)
-    out = Outputs.from_dict(controller_spec["outputs"])
-    c = Controller(robot, gait, out, Kp=controller_spec.get("Kp", 40000.0))
+    c = Controller(robot, gait, Outputs.from_dict(outputs), Kp=Kp)
+    q0, v0, _ = gait.evaluate(0.0)
     try:
-        res, summ = fig2_walk(c, scale, steps, ground_checks=False, rtol=1e-6, atol=1e-8,
-                              start_tolerance=BASIN_START_TOLERANCE)
+        res = simulate(c, q0 + np.asarray(dq), v0 + np.asarray(dv), steps=steps, ground_checks=False, rtol=1e-6,
+                       atol=1e-8, start_tolerance=BASIN_START_TOLERANCE)
     except BipedOCError as exc:
-        return {"scale": scale, "ok": False, "reason": str(exc)}
-    ok = (not summ.fell) and summ.final_distance is not None and summ.final_distance < tol
-    return {"scale": scale, "ok": bool(ok), "reason": summ.fall_reason or ("" if ok else "did not converge"),
-            "peak_torque": summ.peak_torque, "final_distance": summ.final_distance}
+        return {"ok": False, "reason": str(exc), "steps": 0}
+    d = step_distances(gait, res)
+    ok = (not res.fell) and d.size > 0 and d[-1] < tol
+    return {"ok": bool(ok), "reason": res.fall_reason or ("" if ok else "did not converge"), "steps": len(res.steps),
+            "peak_torque": res.peak_torque, "final_distance": float(d[-1]) if d.size else None}
+
+
+def walks(controller_spec: dict, scale: float, steps: int, tol: float = 1e-3, gait_path: str | None = None) -> dict:
+    """:func:`walk_from` ``scale`` times the Fig. 2 errors (the points of the s* search)."""
+    from .studies import E_Q, E_V
+
+    r = walk_from(controller_spec["outputs"], scale * E_Q, scale * E_V, steps, gait_path, tol,
+                  controller_spec.get("Kp", 40000.0))
+    return {"scale": scale, **r}
 
 
 def basin(outputs: Outputs, executor: Executor | None = None, *, s_max: float = 3.0, tol: float = 0.05,

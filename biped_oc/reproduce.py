@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .io import versions, write_json_atomic
-from .optimization import BASIN_START_TOLERANCE, Settings, _context, basin, optimize
+from .optimization import BASIN_START_TOLERANCE, Settings, _context, basin, optimize, walk_from
 from .outputs import Outputs
 from .studies import E_Q, E_V
 
@@ -66,25 +66,6 @@ class Plan:
 
 
 # --------------------------------------------------------------------------- worker functions (top level: picklable)
-def walk_from(spec: dict, dq, dv, steps: int, gait_path: str, tol: float = 1e-3) -> dict:
-    """Walk from the gait's post-impact state plus (dq, dv); summary only (for basin maps)."""
-    from .controller import Controller
-    from .simulation import simulate
-    from .studies import step_distances
-
-    robot, gait = _context(gait_path)
-    c = Controller(robot, gait, Outputs.from_dict(spec), Kp=40000.0)
-    q0, v0, _ = gait.evaluate(0.0)
-    try:
-        res = simulate(c, q0 + np.asarray(dq), v0 + np.asarray(dv), steps=steps, ground_checks=False, rtol=1e-6, atol=1e-8,
-                       start_tolerance=BASIN_START_TOLERANCE)
-    except Exception as exc:  # a state under the ground etc.: a failed point, with its reason
-        return {"ok": False, "reason": str(exc), "steps": 0}
-    d = step_distances(gait, res)
-    ok = (not res.fell) and d.size > 0 and d[-1] < max(tol, 1e-3)
-    return {"ok": bool(ok), "reason": res.fall_reason or ("" if ok else "did not converge"), "steps": len(res.steps)}
-
-
 def full_walk(spec: dict, scale: float, steps: int, gait_path: str, out_npz: str) -> dict:
     """15-step walk from ``scale`` x Fig. 2 errors; saves the trajectory, returns per-step data."""
     from .controller import Controller
