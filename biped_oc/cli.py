@@ -6,7 +6,6 @@ Each subcommand imports its module lazily so that ``biped-oc --help`` is fast.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 import numpy as np

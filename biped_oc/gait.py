@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
@@ -29,9 +29,8 @@ import pinocchio as pin
 from scipy.integrate import solve_ivp
 from scipy.special import comb
 
-from . import _validation as val
 from .exceptions import GaitError
-from .model import NQ, NU, Biped
+from .model import NU, Biped
 
 DEFAULT_MARGIN = 0.25
 """Validity margin beyond T, as a fraction of T."""

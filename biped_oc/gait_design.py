@@ -29,7 +29,7 @@ from scipy.optimize import minimize
 
 from .exceptions import GaitError
 from .gait import DEFAULT_MARGIN, Gait, GaitParameters, bezier, zero_dynamics_acceleration
-from .model import GRAVITY, NQ, NU, R, Biped
+from .model import GRAVITY, NQ, R, Biped
 
 
 @dataclass(frozen=True)
@@ -185,7 +185,7 @@ class _Problem:
         robot, spec = self.robot, self.spec
         mu = 0.9 * spec.mu
         idx = self.path_idx
-        u, F, hsw, knees = [], [], [], []
+        u, F, hsw = [], [], []
         for i in idx:
             u.append(robot.inverse_dynamics(q[i], v[i], a[i])[1:])
             F.append(robot.ground_reaction(q[i], v[i], a[i]))
@@ -386,7 +386,7 @@ def design_gait(robot: Biped | None = None, spec: GaitSpec | None = None, *, pro
     )
     info = {"spec": asdict(spec), "report": report, "versions": versions(),
             "made_by": "biped_oc.gait_design.design_gait (SLSQP on RK4 shooting + Newton polish on DOP853)"}
-    gait = Gait(robot, params, info)
+    gait.info = info  # the gait is already built: only its record is added
     success = not report["violations"]
     if not success:
         raise GaitError(

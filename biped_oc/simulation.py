@@ -27,7 +27,7 @@ from scipy.integrate import solve_ivp
 
 from . import _validation as val
 from .controller import Controller
-from .exceptions import BipedOCError, StateError
+from .exceptions import BipedOCError
 from .model import NQ, Biped
 
 Schedule = float | Callable[[int], float]

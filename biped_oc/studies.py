@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .controller import Controller
-from .model import NQ
 from .simulation import SimulationResult, simulate
 
 #: Fig. 2 initial position errors [rad].
