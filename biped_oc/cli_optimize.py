@@ -1,22 +1,31 @@
-"""``biped-oc optimize``: the two-step output-function optimization (thin CLI)."""
+"""``biped-oc optimize`` and ``biped-oc reproduce`` (thin CLI: parsing, executors, files)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
 
 
+def _add_executor_args(p, what: str) -> None:
+    p.add_argument("--workers", type=int, default=2, help="local process pool size (default 2)")
+    p.add_argument("--dask", metavar="ADDRESS", help=f"{what} on a dask.distributed cluster (scheduler address)")
+
+
+@contextlib.contextmanager
 def _executor(args):
-    if args.dask:
-        try:
-            from distributed import Client
-        except ImportError as exc:  # pragma: no cover - depends on the extra
-            raise SystemExit("--dask needs the optional extra: pip install 'biped-oc[dask]'") from exc
-        client = Client(args.dask)
+    """The executor of ``--dask ADDRESS`` (closed afterwards), or None for the local process pool."""
+    if not args.dask:
+        yield None
+        return
+    try:
+        from distributed import Client
+    except ImportError as exc:  # pragma: no cover - depends on the extra
+        raise SystemExit("--dask needs the optional extra: pip install 'biped-oc[dask]'") from exc
+    with Client(args.dask) as client:
         print(f"using the dask cluster at {args.dask} ({len(client.scheduler_info()['workers'])} workers)", file=sys.stderr)
-        return client.get_executor(), client
-    return None, None
+        yield client.get_executor()
 
 
 def _optimize(args) -> int:
@@ -26,9 +35,8 @@ def _optimize(args) -> int:
 
     out = Path(args.output)
     ckpt_dir = out.parent / (out.stem + ".checkpoints")
-    ex, client = _executor(args)
     results = {}
-    try:
+    with _executor(args) as ex:
         H_Tp = None
         if 2 in args.case and 1 not in args.case:
             H_Tp = (Outputs.load(args.h_tp_from, 1, args.objective) if args.h_tp_from else Outputs.default(1, args.objective)).H_Tp.tolist()
@@ -53,9 +61,6 @@ def _optimize(args) -> int:
                     "lambda_s": v["best"]["lambda_s"], "s_star": v["best"].get("s_star"), "run": v}
                 for k, v in results.items()})
             write_json_atomic(out, doc)  # other objectives and cases already in the file are kept
-    finally:
-        if client is not None:
-            client.close()
     print(f"wrote {out} (load with Outputs.load(path, case, {args.objective!r}))")
     return 0
 
@@ -66,8 +71,7 @@ def add_optimize_parser(sub) -> None:
     p.add_argument("--case", type=int, nargs="+", choices=[1, 2], default=[1, 2])
     p.add_argument("--budget", type=int, nargs="+", default=[2000, 3000], help="evaluations (Case 1 [Case 2])")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--workers", type=int, default=2, help="local process pool size")
-    p.add_argument("--dask", metavar="ADDRESS", help="evaluate on a dask.distributed cluster (scheduler address)")
+    _add_executor_args(p, "evaluate")
     p.add_argument("--h-tp-from", help="outputs file with the Case 1 H_Tp when only --case 2 is run")
     p.add_argument("--output", default="results/optimize/outputs.json")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints of an interrupted run")
@@ -79,14 +83,10 @@ def add_optimize_parser(sub) -> None:
 def _reproduce(args) -> int:
     from .reproduce import Plan, Reproduction
 
-    ex, client = _executor(args)
-    try:
+    with _executor(args) as ex:
         plan = Plan.quick() if args.quick else Plan()
         Reproduction(args.out, plan, ex, workers=args.workers, fresh=args.fresh,
                      log=lambda m: print(m, file=sys.stderr, flush=True)).run()
-    finally:
-        if client is not None:
-            client.close()
     print(f"open {Path(args.out) / 'index.html'}")
     return 0
 
@@ -96,6 +96,5 @@ def add_reproduce_parser(sub) -> None:
     p.add_argument("--out", default="results/reproduce", help="report folder (default results/reproduce)")
     p.add_argument("--quick", action="store_true", help="a reduced run (CI)")
     p.add_argument("--fresh", action="store_true", help="recompute every stage (default: resume finished stages)")
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--dask", metavar="ADDRESS", help="run walks and evaluations on a dask.distributed cluster")
+    _add_executor_args(p, "run walks and evaluations")
     p.set_defaults(func=_reproduce)
