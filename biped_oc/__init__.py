@@ -7,16 +7,22 @@ The viewer (:mod:`biped_oc.viz`) is not imported here.
 
 from .exceptions import (
     BipedOCError,
+    FileFormatError,
     GaitError,
+    IdentityError,
     IntegrationError,
     ModelError,
+    OptimizationError,
     SingularMatrixError,
     StateError,
 )
 from .model import B, R, Biped, ImpactResult
+from .robots import load_robot
 from .gait import Gait
 from .outputs import OutputFunction, Outputs
+from .design import Design, DesignFile
 from .controller import Controller
+from .context import Context
 from .simulation import SimulationResult, simulate
 from .stability import MonodromyResult, monodromy
 
@@ -27,7 +33,11 @@ __all__ = [
     "R",
     "Biped",
     "ImpactResult",
+    "load_robot",
     "Gait",
+    "Design",
+    "DesignFile",
+    "Context",
     "Outputs",
     "OutputFunction",
     "Controller",
@@ -36,9 +46,12 @@ __all__ = [
     "monodromy",
     "MonodromyResult",
     "BipedOCError",
+    "FileFormatError",
     "GaitError",
+    "IdentityError",
     "IntegrationError",
     "ModelError",
+    "OptimizationError",
     "SingularMatrixError",
     "StateError",
     "__version__",

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .exceptions import StateError
+from .exceptions import SingularMatrixError, StateError
+
+COND_MAX = 1e8
+"""Largest condition number accepted for a matrix that must be invertible (H_Tp, H_Tv, the
+decoupling matrix Y M^-1 B): beyond it a solve loses more than half of the 16 digits of
+double precision, so the control law and its Jacobians are no longer trustworthy."""
 
 
 def vector(x, n: int, name: str) -> np.ndarray:
@@ -35,6 +40,8 @@ def matrix(x, shape: tuple[int, int], name: str) -> np.ndarray:
 
 def scalar(x, name: str, lo: float = -np.inf, hi: float = np.inf) -> float:
     """Return ``x`` as a finite float inside the open interval (lo, hi) or raise :class:`StateError`."""
+    if isinstance(x, (bool, np.bool_)):
+        raise StateError(f"{name} must be a number, got {x!r}")
     try:
         v = float(x)
     except (TypeError, ValueError) as exc:
@@ -44,3 +51,24 @@ def scalar(x, name: str, lo: float = -np.inf, hi: float = np.inf) -> float:
     if not (lo < v < hi):
         raise StateError(f"{name} = {v} is outside the allowed open interval ({lo}, {hi})")
     return v
+
+
+def integer(x, name: str, lo: int | None = None, hi: int | None = None) -> int:
+    """Return ``x`` as an int in ``[lo, hi]`` (closed) or raise :class:`StateError`."""
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)):
+        if not (isinstance(x, (float, np.floating)) and float(x).is_integer()):
+            raise StateError(f"{name} must be a whole number, got {x!r}")
+    v = int(x)
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        rng = f"[{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]"
+        raise StateError(f"{name} = {v} is outside the allowed range {rng}")
+    return v
+
+
+def nonsingular(A: np.ndarray, name: str, hint: str = "") -> float:
+    """Raise :class:`SingularMatrixError` if ``cond(A) > COND_MAX``; return the condition number."""
+    c = float(np.linalg.cond(A))
+    if not np.isfinite(c) or c > COND_MAX:
+        raise SingularMatrixError(f"{name} is singular or nearly so (condition number {c:.3g} > {COND_MAX:g}){hint}",
+                                  cond=c, where=name)
+    return c

@@ -26,14 +26,13 @@ Jacobian (tens of seconds) runs once. The process is pinned to one CPU
 (``os.sched_setaffinity``) and BLAS/OpenMP are limited to one thread: ``main`` re-runs
 itself in a child process with ``OMP_NUM_THREADS=1`` (and the OpenBLAS/MKL variables)
 unless they are already set, because they are read when numpy is imported.
+
+The command line is :mod:`biped_oc.cli.bench`; this module does the measurements.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import subprocess
 import sys
 import time
 
@@ -83,16 +82,6 @@ def eigenvalue_error(ev, ref) -> float:
     r = _significant(ref)
     e = np.asarray(ev)[np.argsort(-np.abs(ev), kind="stable")][: r.size]
     return float(np.max(np.abs(e - r)))
-
-
-def _controller(case: int):
-    from .controller import Controller
-    from .gait import Gait
-    from .model import Biped
-    from .outputs import Outputs
-
-    robot = Biped.default()
-    return Controller(robot, Gait.default(robot), Outputs.default(case))
 
 
 def bench_stability(controller, repeats: int, fd: tuple[float, float, str], intervals: int) -> dict:
@@ -190,7 +179,9 @@ def bench_integrators(controller, repeats: int) -> list[dict]:
 
     ref_res = simulate_step("Radau", REF_RTOL, REF_ATOL)
     if ref_res.fell:
-        raise RuntimeError(f"the reference step fell: {ref_res.fall_reason}")
+        from .exceptions import IntegrationError
+
+        raise IntegrationError(f"the reference step of the integrator comparison fell: {ref_res.fall_reason}")
     ref = ref_res.steps[0]
     x_ref = np.r_[ref.q_minus, ref.v_minus]
     rows, methods = [], integrator_methods()
@@ -230,18 +221,25 @@ def _pin_one_core() -> str:
     return f"pinned to CPU {cpu}"
 
 
-def run(case: int = 2, repeats: int = 5, quick: bool = False) -> dict:
-    """All measurements, as one dict (see the module docstring)."""
+def run(controller, repeats: int = 5, quick: bool = False, log=None) -> dict:
+    """All measurements on ``controller``, as one dict (see the module docstring).
+
+    ``log`` (e.g. ``print`` to stderr) receives a line before each part (progress).
+    """
     from scipy import __version__ as scipy_version
 
+    log = log or (lambda m: None)
     pinned = _pin_one_core()
-    c = _controller(case)
+    case = getattr(controller.outputs, "case", 0)
     t0 = time.perf_counter()
-    out = {"case": case, "repeats": repeats, "quick": quick, "cpu": pinned,
+    out = {"case": case, "design": controller.design.label if controller.design else repr(controller.outputs),
+           "robot": controller.robot.name, "repeats": repeats, "quick": quick, "cpu": pinned,
            "threads": {k: os.environ.get(k) for k in THREAD_VARIABLES},
            "numpy": np.__version__, "scipy": scipy_version}
-    out.update(bench_stability(c, repeats, FD_SETTINGS[case, quick], 160))
-    out["integrators"] = bench_integrators(c, 1 if quick else max(1, min(repeats, 3)))
+    log(f"[1/2] monodromy ({repeats} repeats) and the finite-difference step map (20 one-step simulations) ...")
+    out.update(bench_stability(controller, repeats, FD_SETTINGS[case, quick], 160))
+    log(f"[2/2] integrators: one step with each of {len(integrator_methods())} methods ...")
+    out["integrators"] = bench_integrators(controller, 1 if quick else max(1, min(repeats, 3)))
     out["total_s"] = time.perf_counter() - t0
     return out
 
@@ -251,7 +249,7 @@ def _complex_str(z: complex) -> str:
 
 
 def format_table(r: dict) -> str:
-    lines = [f"biped-oc bench: Case {r['case']} default outputs, {r['cpu']}, "
+    lines = [f"biped-oc bench: Case {r['case']}, design {r['design']}, robot {r['robot']}, {r['cpu']}, "
              f"BLAS threads {r['threads'].get('OPENBLAS_NUM_THREADS')}, medians of {r['repeats']} repeats",
              "", "stability analysis (step eigenvalues |lambda| > 1e-3 vs a monodromy at "
              f"{r['reference_intervals']} intervals: {', '.join(_complex_str(z) for z in r['reference_step_eigenvalues'])})",
@@ -280,57 +278,16 @@ def format_table(r: dict) -> str:
     return "\n".join(lines)
 
 
-def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    p.add_argument("--repeats", type=int, default=5,
-                   help="timing repeats, median (default 5; the integrators use at most 3)")
-    p.add_argument("--case", type=int, choices=(1, 2), default=2, help="output case (default 2)")
-    p.add_argument("--quick", action="store_true",
-                   help="cheaper finite differences (rtol 1e-9, less accurate) and one run per integrator (~1 min)")
-    return p
+def single_threaded_env() -> dict | None:
+    """The environment with BLAS/OpenMP limited to one thread, or None if it already is."""
+    if all(os.environ.get(k) == "1" for k in THREAD_VARIABLES):
+        return None
+    return {**os.environ, **{k: "1" for k in THREAD_VARIABLES}}
 
 
-def _argv(args) -> list[str]:
-    """The command line of the parsed ``args`` (to re-run in a child process)."""
-    out = ["--repeats", str(args.repeats), "--case", str(args.case)]
-    return out + ["--json"] * args.json + ["--quick"] * args.quick
+def format_json(result: dict) -> str:
+    import json
 
+    from .io import to_jsonable
 
-def add_bench_parser(sub) -> None:
-    """The ``biped-oc bench`` subcommand (this module imports only numpy at load time)."""
-    b = sub.add_parser("bench", help="time the monodromy against finite differences of the simulation, "
-                       "and the simulation's integrators", description=__doc__.split("\n\n")[0])
-    add_arguments(b)
-    b.set_defaults(func=lambda args: main(_argv(args)))
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, complex):
-        return {"real": obj.real, "imag": obj.imag}
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
-def main(argv=None) -> int:
-    """Run the benchmark (re-running in a single-threaded child process if needed)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="biped-oc bench", description=__doc__.split("\n\n")[0])
-    args = add_arguments(parser).parse_args(argv)
-    if args.repeats < 1:
-        print("biped-oc bench: error: --repeats must be at least 1", file=sys.stderr)
-        return 2
-    if any(os.environ.get(k) != "1" for k in THREAD_VARIABLES):
-        env = {**os.environ, **{k: "1" for k in THREAD_VARIABLES}}
-        return subprocess.call([sys.executable, "-m", "biped_oc.bench", *argv], env=env)
-    result = run(args.case, args.repeats, args.quick)
-    print(json.dumps(_jsonable(result)) if args.json else format_table(result))
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    return json.dumps(to_jsonable(result))

@@ -31,17 +31,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from . import _validation as val
-from .exceptions import SingularMatrixError
+from ._validation import COND_MAX
+from .design import DEFAULT_KP, Design, gains
+from .exceptions import SingularMatrixError, StateError
 from .gait import Gait
 from .model import B, NQ, NU, Biped
 from .outputs import OutputFunction, Outputs, Reference
-
-DEFAULT_KP = 40000.0
-"""K_p = diag(40000) as in Section IV."""
-DECOUPLING_COND_MAX = 1e8
 
 
 @dataclass(frozen=True)
@@ -53,20 +50,6 @@ class ClosedLoop:
     y: np.ndarray
     dy: np.ndarray
     decoupling_cond: float
-
-
-def _gains(K, name: str) -> np.ndarray:
-    k = np.asarray(K, dtype=float)
-    if k.ndim == 0:
-        k = np.full(NU, float(k))
-    if k.ndim == 2:
-        if k.shape != (NU, NU) or np.any(k != np.diag(np.diag(k))):
-            raise ValueError(f"{name} must be a scalar, a (4,) vector or a diagonal (4, 4) matrix")
-        k = np.diag(k)
-    k = val.vector(k, NU, name)
-    if np.any(k <= 0):
-        raise ValueError(f"{name} must be positive definite, got diag {k}")
-    return k.copy()  # never an alias of the caller's array
 
 
 class Controller:
@@ -83,15 +66,39 @@ class Controller:
     """
 
     def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None):
+        if not isinstance(outputs, OutputFunction):
+            raise StateError(f"outputs must be an OutputFunction (e.g. Outputs(H_Tp, H_Tv)), got {type(outputs).__name__}")
         if outputs.relative_degree not in (1, 2):
-            raise ValueError(f"relative degree must be 1 or 2, got {outputs.relative_degree}")
+            raise StateError(f"relative degree must be 1 or 2, got {outputs.relative_degree}")
+        if Kd is not None and outputs.relative_degree == 1:
+            raise StateError("Kd applies to relative degree 2 (Case 1); Case 2 imposes dy/dt = -Kp y (eq. 14)")
         self.robot, self.gait, self.outputs = robot, gait, outputs
-        self.Kp = _gains(Kp, "Kp")
-        self.Kd = _gains(2.0 * np.sqrt(self.Kp) if Kd is None else Kd, "Kd")
+        self.Kp = gains(Kp, "Kp")
+        self.Kd = gains(2.0 * np.sqrt(self.Kp) if Kd is None else Kd, "Kd")
         self.relative_degree = outputs.relative_degree
+        self.design: Design | None = None
+
+    @classmethod
+    def from_design(cls, robot: Biped, gait: Gait, case=2, which: str = "default", *,
+                    allow_mismatch: bool = False) -> "Controller":
+        """The controller of a design: the shipped one for ``robot`` (``which`` in ``"default"``,
+        ``"paper"``, ``"robust"``, ``"hand_picked"``), a design file (``which="FILE[:NAME]"``) or a
+        :class:`~biped_oc.design.Design` passed as ``case``.
+
+        Raises:
+            IdentityError: the design was made for another robot or gait.
+        """
+        from .design import resolve
+
+        design = case if isinstance(case, Design) else resolve(which, case, robot)
+        design.check(robot, gait, allow_mismatch=allow_mismatch)
+        c = cls(robot, gait, design.outputs(), Kp=design.Kp, Kd=design.Kd)
+        c.design = design
+        return c
 
     def __repr__(self) -> str:
-        return f"Controller({self.outputs!r}, Kp={self.Kp[0]:g}, Kd={self.Kd[0]:g})"
+        kd = f", Kd={self.Kd[0]:g}" if self.relative_degree == 2 else ""
+        return f"Controller({self.outputs!r}, Kp={self.Kp[0]:g}{kd})"
 
     # ------------------------------------------------------------------ pieces
     def reference(self, rho: float) -> Reference:
@@ -109,9 +116,17 @@ class Controller:
 
     def output_residual_jacobian(self, ref, q, v, a):
         """Partials of Phi: ``(Phi_rho (4,), Phi_q (4, 5), Phi_v (4, 5), Phi_a (4, 5))``."""
-        jac = self.outputs.jacobians(ref, q, v, a)
+        batch = Reference(np.atleast_1d(ref.rho), *(np.atleast_2d(x) for x in (ref.q, ref.v, ref.a, ref.j)))
+        return tuple(P[0] for P in self.output_residual_jacobian_batch(batch, q[None], v[None], a[None]))
+
+    def output_residual_jacobian_batch(self, ref: Reference, q, v, a):
+        """:meth:`output_residual_jacobian` at ``N`` points (``ref`` a batch, ``q, v, a`` ``(N, 5)``):
+        ``Phi_rho (N, 4)``, ``Phi_q, Phi_v, Phi_a (N, 4, 5)``, through the output protocol's
+        :meth:`~biped_oc.outputs.OutputFunction.jacobians_batch`."""
+        jac = self.outputs.jacobians_batch(ref, q, v, a)
         top = jac[-1]
-        out = [top.rho.copy(), top.q.copy(), top.v.copy(), top.a.copy()]
+        out = [np.array(top.rho, dtype=float), np.array(top.q, dtype=float), np.array(top.v, dtype=float),
+               np.array(top.a, dtype=float)]
         for K, J in zip(self._gain_list(), jac[:-1]):
             out[0] += K * J.rho
             out[1] += K[:, None] * J.q
@@ -124,16 +139,13 @@ class Controller:
 
         Args:
             check: compute the condition number of the decoupling matrix ``Y M^-1 B`` and
-                raise :class:`SingularMatrixError` above ``DECOUPLING_COND_MAX`` (the
-                simulation checks it at every accepted integrator step). Without it, only
-                an exactly singular or non-finite solve raises.
+                raise :class:`SingularMatrixError` above ``COND_MAX`` (the simulation
+                checks it at every accepted integrator step). Without it, only an exactly
+                singular or non-finite solve raises.
         """
         q, v = val.vector(q, NQ, "q"), val.vector(v, NQ, "v")
         ref = self.reference(rho)
-        m, d = self.robot.model, self.robot._ws.data
-        M = pin.crba(m, d, q)
-        M = np.triu(M) + np.triu(M, 1).T
-        h = pin.nonLinearEffects(m, d, q, v)
+        M, h = self.robot.terms(q, v)
         Y = self.outputs.acceleration_matrix(ref, q, v)
         phi0 = self.output_residual(ref, q, v, np.zeros(NQ))
         K = np.zeros((NQ + NU, NQ + NU))
@@ -145,7 +157,7 @@ class Controller:
             sol = np.linalg.solve(K, np.r_[-h, -phi0])
         except np.linalg.LinAlgError:
             sol = np.full(NQ + NU, np.nan)
-        if (check and not cond < DECOUPLING_COND_MAX) or not np.all(np.isfinite(sol)):
+        if (check and not cond < COND_MAX) or not np.all(np.isfinite(sol)):
             raise SingularMatrixError(
                 f"decoupling matrix Y M^-1 B is singular (cond {cond:.3g}) at rho = {float(rho):.6g} s, "
                 f"q = {np.array2string(q, precision=4)}, v = {np.array2string(v, precision=4)}",
@@ -163,7 +175,7 @@ class Controller:
         """Eq. (12) evaluated literally in the transformed coordinates x_T (Case 2 linear outputs)."""
         out = self.outputs
         if not isinstance(out, Outputs) or out.case != 2:
-            raise ValueError("eq. (12) is the Case 2 law of linear outputs")
+            raise StateError("eq. (12) is the Case 2 law of linear outputs")
         ref = self.reference(rho)
         H_ = out.Yv @ np.linalg.inv(out.H_Tv)  # = H
         HTv_inv = np.linalg.inv(out.H_Tv)
@@ -197,10 +209,8 @@ class Controller:
         if a is None:
             a = self.solve(rho, q, v).a
         ref = self.reference(rho)
-        d = self.robot._ws.data
-        pin.computeRNEADerivatives(self.robot.model, d, q, v, a)
-        M = np.triu(d.M) + np.triu(d.M, 1).T
-        tau_x = np.hstack([np.zeros((NQ, 1)), d.dtau_dq, d.dtau_dv])
+        dtau_dq, dtau_dv, M = self.robot.rnea_derivatives(q, v, a)
+        tau_x = np.hstack([np.zeros((NQ, 1)), dtau_dq, dtau_dv])
         P_rho, P_q, P_v, P_a = self.output_residual_jacobian(ref, q, v, a)
         Phi_x = np.hstack([P_rho[:, None], P_q, P_v])
         K = np.block([[M, -B], [P_a, np.zeros((NU, NU))]])

@@ -41,3 +41,25 @@ class GaitError(BipedOCError, ValueError):
 
 class IntegrationError(BipedOCError, RuntimeError):
     """An ODE integrator failed (step-size underflow, non-finite right-hand side, ...)."""
+
+
+class IdentityError(BipedOCError, ValueError):
+    """Files that do not belong together: a gait made for another robot, a design made for
+    another gait or robot. The message names both sides (which file, which digest).
+
+    Attributes:
+        expected, found: the two digests (or names) that disagree.
+    """
+
+    def __init__(self, message: str, expected: str = "", found: str = ""):
+        super().__init__(message)
+        self.expected = expected
+        self.found = found
+
+
+class FileFormatError(BipedOCError, ValueError):
+    """A file that is missing, unreadable, not of the expected kind or incomplete."""
+
+
+class OptimizationError(BipedOCError, RuntimeError):
+    """An optimization that found no acceptable candidate (e.g. no stable output function)."""

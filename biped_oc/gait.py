@@ -20,21 +20,32 @@ from __future__ import annotations
 
 import hashlib
 import json
+import warnings
+from collections import OrderedDict
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 from scipy.integrate import solve_ivp
 from scipy.special import comb
 
-from .exceptions import GaitError
-from .model import NU, Biped
+from .exceptions import FileFormatError, GaitError, IdentityError
+from .model import NQ, NU, Biped
 
 DEFAULT_MARGIN = 0.25
 """Validity margin beyond T, as a fraction of T."""
-_NODES_PER_STEP = 400
+NODES_PER_STEP = 400
+"""Hermite nodes of the unactuated angle per step time T: the septic interpolant's error
+(h^8 scaling) is then below the integrator's 1e-13."""
+PERIODICITY_TOL = 1e-8
+"""Largest periodicity residual max|impact(x_d(T)) - x_d(0)| of a gait that is loaded as a
+periodic orbit: shipped gaits are at ~1e-12, and above 1e-8 the monodromy's eigenvalues
+(which assume an exact orbit) are no longer meaningful to their printed digits."""
+Q0_BOUND = 10.0
+"""Bound on |q0| and |dq0/dt| [rad, rad/s] while integrating the zero dynamics: beyond it the
+gait is diverging (the robot falls over), and the integration stops with a GaitError."""
+FORMAT = "biped_oc.gait/2"
 
 
 # --------------------------------------------------------------------------- Bezier polynomials
@@ -68,22 +79,16 @@ def bezier(alpha: np.ndarray, s, order: int = 3) -> list[np.ndarray]:
 
 
 # --------------------------------------------------------------------------- zero dynamics
-def zero_dynamics_acceleration(robot: Biped, q, v, qdd_a) -> float:
-    """qdd[0] such that row 0 of eq. (1) holds: ``M[0, :] qdd + h[0] = 0`` (no input on q[0])."""
-    m, d = robot.model, robot._ws.data
-    a = np.r_[0.0, qdd_a]
-    tau0 = pin.rnea(m, d, q, v, a)[0]
-    M00 = pin.crba(m, d, q)[0, 0]
-    return -tau0 / M00
+def zero_dynamics(robot: Biped, y, qa, dqa, ddqa) -> np.ndarray:
+    """Right-hand side ``(dq0/dt, d2q0/dt2)`` of the gait's one-dimensional zero dynamics.
 
-
-def zero_dynamics_jerk(robot: Biped, q, v, a, qddd_a) -> float:
-    """d/dt of qdd[0] along a solution: from d/dt rnea_0(q, v, a) = 0 (RNEA derivatives)."""
-    m, d = robot.model, robot._ws.data
-    pin.computeRNEADerivatives(m, d, q, v, a)
-    row_q, row_v = d.dtau_dq[0], d.dtau_dv[0]
-    M0 = np.triu(d.M) + np.triu(d.M, 1).T
-    return -(row_q @ v + row_v @ a + M0[0, 1:] @ qddd_a) / M0[0, 0]
+    Row 0 of eq. (1) with the actuated joints on their trajectory ``(qa, dqa, ddqa)`` (each
+    ``(4,)``) and the unactuated state ``y = (q0, dq0/dt)``. The only copy of this equation:
+    the gait's integrator, the gait design's shooting and its exact polish call it.
+    """
+    q = np.r_[y[0], qa]
+    v = np.r_[y[1], dqa]
+    return np.array([y[1], robot.unactuated_acceleration(q, v, ddqa)])
 
 
 def _septic_hermite(d: np.ndarray, h: float) -> list[np.ndarray]:
@@ -150,6 +155,21 @@ class GaitParameters:
     dq0: float
     margin: float = DEFAULT_MARGIN
 
+    def validate(self) -> None:
+        """Raise :class:`GaitError` for numbers that cannot define a gait (shape, non-finite, T <= 0)."""
+        a = np.asarray(self.alpha)
+        if a.ndim != 2 or a.shape[0] != NU or a.shape[1] < 6:
+            raise GaitError(f"alpha must have shape (4, M+1) with degree M >= 5, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise GaitError(f"alpha has non-finite entries ({int(np.sum(~np.isfinite(a)))} of {a.size})")
+        for name in ("T", "q0", "dq0", "margin"):
+            if not np.isfinite(getattr(self, name)):
+                raise GaitError(f"gait parameter {name} must be finite, got {getattr(self, name)}")
+        if not self.T > 0:
+            raise GaitError(f"step time T must be positive, got {self.T}")
+        if not 0.0 <= self.margin <= 1.0:
+            raise GaitError(f"validity margin must be in [0, 1] (a fraction of T), got {self.margin}")
+
     def vector(self) -> np.ndarray:
         """Design vector ``(alpha.ravel(), q0, dq0)``."""
         return np.r_[self.alpha.ravel(), self.q0, self.dq0]
@@ -178,10 +198,7 @@ class Gait:
     """
 
     def __init__(self, robot: Biped, params: GaitParameters, info: dict | None = None):
-        if params.alpha.shape[0] != NU or params.alpha.shape[1] < 6:
-            raise GaitError(f"alpha must have shape (4, M+1) with degree M >= 5, got {params.alpha.shape}")
-        if not params.T > 0:
-            raise GaitError(f"step time T must be positive, got {params.T}")
+        params.validate()
         self.robot = robot
         self.params = params
         self.info = dict(info or {})
@@ -220,32 +237,31 @@ class Gait:
         return out / self._h**k
 
     def _rhs(self, rho, y):
-        b = bezier(self.params.alpha, rho / self.T, 2)
-        qa, dqa, ddqa = b[0], b[1] / self.T, b[2] / self.T**2
-        q = np.r_[y[0], qa]
-        v = np.r_[y[1], dqa]
-        return np.array([y[1], zero_dynamics_acceleration(self.robot, q, v, ddqa)])
+        return zero_dynamics(self.robot, y, *self.actuated(rho, 2))
 
     def _integrate_unactuated(self):
         """Integrate the zero dynamics; return the nodes and (q0, dq0, ddq0, dddq0) there, ``(N, 4)``."""
         # node-to-node integration so that the node values are as accurate as the
         # integrator's steps (dense output would put ~1e-10 inconsistencies between
         # q0 and dq0, which the Hermite derivatives amplify by 1/h^k)
-        nodes = np.linspace(0.0, self.rho_max, int(_NODES_PER_STEP * (1 + self.params.margin)) + 1)
+        nodes = np.linspace(0.0, self.rho_max, int(NODES_PER_STEP * (1 + self.params.margin)) + 1)
         y = np.empty((2, nodes.size))
         y[:, 0] = (self.params.q0, self.params.dq0)
         for i in range(nodes.size - 1):
             sol = solve_ivp(self._rhs, (nodes[i], nodes[i + 1]), y[:, i], method="DOP853", rtol=1e-13, atol=1e-14)
             if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
                 raise GaitError(f"integration of the zero dynamics failed at rho = {nodes[i]:.4g} s: {sol.message}")
+            if np.max(np.abs(sol.y[:, -1])) > Q0_BOUND:
+                raise GaitError(f"the zero dynamics diverge: |q0| or |dq0/dt| exceeds {Q0_BOUND:g} at rho = "
+                                f"{nodes[i + 1]:.4g} s (these gait parameters make the robot fall)")
             y[:, i + 1] = sol.y[:, -1]
         qa, dqa, ddqa, dddqa = self.actuated(nodes, 3)
         derivs = np.empty((nodes.size, 4))
         for i in range(nodes.size):
             q = np.r_[y[0, i], qa[i]]
             v = np.r_[y[1, i], dqa[i]]
-            a0 = zero_dynamics_acceleration(self.robot, q, v, ddqa[i])
-            j0 = zero_dynamics_jerk(self.robot, q, v, np.r_[a0, ddqa[i]], dddqa[i])
+            a0 = self.robot.unactuated_acceleration(q, v, ddqa[i])
+            j0 = self.robot.unactuated_jerk(q, v, np.r_[a0, ddqa[i]], dddqa[i])
             derivs[i] = (y[0, i], y[1, i], a0, j0)
         return nodes, derivs
 
@@ -289,8 +305,8 @@ class Gait:
         """
         q, v, a, j = (x.copy() for x in self.evaluate(np.atleast_1d(rho), order=3))
         for i in range(q.shape[0]):
-            a[i, 0] = zero_dynamics_acceleration(self.robot, q[i], v[i], a[i, 1:])
-            j[i, 0] = zero_dynamics_jerk(self.robot, q[i], v[i], a[i], j[i, 1:])
+            a[i, 0] = self.robot.unactuated_acceleration(q[i], v[i], a[i, 1:])
+            j[i, 0] = self.robot.unactuated_jerk(q[i], v[i], a[i], j[i, 1:])
         return q, v, a, j
 
     def _evaluate_scalar(self, r: float, order: int):
@@ -311,6 +327,16 @@ class Gait:
         if q.ndim == 1:
             return self.robot.inverse_dynamics(q, v, a)[1:]
         return np.array([self.robot.inverse_dynamics(qi, vi, ai)[1:] for qi, vi, ai in zip(q, v, a)])
+
+    def sample(self, n: int = 400, rho_end: float | None = None) -> "GaitSamples":
+        """The gait and what it implies at ``n + 1`` phases on ``[0, rho_end]`` (default ``[0, T]``)."""
+        robot = self.robot
+        rho = np.linspace(0.0, self.T if rho_end is None else rho_end, int(n) + 1)
+        q, v, a = self.evaluate(rho)
+        tau = np.array([robot.inverse_dynamics(*x) for x in zip(q, v, a)])
+        F = np.array([robot.ground_reaction(*x) for x in zip(q, v, a)])
+        foot = np.array([robot.swing_foot_ground(qi, vi) for qi, vi in zip(q, v)])
+        return GaitSamples(rho, q, v, a, tau[:, 1:], F, foot)
 
     # ------------------------------------------------------------------ self-checks
     def periodicity_residual(self) -> np.ndarray:
@@ -355,15 +381,17 @@ class Gait:
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict:
         p = self.params
+        r = self.robot
         return {
-            "format": "biped_oc.gait/1",
+            "format": FORMAT,
             "alpha": p.alpha.tolist(),
             "T": p.T,
             "q0": p.q0,
             "dq0": p.dq0,
             "margin": p.margin,
             "digest": p.digest(),
-            "robot": {"urdf": self.robot.urdf.name, "slope": self.robot.slope, "force": self.robot.force, "mu": self.robot.mu},
+            "robot": {**r.identity(), "path": str(r.urdf), "slope": r.slope, "force": r.force, "mu": r.mu,
+                      "armature": r.armature.tolist()},
             "info": self.info,
         }
 
@@ -373,31 +401,164 @@ class Gait:
 
         return write_json_atomic(path, self.to_dict())
 
+    def __reduce__(self):
+        # process pools and dask pickle gaits with every task: a worker rebuilds each gait
+        # once (its zero dynamics take ~1 s to integrate) and then takes it from a cache
+        return (_cached_gait, (self.robot, _parameters_dict(self.params), self.info))
+
     @classmethod
-    def load(cls, path, robot: Biped | None = None) -> "Gait":
-        """Load a gait file written by :meth:`save`."""
-        path = Path(path)
+    def from_dict(cls, d: dict, robot: Biped | None = None, *, source: str = "gait record",
+                  allow_mismatch: bool = False, allow_nonperiodic: bool = False) -> "Gait":
+        """Build a gait from :meth:`to_dict`'s record (see :meth:`load`)."""
+        fmt = d.get("format")
+        if fmt not in (FORMAT, "biped_oc.gait/1"):
+            raise FileFormatError(f"{source} is not a biped_oc gait file (format {fmt!r}, expected {FORMAT!r})")
         try:
-            d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise GaitError(f"cannot read gait file {path}: {exc}") from exc
-        if not isinstance(d, dict) or d.get("format") != "biped_oc.gait/1":
-            found = d.get("format") if isinstance(d, dict) else type(d).__name__
-            raise GaitError(f"{path} is not a biped_oc gait file (format {found!r})")
-        try:
-            params = GaitParameters(np.array(d["alpha"], dtype=float), float(d["T"]), float(d["q0"]), float(d["dq0"]), float(d["margin"]))
+            params = GaitParameters(np.array(d["alpha"], dtype=float), float(d["T"]), float(d["q0"]), float(d["dq0"]),
+                                    float(d.get("margin", DEFAULT_MARGIN)))
         except (KeyError, TypeError, ValueError) as exc:
-            raise GaitError(f"gait file {path} is incomplete or malformed ({type(exc).__name__}: {exc})") from exc
-        if robot is None:
-            r = d.get("robot", {})
-            robot = Biped.default(slope=r.get("slope", 0.0), force=r.get("force", 0.0), mu=r.get("mu", 0.7))
-        return cls(robot, params, d.get("info"))
+            raise FileFormatError(f"{source} is incomplete or malformed ({type(exc).__name__}: {exc})") from exc
+        params.validate()
+        if "digest" in d and d["digest"] != params.digest():
+            raise FileFormatError(f"{source}: the stored digest does not match the gait's numbers (edited by hand?)")
+        recorded = d.get("robot") if isinstance(d.get("robot"), dict) else {}
+        robot = _robot_of(recorded, robot, source, allow_mismatch)
+        gait = cls(robot, params, d.get("info"))
+        res = float(np.max(np.abs(gait.periodicity_residual())))
+        if res > PERIODICITY_TOL:
+            msg = (f"{source} is not a periodic orbit of {robot.name}: periodicity residual {res:.3g} > {PERIODICITY_TOL:g} "
+                   "(every stability number computed on it would be meaningless)")
+            if not allow_nonperiodic:
+                raise GaitError(msg + "; pass allow_nonperiodic=True to load it anyway")
+            warnings.warn(msg, stacklevel=3)
+        return gait
+
+    @classmethod
+    def load(cls, path, robot: Biped | None = None, *, allow_mismatch: bool = False,
+             allow_nonperiodic: bool = False) -> "Gait":
+        """Load a gait file written by :meth:`save`.
+
+        Args:
+            path: the JSON file.
+            robot: the robot to use. It must be the one the gait was designed for (same
+                :meth:`~biped_oc.model.Biped.digest`); default: the recorded robot, rebuilt
+                from its shipped name or its recorded URDF path, in the recorded environment.
+            allow_mismatch: load a gait recorded for another robot (a warning instead of
+                :class:`~biped_oc.exceptions.IdentityError`).
+            allow_nonperiodic: load a gait whose orbit is not periodic (a warning instead of
+                :class:`~biped_oc.exceptions.GaitError`).
+
+        Raises:
+            FileFormatError: not a readable gait file; GaitError: numbers that are not a
+            gait or not periodic; IdentityError: the gait belongs to another robot.
+        """
+        from .io import read_json
+
+        d = read_json(path, "gait file")
+        return cls.from_dict(d, robot, source=f"gait file {path}", allow_mismatch=allow_mismatch,
+                             allow_nonperiodic=allow_nonperiodic)
 
     @classmethod
     def default(cls, robot: Biped | None = None) -> "Gait":
-        """The gait shipped with the package (``biped_oc/data/default_gait.json``)."""
-        return cls.load(default_gait_path(), robot)
+        """The gait shipped for ``robot`` (default: the paper's robot).
+
+        Raises:
+            GaitError: no gait is shipped for this robot description (its digest).
+        """
+        from .robots import load_robot
+
+        robot = load_robot() if robot is None else robot
+        path = shipped_gait_path(robot)
+        if path is None:
+            raise GaitError(f"no gait is shipped for robot {robot.name!r} ({robot.urdf.name}, digest "
+                            f"{robot.digest()[:12]}): design one with `biped-oc gait --robot {robot.urdf}`")
+        return cls.load(path, robot)
+
+
+@dataclass(frozen=True)
+class GaitSamples:
+    """A gait sampled on ``[0, T]`` (:meth:`Gait.sample`): what checks and figures use.
+
+    Attributes:
+        rho: phases ``(N,)`` [s].
+        q, v, a: desired angles, rates, accelerations ``(N, 5)`` [rad], [rad/s], [rad/s^2].
+        u: feed-forward torques ``(N, 4)`` [N m].
+        F: ground reaction on the stance foot (tangential, normal) ``(N, 2)`` [N].
+        foot: swing foot in ground axes (tangential position, height, tangential velocity,
+            normal velocity) ``(N, 4)`` [m], [m/s].
+    """
+
+    rho: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    u: np.ndarray
+    F: np.ndarray
+    foot: np.ndarray
+
+
+def _parameters_dict(p: GaitParameters) -> dict:
+    return {"alpha": p.alpha.tolist(), "T": p.T, "q0": p.q0, "dq0": p.dq0, "margin": p.margin}
+
+
+#: Gaits rebuilt in this process, by (robot, environment, gait digest): see Gait.__reduce__.
+_GAIT_CACHE: OrderedDict = OrderedDict()
+_GAIT_CACHE_SIZE = 8
+
+
+def _cached_gait(robot: Biped, params: dict, info: dict) -> "Gait":
+    p = GaitParameters(np.array(params["alpha"], dtype=float), params["T"], params["q0"], params["dq0"], params["margin"])
+    key = (robot.digest(), robot.slope, robot.force, robot.mu, p.digest(), p.margin)
+    if key not in _GAIT_CACHE:
+        _GAIT_CACHE[key] = Gait(robot, p, info)
+        while len(_GAIT_CACHE) > _GAIT_CACHE_SIZE:
+            _GAIT_CACHE.popitem(last=False)
+    _GAIT_CACHE.move_to_end(key)
+    return _GAIT_CACHE[key]
+
+
+def _robot_of(recorded: dict, robot: Biped | None, source: str, allow_mismatch: bool) -> Biped:
+    """The robot of a gait record: the given one (checked against the record) or the recorded one."""
+    from .robots import SHIPPED, load_robot
+
+    digest = recorded.get("digest")
+    env = {k: recorded[k] for k in ("slope", "force", "mu") if k in recorded}
+    if robot is None:
+        name = recorded.get("name") or ("paper" if recorded.get("urdf") == SHIPPED["paper"][0] else None)
+        if name in SHIPPED:
+            robot = load_robot(name, **env)
+        elif recorded.get("path") and Path(recorded["path"]).is_file():
+            robot = Biped.from_urdf(recorded["path"], armature=np.array(recorded.get("armature", 0.0)), **env)
+        else:
+            raise GaitError(f"{source} was made for robot {recorded.get('name')!r} ({recorded.get('urdf')}), which is "
+                            "not shipped and whose URDF is not found: pass the robot (API: robot=Biped.from_urdf(...); "
+                            "command line: --robot FILE.urdf)")
+    if digest is None:
+        warnings.warn(f"{source} records no robot digest (an old format): its robot is not checked", stacklevel=4)
+    elif digest != robot.digest():
+        msg = (f"{source} was designed for robot {recorded.get('name')!r} ({recorded.get('urdf')}, digest {digest[:12]}), "
+               f"not for {robot.name!r} ({robot.urdf.name}, digest {robot.digest()[:12]})")
+        if not allow_mismatch:
+            raise IdentityError(msg + ": use the gait made for this robot, or pass allow_mismatch=True",
+                                expected=robot.digest(), found=digest)
+        warnings.warn(msg, stacklevel=4)
+    return robot
+
+
+def gaits_dir() -> Path:
+    """Folder of the shipped gait files (one per shipped robot)."""
+    return Path(str(resources.files("biped_oc") / "data" / "gaits"))
+
+
+def shipped_gait_path(robot: Biped) -> Path | None:
+    """The shipped gait file recorded for ``robot``'s description (by digest), or None."""
+    for path in sorted(gaits_dir().glob("*.json")):
+        d = json.loads(path.read_text())
+        if d.get("robot", {}).get("digest") == robot.digest():
+            return path
+    return None
 
 
 def default_gait_path() -> Path:
-    return Path(str(resources.files("biped_oc") / "data" / "default_gait.json"))
+    """The shipped gait of the paper's robot."""
+    return gaits_dir() / "paper.json"

@@ -28,8 +28,36 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 
 from .exceptions import GaitError
-from .gait import DEFAULT_MARGIN, Gait, GaitParameters, bezier, zero_dynamics_acceleration
+from .gait import DEFAULT_MARGIN, Gait, GaitParameters, bezier, zero_dynamics
 from .model import GRAVITY, NQ, R, Biped
+from .numdiff import forward_jacobian
+
+# -- the initial guess: a straight-legged symmetric step, knees flexed mid-step [rad]
+GUESS_TORSO = 0.05
+"""Forward lean of the torso [rad]: a little lean keeps the hip torque of the first iterates small."""
+GUESS_SWING_KNEE_BUMP = 0.9
+"""Mid-step flexion of the swing knee [rad]: enough for the straight-legged guess to clear the ground."""
+GUESS_SWING_HIP_BUMP = 0.3
+"""Mid-step forward swing of the swing thigh [rad]."""
+GUESS_STANCE_KNEE_BUMP = 0.1
+"""Mid-step flexion of the stance knee [rad]."""
+
+# -- the transcription: constraint scales make every row O(1) for SLSQP at its tolerance
+MU_SAFETY = 0.9
+"""The gait keeps the friction ratio within 90 % of mu (a margin for the feedback)."""
+SCALE_LENGTH = 10.0
+"""Rows in metres (clearance, step length) are multiplied by this: 1 mm -> 0.01."""
+SCALE_VELOCITY = 0.1
+"""Periodicity rows of velocities [rad/s] (10x larger than the angles) are multiplied by this."""
+IMPULSE_UNIT = 10.0
+"""The friction-cone row of the impact impulse is divided by this typical impulse [N s]."""
+FORCE_UNIT = 100.0
+"""Rows of single-support ground forces are divided by this typical force [N]."""
+CLEARANCE_PROFILE = 0.25
+"""Between the ends and mid-step the foot must stay above this fraction of the clearance times sin(pi s)."""
+FD_STEP = 1e-7
+"""Forward-difference step of SLSQP's gradients and of the Newton polish (the variables are
+O(1) rad; the shooting is smooth, so the error is O(step) ~ 1e-7)."""
 
 
 @dataclass(frozen=True)
@@ -93,7 +121,7 @@ class GaitSpec:
 def initial_guess(robot: Biped, spec: GaitSpec) -> GaitParameters:
     """A straight-legged symmetric step with a flexed swing knee mid-step."""
     th = np.arcsin(0.5 * spec.step_length / robot.leg_length)
-    torso = 0.05
+    torso = GUESS_TORSO
     # absolute angles: stance leg -th, torso `torso`, swing thigh +th (trailing leg)
     q_start = np.array([-th, 0.0, th + torso, th - torso, 0.0])
     q_end = R @ q_start
@@ -101,9 +129,9 @@ def initial_guess(robot: Biped, spec: GaitSpec) -> GaitParameters:
     s = np.linspace(0.0, 1.0, M + 1)
     alpha = q_start[1:, None] * (1 - s) + q_end[1:, None] * s
     bump = np.sin(np.pi * s)
-    alpha[3] += 0.9 * bump  # swing knee flexes
-    alpha[2] -= 0.3 * bump  # swing hip swings the thigh forward
-    alpha[0] -= 0.1 * bump  # stance knee flexes a little
+    alpha[3] += GUESS_SWING_KNEE_BUMP * bump  # swing knee flexes
+    alpha[2] -= GUESS_SWING_HIP_BUMP * bump  # swing hip swings the thigh forward
+    alpha[0] -= GUESS_STANCE_KNEE_BUMP * bump  # stance knee flexes a little
     return GaitParameters(alpha, spec.T, float(q_start[0]), float(2 * th / spec.T))
 
 
@@ -114,7 +142,8 @@ class _Problem:
         self.robot, self.spec = robot, spec
         self.T = spec.T
         self.rho = np.linspace(0.0, self.T, spec.nodes + 1)
-        self.path_idx = np.arange(0, spec.nodes + 1, spec.path_every)
+        # path constraints every `path_every` nodes, and always at mid-step (the clearance row)
+        self.path_idx = np.union1d(np.arange(0, spec.nodes + 1, spec.path_every), [spec.nodes // 2])
         self._cache_z = self._jac_z = None
         self._cache = self._jac = None
 
@@ -138,7 +167,7 @@ class _Problem:
         robot = self.robot
 
         def f(y, A, i):
-            return np.array([y[1], zero_dynamics_acceleration(robot, np.r_[y[0], A[0][:, i]], np.r_[y[1], A[1][:, i]], A[2][:, i])])
+            return zero_dynamics(robot, y, A[0][:, i], A[1][:, i], A[2][:, i])
 
         y = np.array([p.q0, p.dq0])
         ys = [y]
@@ -152,7 +181,7 @@ class _Problem:
         ys = np.array(ys)
         q = np.column_stack([ys[:, 0], An[0].T])
         v = np.column_stack([ys[:, 1], An[1].T])
-        a0 = np.array([zero_dynamics_acceleration(robot, q[i], v[i], An[2][:, i]) for i in self.path_idx])
+        a0 = np.array([robot.unactuated_acceleration(q[i], v[i], An[2][:, i]) for i in self.path_idx])
         a = np.full((q.shape[0], NQ), np.nan)
         a[self.path_idx] = np.column_stack([a0, An[2][:, self.path_idx].T])
         return q, v, a
@@ -165,25 +194,27 @@ class _Problem:
         self._cache_z, self._cache = np.array(z, copy=True), out
         return out
 
-    def jacobian(self, z, h: float = 1e-7):
+    def jacobian(self, z, h: float = FD_STEP):
         """Forward-difference Jacobians of cost, eq and ineq in one sweep (cached)."""
         if self._jac_z is not None and np.array_equal(z, self._jac_z):
             return self._jac
         f0 = self.evaluate(z)
-        rows = {k: np.empty((np.size(f0[k]), z.size)) for k in f0}
-        for i in range(z.size):
-            zi = np.array(z, dtype=float)
-            zi[i] += h
-            p = self.params(zi)
-            fi = self._evaluate(p, *self.shoot(p))
-            for k in f0:
-                rows[k][:, i] = (np.atleast_1d(fi[k]) - np.atleast_1d(f0[k])) / h
+        keys = list(f0)
+        sizes = np.cumsum([0] + [np.size(f0[k]) for k in keys])
+
+        def stacked(zz):
+            p = self.params(zz)
+            out = self._evaluate(p, *self.shoot(p))
+            return np.concatenate([np.atleast_1d(out[k]) for k in keys])
+
+        J = forward_jacobian(stacked, np.asarray(z, dtype=float), h, f0=np.concatenate([np.atleast_1d(f0[k]) for k in keys]))
+        rows = {k: J[sizes[i]:sizes[i + 1]] for i, k in enumerate(keys)}
         self._jac_z, self._jac = np.array(z, copy=True), rows
         return rows
 
     def _evaluate(self, p, q, v, a):
         robot, spec = self.robot, self.spec
-        mu = 0.9 * spec.mu
+        mu = MU_SAFETY * spec.mu
         idx = self.path_idx
         u, F, hsw = [], [], []
         for i in idx:
@@ -197,38 +228,28 @@ class _Problem:
         imp = robot.impact(q[-1], v[-1])
         eq = np.r_[
             (imp.q - q[0]),
-            (imp.v - v[0]) * 0.1,
-            (foot[0] - spec.step_length) * 10.0,
-            foot[1] * 10.0,
+            (imp.v - v[0]) * SCALE_VELOCITY,
+            (foot[0] - spec.step_length) * SCALE_LENGTH,
+            foot[1] * SCALE_LENGTH,
         ]
         s = self.rho[idx] / self.T
         inner = (s > 0) & (s < 1)
         mid = int(np.argmin(np.abs(s - 0.5)))
-        profile = 0.25 * spec.clearance * np.sin(np.pi * s[inner])
+        profile = CLEARANCE_PROFILE * spec.clearance * np.sin(np.pi * s[inner])
         ineq = np.r_[
-            (hsw[inner] - profile) * 10.0,
-            (hsw[mid] - spec.clearance) * 10.0,
+            (hsw[inner] - profile) * SCALE_LENGTH,
+            (hsw[mid] - spec.clearance) * SCALE_LENGTH,
             (-foot[3] - spec.min_foot_speed),  # A1 with margin: swing foot descends at T
             (imp.trailing_velocity[1] - spec.min_foot_speed),  # A2: trailing foot lifts off
-            (mu * imp.impulse[1] - abs(imp.impulse[0])) / 10.0,
-            (F[:, 1] - spec.min_normal_force) / 100.0,
-            (mu * F[:, 1] - F[:, 0]) / 100.0,
-            (mu * F[:, 1] + F[:, 0]) / 100.0,
+            (mu * imp.impulse[1] - abs(imp.impulse[0])) / IMPULSE_UNIT,
+            (F[:, 1] - spec.min_normal_force) / FORCE_UNIT,
+            (mu * F[:, 1] - F[:, 0]) / FORCE_UNIT,
+            (mu * F[:, 1] + F[:, 0]) / FORCE_UNIT,
             (1.0 - np.abs(u.ravel()) / spec.torque_limit),
             -p.alpha[0],  # stance knee never hyperextends: q1 <= 0 (Bezier convex hull)
             p.alpha[3],  # swing knee never hyperextends: q4 >= 0
         ]
         return {"cost": cost, "eq": eq, "ineq": ineq}
-
-
-def _fd_jacobian(fun, z, h=1e-7):
-    f0 = fun(z)
-    J = np.empty((f0.size, z.size))
-    for i in range(z.size):
-        zi = z.copy()
-        zi[i] += h
-        J[:, i] = (fun(zi) - f0) / h
-    return J
 
 
 def _exact_residual(robot: Biped, spec: GaitSpec, z) -> np.ndarray:
@@ -238,7 +259,7 @@ def _exact_residual(robot: Biped, spec: GaitSpec, z) -> np.ndarray:
 
     def rhs(r, y):
         b = bezier(p.alpha, r / T, 2)
-        return np.array([y[1], zero_dynamics_acceleration(robot, np.r_[y[0], b[0]], np.r_[y[1], b[1] / T], b[2] / T**2)])
+        return zero_dynamics(robot, y, b[0], b[1] / T, b[2] / T**2)
 
     sol = solve_ivp(rhs, (0.0, T), [p.q0, p.dq0], method="DOP853", rtol=1e-13, atol=1e-13)
     b0 = bezier(p.alpha, 0.0, 1)
@@ -259,7 +280,7 @@ def polish(robot: Biped, spec: GaitSpec, z, tol: float = 1e-11, max_iter: int = 
     for _ in range(max_iter):
         if np.max(np.abs(r)) <= tol:
             break
-        J = _fd_jacobian(lambda zz: _exact_residual(robot, spec, zz), z, 1e-7)
+        J = forward_jacobian(lambda zz: _exact_residual(robot, spec, zz), z, FD_STEP, f0=r)
         z = z - np.linalg.lstsq(J, r, rcond=None)[0]
         r = _exact_residual(robot, spec, z)
     return z, float(np.max(np.abs(r)))
@@ -270,20 +291,16 @@ def check_gait(gait: Gait, spec: GaitSpec, n: int = 2000) -> dict:
 
     Returns a report dict with the measured extremes and ``violations`` (list of str).
     """
-    robot = gait.robot
-    rho = np.linspace(0.0, gait.T, n + 1)
-    q, v, a = gait.evaluate(rho)
-    u = np.array([robot.inverse_dynamics(qi, vi, ai) for qi, vi, ai in zip(q, v, a)])
-    F = np.array([robot.ground_reaction(qi, vi, ai) for qi, vi, ai in zip(q, v, a)])
-    foot = np.array([robot.swing_foot_ground(qi, vi) for qi, vi in zip(q, v)])
+    smp = gait.sample(n)
+    rho, q, F, foot = smp.rho, smp.q, smp.F, smp.foot
     imp = gait.impact()
     inner = slice(1, n)
     rep = {
         "speed": gait.speed(),
         "step_length": gait.step_length(),
         "T": gait.T,
-        "peak_torque": float(np.max(np.abs(u[:, 1:]))),
-        "rms_torque": float(np.sqrt(np.mean(np.sum(u[:, 1:] ** 2, axis=1)))),
+        "peak_torque": float(np.max(np.abs(smp.u))),
+        "rms_torque": float(np.sqrt(np.mean(np.sum(smp.u ** 2, axis=1)))),
         "periodicity_residual": float(np.max(np.abs(gait.periodicity_residual()))),
         # midpoints of the check grid: never the Hermite nodes of q0, where the residual is zero by construction
         "dynamics_residual": float(np.max(gait.dynamics_residual((0.5 * (rho[:-1] + rho[1:]))[:: max(1, n // 200)]))),
@@ -340,7 +357,10 @@ def design_gait(robot: Biped | None = None, spec: GaitSpec | None = None, *, pro
     """
     from .io import versions
 
-    robot = robot or Biped.default()
+    if robot is None:
+        from .robots import load_robot
+
+        robot = load_robot()
     spec = spec or GaitSpec()
     spec.validate(robot)
     t0 = time.perf_counter()

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .exceptions import FileFormatError
+
 
 def _read_umask() -> int:
     mask = os.umask(0o022)  # the only way to read it; restored at once (at import, single-threaded)
@@ -38,17 +40,20 @@ def versions() -> dict:
     return out
 
 
-def _to_jsonable(obj):
+def to_jsonable(obj):
+    """``obj`` with numpy arrays and scalars, complex numbers, paths and non-finite floats made JSON-able."""
     if isinstance(obj, dict):
-        return {str(k): _to_jsonable(v) for k, v in obj.items()}
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_to_jsonable(v) for v in obj]
+        return [to_jsonable(v) for v in obj]
+    if hasattr(obj, "__dataclass_fields__") and hasattr(obj, "to_dict"):
+        return to_jsonable(obj.to_dict())
     if isinstance(obj, np.ndarray):
         if np.iscomplexobj(obj):
             return {"real": obj.real.tolist(), "imag": obj.imag.tolist()}
         return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
+    if isinstance(obj, (np.floating, np.integer, np.bool_, np.complexfloating)):
+        obj = obj.item()
     if isinstance(obj, complex):
         return {"real": obj.real, "imag": obj.imag}
     if isinstance(obj, Path):
@@ -78,7 +83,7 @@ def _atomic_write(path: Path, write) -> Path:
 
 def write_json_atomic(path, obj) -> Path:
     """Write ``obj`` (numpy arrays allowed) as indented JSON, atomically (temp file + rename)."""
-    text = json.dumps(_to_jsonable(obj), indent=1, sort_keys=False)
+    text = json.dumps(to_jsonable(obj), indent=1, sort_keys=False)
     return _atomic_write(Path(path), lambda fh: fh.write(text.encode()))
 
 
@@ -90,7 +95,35 @@ def write_npz_atomic(path, **arrays) -> Path:
     return _atomic_write(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
 
 
-def read_npz(path) -> dict:
-    """Read an ``.npz`` file with ``allow_pickle=False``."""
-    with np.load(path, allow_pickle=False) as f:
-        return {k: f[k] for k in f.files}
+def read_json(path, what: str = "JSON file") -> dict:
+    """Read a JSON object (a dict) or raise :class:`FileFormatError` naming the file and the problem."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise FileFormatError(f"{what} {path} does not exist") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FileFormatError(f"cannot read {what} {path}: {exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise FileFormatError(f"{what} {path} is not valid JSON ({exc})") from exc
+    if not isinstance(d, dict):
+        raise FileFormatError(f"{what} {path} holds a JSON {type(d).__name__}, not an object")
+    return d
+
+
+def read_npz(path, what: str = "NPZ file") -> dict:
+    """Read an ``.npz`` file with ``allow_pickle=False`` (:class:`FileFormatError` if it is not one)."""
+    import zipfile
+
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            if not hasattr(f, "files"):
+                raise FileFormatError(f"{what} {path} holds a single array, not an NPZ archive")
+            return {k: f[k] for k in f.files}
+    except FileNotFoundError as exc:
+        raise FileFormatError(f"{what} {path} does not exist") from exc
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        # numpy says "allow_pickle=False" for any file it cannot parse: never suggest unsafe loading
+        raise FileFormatError(f"{what} {path} is not a readable NPZ archive (truncated, corrupt or another "
+                              f"format: {type(exc).__name__})") from exc

@@ -27,6 +27,8 @@ all RNEA/ABA derivatives include it exactly.
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -62,6 +64,10 @@ R = np.array(
 JOINT_NAMES = ("stance ankle (unactuated)", "stance knee", "stance hip", "swing hip", "swing knee")
 POINT_NAMES = ("stance_foot", "stance_knee", "hip", "torso_top", "swing_knee", "swing_foot", "com")
 MAX_SLOPE = np.pi / 4
+"""Largest ground slope [rad]: beyond 45 degrees a point-foot walker is climbing, not walking."""
+MAX_FORCE = 1e3
+"""Largest COM push [N] accepted: about ten times the weight of the robots shipped; more is
+a typo, not a disturbance."""
 
 # Proximal settings for the constraint-model impulse API. With a planar robot the y
 # row of a 3-D point contact is zero, so mu = 0 gives NaN; mu = 1e-12 changes the
@@ -204,6 +210,10 @@ def _check_topology(model: pin.Model) -> None:
         raise ModelError("the swing hip must coincide with the stance hip (joint origin 0 0 0 on the torso)")
     if not model.existFrame("swing_foot"):
         raise ModelError("the URDF has no link named 'swing_foot' (the swing foot tip frame)")
+    if not model.existFrame("torso_top"):
+        raise ModelError("the URDF has no link named 'torso_top' (the top of the torso, fixed to the torso link)")
+    if model.frames[model.getFrameId("torso_top")].parentJoint != 3:
+        raise ModelError("the 'torso_top' frame must be attached to the torso (the stance hip joint's child)")
     if model.frames[model.getFrameId("swing_foot")].parentJoint != NQ:
         raise ModelError("the 'swing_foot' frame must be attached to the swing shin (last joint)")
     # leg symmetry: the relabelling swaps the legs, so they must be identical
@@ -264,6 +274,11 @@ class _Workspace:
         self.free_data = free.createData()
 
 
+def symmetric(M: np.ndarray) -> np.ndarray:
+    """The full symmetric matrix from Pinocchio's upper triangle (CRBA fills only that), a new array."""
+    return np.triu(M) + np.triu(M, 1).T
+
+
 class Biped:
     """Planar five-link biped with point feet (Fig. 1, Table I).
 
@@ -276,39 +291,50 @@ class Biped:
         slope: ground slope [rad], uphill positive, in (-pi/4, pi/4).
         force: horizontal force on the centre of mass [N], positive forward.
         mu: friction coefficient for the A2 and friction-cone checks.
+        armature: reflected rotor inertia of the four actuated joints [kg m^2] (a number or
+            ``(4,)``; ``rotor_inertia * gear_ratio**2``), added to the diagonal of M by
+            Pinocchio's ``model.armature``. Default 0 (none).
+        name: short name of the robot (default: the URDF file's stem).
     """
 
-    def __init__(self, urdf, *, slope: float = 0.0, force: float = 0.0, mu: float = 0.7):
+    def __init__(self, urdf, *, slope: float = 0.0, force: float = 0.0, mu: float = 0.7, armature=0.0,
+                 name: str | None = None):
         self.urdf = Path(urdf).resolve()
         if not self.urdf.is_file():
             raise ModelError(f"URDF file not found: {self.urdf}")
         self.slope = val.scalar(slope, "slope [rad]", -MAX_SLOPE, MAX_SLOPE)
-        self.force = val.scalar(force, "force [N]")
+        self.force = val.scalar(force, "force [N]", -MAX_FORCE, MAX_FORCE)
         self.mu = val.scalar(mu, "friction coefficient mu", 0.0)
+        arm = np.full(NU, float(armature)) if np.ndim(armature) == 0 else np.asarray(armature, dtype=float)
+        self.armature = val.vector(arm, NU, "armature [kg m^2]")
+        if np.any(self.armature < 0):
+            raise ModelError(f"armature must be >= 0, got {self.armature}")
+        self.name = str(name) if name else self.urdf.stem
         model = pin.Model(_load(str(self.urdf)))
+        model.armature = np.r_[0.0, self.armature]
         self.total_mass = float(sum(model.inertias[i].mass for i in range(1, model.njoints)))
         model.gravity = pin.Motion(np.array([self.force / self.total_mass, 0.0, -GRAVITY]), np.zeros(3))
         self.model = model
         self.free_model = _free_model(model)
+        self.free_model.armature = np.r_[0.0, 0.0, model.armature]  # appendModel drops it
         self.masses = np.array([model.inertias[i].mass for i in range(1, 6)])
         self.l_shin = float(model.jointPlacements[2].translation[2])
         self.l_thigh = float(model.jointPlacements[3].translation[2])
-        self.l_torso = float(
-            model.frames[model.getFrameId("torso_top")].placement.translation[2] if model.existFrame("torso_top") else 0.0
-        )
+        self.l_torso = float(model.frames[model.getFrameId("torso_top")].placement.translation[2])
         self.leg_length = self.l_shin + self.l_thigh
         self.tangent = np.array([np.cos(self.slope), np.sin(self.slope)])
         self.normal = np.array([-np.sin(self.slope), np.cos(self.slope)])
         self._foot = model.getFrameId("swing_foot")
         self._free_foot = self.free_model.getFrameId("swing_foot")
-        self._torso_top = model.getFrameId("torso_top") if model.existFrame("torso_top") else None
+        self._torso_top = model.getFrameId("torso_top")
         self._ws = _Workspace(model, self.free_model)
+        self._digest = None
 
     # ------------------------------------------------------------------ constructors
     @classmethod
     def default(cls, **kwargs) -> "Biped":
-        """The paper's robot from the shipped ``urdf/five_link_biped.urdf``."""
-        return cls(default_urdf(), **kwargs)
+        """The paper's robot (``"paper"``: the shipped ``urdf/five_link_biped.urdf``)."""
+        return cls(default_urdf(), **{"name": "paper", **kwargs})
 
     @classmethod
     def from_urdf(cls, path, **kwargs) -> "Biped":
@@ -321,14 +347,34 @@ class Biped:
             self.urdf,
             slope=self.slope if slope is None else slope,
             force=self.force if force is None else force,
-            mu=self.mu,
+            mu=self.mu, armature=self.armature, name=self.name,
         )
 
     def __reduce__(self):  # picklable for process pools: rebuilt from the URDF path
-        return (_rebuild, (str(self.urdf), self.slope, self.force, self.mu))
+        return (_rebuild, (str(self.urdf), self.slope, self.force, self.mu, tuple(self.armature), self.name))
 
     def __repr__(self) -> str:
-        return f"Biped({self.urdf.name!r}, slope={self.slope:.4g} rad, force={self.force:.4g} N, mu={self.mu})"
+        arm = f", armature={self.armature[0]:.4g} kg m^2" if np.any(self.armature) else ""
+        return (f"Biped({self.name!r}: {self.urdf.name}, slope={self.slope:.4g} rad, force={self.force:.4g} N, "
+                f"mu={self.mu}{arm})")
+
+    # ------------------------------------------------------------------ identity
+    def digest(self) -> str:
+        """SHA-256 of the robot description: the URDF's bytes and the armature.
+
+        Identifies the robot in gait and design files (a copy of the URDF elsewhere has the
+        same digest; an edited one does not). The environment (slope, push, mu) is not part
+        of it: it is not a property of the robot.
+        """
+        if self._digest is None:
+            h = hashlib.sha256(self.urdf.read_bytes())
+            h.update(json.dumps({"armature": [round(float(a), 15) for a in self.armature]}).encode())
+            self._digest = h.hexdigest()
+        return self._digest
+
+    def identity(self) -> dict:
+        """``{"name", "urdf", "digest"}``: what gait and design files record of their robot."""
+        return {"name": self.name, "urdf": self.urdf.name, "digest": self.digest()}
 
     # ------------------------------------------------------------------ input checks
     @staticmethod
@@ -342,8 +388,7 @@ class Biped:
     # ------------------------------------------------------------------ SSP dynamics, eq. (1)
     def mass_matrix(self, q) -> np.ndarray:
         """Inertia matrix M(q), shape ``(5, 5)`` [kg m^2] (CRBA)."""
-        M = pin.crba(self.model, self._ws.data, self._q(q))
-        return np.triu(M) + np.triu(M, 1).T
+        return symmetric(pin.crba(self.model, self._ws.data, self._q(q)))
 
     def bias(self, q, v) -> np.ndarray:
         """h(q, v) of eq. (1): Coriolis, centrifugal, gravity and COM push, shape ``(5,)`` [N m]."""
@@ -357,8 +402,7 @@ class Biped:
         """Derivatives of RNEA: ``(dtau_dq, dtau_dv, M)``, each ``(5, 5)``."""
         d = self._ws.data
         pin.computeRNEADerivatives(self.model, d, self._q(q), self._v(v), val.vector(a, NQ, "a"))
-        M = np.triu(d.M) + np.triu(d.M, 1).T
-        return d.dtau_dq.copy(), d.dtau_dv.copy(), M
+        return d.dtau_dq.copy(), d.dtau_dv.copy(), symmetric(d.M)
 
     def bias_derivatives(self, q, v):
         """``(dh_dq, dh_dv)``, each ``(5, 5)`` (RNEA derivatives at zero acceleration)."""
@@ -375,8 +419,38 @@ class Biped:
         d = self._ws.data
         tau = B @ val.vector(u, NU, "u")
         pin.computeABADerivatives(self.model, d, self._q(q), self._v(v), tau)
-        Minv = np.triu(d.Minv) + np.triu(d.Minv, 1).T
-        return d.ddq_dq.copy(), d.ddq_dv.copy(), Minv @ B
+        return d.ddq_dq.copy(), d.ddq_dv.copy(), symmetric(d.Minv) @ B
+
+    # ------------------------------------------------------------------ fast path (no input checks)
+    # For the hot loops of the other modules (control law, orbit grids, gait integration):
+    # q, v, a must already be float arrays of shape (5,); nothing is validated or copied
+    # beyond what is returned.
+    def terms(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(M, h)`` of eq. (1) at (q, v), new arrays ``(5, 5)``, ``(5,)`` (no input checks)."""
+        d = self._ws.data
+        M = symmetric(pin.crba(self.model, d, q))
+        return M, pin.nonLinearEffects(self.model, d, q, v).copy()
+
+    def rnea_derivatives(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(dtau_dq, dtau_dv, M)`` of RNEA at (q, v, a), new arrays (no input checks)."""
+        d = self._ws.data
+        pin.computeRNEADerivatives(self.model, d, q, v, a)
+        return d.dtau_dq.copy(), d.dtau_dv.copy(), symmetric(d.M)
+
+    def unactuated_acceleration(self, q: np.ndarray, v: np.ndarray, qdd_a: np.ndarray) -> float:
+        """qdd[0] such that row 0 of eq. (1) holds, ``M[0, :] qdd + h[0] = 0`` (B has a zero
+        first row), given the actuated accelerations ``qdd_a`` ``(4,)`` (no input checks).
+
+        This is the right-hand side of the gait's one-dimensional zero dynamics.
+        """
+        d = self._ws.data
+        tau0 = pin.rnea(self.model, d, q, v, np.r_[0.0, qdd_a])[0]
+        return -tau0 / pin.crba(self.model, d, q)[0, 0]
+
+    def unactuated_jerk(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, qddd_a: np.ndarray) -> float:
+        """d/dt of :meth:`unactuated_acceleration` along a solution, from ``d/dt rnea_0(q, v, a) = 0``."""
+        dq, dv, M = self.rnea_derivatives(q, v, a)
+        return -(dq[0] @ v + dv[0] @ a + M[0, 1:] @ qddd_a) / M[0, 0]
 
     # ------------------------------------------------------------------ kinematics
     def points(self, q) -> dict[str, np.ndarray]:
@@ -390,7 +464,7 @@ class Biped:
             "stance_foot": np.zeros(2),
             "stance_knee": xz(d.oMi[2].translation),
             "hip": xz(d.oMi[3].translation),
-            "torso_top": xz(d.oMf[self._torso_top].translation) if self._torso_top is not None else xz(d.oMi[3].translation),
+            "torso_top": xz(d.oMf[self._torso_top].translation),
             "swing_knee": xz(d.oMi[5].translation),
             "swing_foot": xz(d.oMf[self._foot].translation),
             "com": xz(pin.centerOfMass(m, d, q)),
@@ -458,9 +532,19 @@ class Biped:
         return float(pin.computeKineticEnergy(m, d, q, v)), float(pin.computePotentialEnergy(m, d, q))
 
     def angular_momentum_about(self, q, v, point) -> float:
-        """Angular momentum about the y axis through the world point (x, z) [kg m^2/s], pinned model."""
-        pos = self.points(q)
-        return _angular_momentum(self, q, v, np.asarray(point, dtype=float), pos)
+        """Angular momentum about the y axis through the world point (x, z) [kg m^2/s], pinned model.
+
+        ``L_p = L_G + m ((c - p) x v_c)_y``: Pinocchio's centroidal momentum (which includes
+        each link's rotational inertia, and the armature's spin is not counted: it is a
+        rotor inside the link) shifted from the centre of mass ``c`` to ``p``.
+        """
+        m, d = self.model, self._ws.data
+        q, v = self._q(q), self._v(v)
+        p = val.vector(point, 2, "point (x, z) [m]")
+        pin.computeCentroidalMomentum(m, d, q, v)
+        c, vc = d.com[0], d.vcom[0]
+        r = np.array([c[0], c[2]]) - p
+        return float(d.hg.angular[1] + self.total_mass * (r[1] * vc[0] - r[0] * vc[2]))
 
     # ------------------------------------------------------------------ impact, eq. (1)
     def relabel(self, q) -> np.ndarray:
@@ -514,21 +598,5 @@ class Biped:
                              f"(tolerance {foot_tolerance} m)")
 
 
-def _angular_momentum(robot: Biped, q, v, point, pos) -> float:
-    # sum over point masses of m (r - p) x v_i, y component: (dz * vx - dx * vz)
-    m, d = robot.model, robot._ws.data
-    q, v = robot._q(q), robot._v(v)
-    pin.forwardKinematics(m, d, q, v)
-    L = 0.0
-    for i in range(1, m.njoints):
-        inert = m.inertias[i]
-        c = d.oMi[i].act(inert.lever)
-        vc = pin.getVelocity(m, d, i, pin.LOCAL_WORLD_ALIGNED)
-        vel = vc.linear + np.cross(vc.angular, c - d.oMi[i].translation)
-        r = np.array([c[0], c[2]]) - point
-        L += inert.mass * (r[1] * vel[0] - r[0] * vel[2])
-    return float(L)
-
-
-def _rebuild(urdf, slope, force, mu):
-    return Biped(urdf, slope=slope, force=force, mu=mu)
+def _rebuild(urdf, slope, force, mu, armature=(0.0,) * NU, name=None):
+    return Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name)

@@ -18,27 +18,26 @@ Gauge freedom (not stated in the paper; verified in the tests): with ``K_p`` (an
 
 from __future__ import annotations
 
-import json
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
 from . import _validation as val
-from .exceptions import SingularMatrixError, StateError
+from .exceptions import StateError
 from .model import NQ, NU
 
 #: Selection matrix H of eq. (5): the last four rows of the 5x5 combination.
 H = np.hstack([np.zeros((NU, 1)), np.eye(NU)])
 
-_COND_MAX = 1e10
-
 
 @dataclass(frozen=True)
 class Reference:
-    """Desired gait at one phase: rho [s], q_d, dq_d, ddq_d, dddq_d (each ``(5,)``)."""
+    """Desired gait at one phase: rho [s], q_d, dq_d, ddq_d, dddq_d (each ``(5,)``).
+
+    A *batch* of references (the orbit grid of the stability analysis) has ``rho`` of shape
+    ``(N,)`` and the others ``(N, 5)``.
+    """
 
     rho: float
     q: np.ndarray
@@ -49,7 +48,8 @@ class Reference:
 
 @dataclass(frozen=True)
 class OutputJacobian:
-    """Partial derivatives of one output derivative y^(k) (each row-count 4)."""
+    """Partial derivatives of one output derivative y^(k) (each row-count 4; a batch has a
+    leading ``N`` axis: ``rho (N, 4)``, the others ``(N, 4, 5)``)."""
 
     rho: np.ndarray  # (4,)
     q: np.ndarray  # (4, 5)
@@ -79,6 +79,17 @@ class OutputFunction(ABC):
         """d y^(r) / d a, shape ``(4, 5)`` (override when it is cheaper than :meth:`jacobians`)."""
         return self.jacobians(ref, q, v, np.zeros(NQ))[-1].a
 
+    def jacobians_batch(self, ref: Reference, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> list[OutputJacobian]:
+        """:meth:`jacobians` at ``N`` points at once (``ref`` a batch, ``q, v, a`` each ``(N, 5)``).
+
+        The default loops over :meth:`jacobians`; override it with a vectorized form when
+        the output allows (the stability analysis evaluates it on the whole orbit grid).
+        """
+        rows = [self.jacobians(Reference(float(ref.rho[i]), ref.q[i], ref.v[i], ref.a[i], ref.j[i]), q[i], v[i], a[i])
+                for i in range(q.shape[0])]
+        return [OutputJacobian(*(np.array([getattr(r[k], f) for r in rows]) for f in ("rho", "q", "v", "a")))
+                for k in range(self.relative_degree + 1)]
+
 
 class Outputs(OutputFunction):
     """Linear output functions of eq. (6).
@@ -91,12 +102,12 @@ class Outputs(OutputFunction):
 
     def __init__(self, H_Tp, H_Tv=None, name: str = ""):
         self.H_Tp = val.matrix(H_Tp, (NQ, NQ), "H_Tp").copy()  # no alias of the caller's array
-        _check_nonsingular(self.H_Tp, "H_Tp")
+        val.nonsingular(self.H_Tp, "H_Tp")
         self.H_Tv = np.zeros((NQ, NQ)) if H_Tv is None else val.matrix(H_Tv, (NQ, NQ), "H_Tv").copy()
         if not np.any(self.H_Tv):
             self.case = 1
         else:
-            _check_nonsingular(self.H_Tv, "H_Tv (Case 2 needs it nonsingular; pass None or zeros for Case 1)")
+            val.nonsingular(self.H_Tv, "H_Tv", " (Case 2 needs it nonsingular; pass None or zeros for Case 1)")
             self.case = 2
         self.relative_degree = 2 if self.case == 1 else 1
         self.Yp = H @ self.H_Tp
@@ -114,18 +125,21 @@ class Outputs(OutputFunction):
         return [self.Yp @ e + self.Yv @ de, self.Yp @ de + self.Yv @ dde]
 
     def jacobians(self, ref, q, v, a):
+        batch = Reference(np.atleast_1d(ref.rho), *(np.atleast_2d(x) for x in (ref.q, ref.v, ref.a, ref.j)))
+        return [OutputJacobian(J.rho[0], J.q[0], J.v[0], J.a[0]) for J in self.jacobians_batch(batch, None, None, None)]
+
+    def jacobians_batch(self, ref, q, v, a):
+        """Closed form: the partials in (q, v, a) are the constant rows of eq. (6)."""
+        n = ref.q.shape[0]
         Z = np.zeros((NU, NQ))
         Yp, Yv = self.Yp, self.Yv
+
+        def J(rho, Jq, Jv, Ja):
+            return OutputJacobian(rho, *(np.broadcast_to(M, (n, NU, NQ)) for M in (Jq, Jv, Ja)))
+
         if self.case == 1:
-            return [
-                OutputJacobian(-Yp @ ref.v, Yp, Z, Z),
-                OutputJacobian(-Yp @ ref.a, Z, Yp, Z),
-                OutputJacobian(-Yp @ ref.j, Z, Z, Yp),
-            ]
-        return [
-            OutputJacobian(-(Yp @ ref.v + Yv @ ref.a), Yp, Yv, Z),
-            OutputJacobian(-(Yp @ ref.a + Yv @ ref.j), Z, Yp, Yv),
-        ]
+            return [J(-ref.v @ Yp.T, Yp, Z, Z), J(-ref.a @ Yp.T, Z, Yp, Z), J(-ref.j @ Yp.T, Z, Z, Yp)]
+        return [J(-(ref.v @ Yp.T + ref.a @ Yv.T), Yp, Yv, Z), J(-(ref.a @ Yp.T + ref.j @ Yv.T), Z, Yp, Yv)]
 
     def acceleration_matrix(self, ref, q, v):
         return self.Yp if self.case == 1 else self.Yv
@@ -147,27 +161,14 @@ class Outputs(OutputFunction):
 
     @classmethod
     def load(cls, path, case: int, which: str = "default") -> "Outputs":
-        """Load the matrices for ``case`` from an output file (see ``biped_oc/data/outputs.json``)."""
-        d = json.loads(Path(path).read_text())
-        try:
-            entry = d[which][f"case{case}"]
-        except KeyError as exc:
-            raise StateError(f"{path} has no entry {which!r} / case{case}; it has {sorted(d)}") from exc
-        return cls.from_dict(entry)
+        """The output matrices of design ``which`` for ``case`` from a design file (see :mod:`biped_oc.design`)."""
+        from .design import DesignFile
+
+        return DesignFile.load(path).get(which, case).outputs()
 
     @classmethod
     def default(cls, case: int = 2, which: str = "default") -> "Outputs":
-        """The shipped matrices for Case 1 or Case 2 (``which`` selects a named set)."""
-        if case not in (1, 2):
-            raise StateError(f"case must be 1 or 2, got {case!r}")
-        return cls.load(default_outputs_path(), case, which)
+        """The shipped matrices of the paper's robot for Case 1 or Case 2 (``which`` selects a named set)."""
+        from .design import shipped_designs
 
-
-def default_outputs_path() -> Path:
-    return Path(str(resources.files("biped_oc") / "data" / "outputs.json"))
-
-
-def _check_nonsingular(A: np.ndarray, name: str) -> None:
-    c = np.linalg.cond(A)
-    if not np.isfinite(c) or c > _COND_MAX:
-        raise SingularMatrixError(f"{name} is singular or nearly so (condition number {c:.3g})", cond=c, where=name)
+        return shipped_designs().get(which, case).outputs()

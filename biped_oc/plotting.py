@@ -10,53 +10,19 @@ ground reaction, swing-foot height and a stick-figure strip of the step.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .gait import Gait
+from .gait import Gait, GaitSamples
 from .io import _atomic_write
 from .model import GRAVITY, JOINT_NAMES
 
 #: Colours of the stick figure.
 STANCE_COLOR, SWING_COLOR, TORSO_COLOR = "tab:blue", "tab:red", "0.25"
 DPI = 130
-
-
-@dataclass(frozen=True)
-class GaitSamples:
-    """A gait sampled on ``[0, T]``: what the figures show.
-
-    Attributes:
-        rho: phases ``(N,)`` [s].
-        q, v, a: desired angles, rates, accelerations ``(N, 5)`` [rad], [rad/s], [rad/s^2].
-        u: feed-forward torques ``(N, 4)`` [N m].
-        F: ground reaction on the stance foot (tangential, normal) ``(N, 2)`` [N].
-        foot: swing foot in ground axes (tangential position, height, tangential velocity,
-            normal velocity) ``(N, 4)`` [m], [m/s].
-    """
-
-    rho: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    u: np.ndarray
-    F: np.ndarray
-    foot: np.ndarray
-
-
-def sample_gait(gait: Gait, n: int = 400) -> GaitSamples:
-    """Evaluate ``gait`` and the derived quantities at ``n + 1`` phases on ``[0, T]``."""
-    robot = gait.robot
-    rho = np.linspace(0.0, gait.T, n + 1)
-    q, v, a = gait.evaluate(rho)
-    tau = np.array([robot.inverse_dynamics(*x) for x in zip(q, v, a)])
-    F = np.array([robot.ground_reaction(*x) for x in zip(q, v, a)])
-    foot = np.array([robot.swing_foot_ground(qi, vi) for qi, vi in zip(q, v)])
-    return GaitSamples(rho, q, v, a, tau[:, 1:], F, foot)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -238,7 +204,7 @@ def plot_gait(gait: Gait, outdir, *, mu: float | None = None, clearance: float |
         clearance = float(spec["clearance"])
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    s = sample_gait(gait, n)
+    s = gait.sample(n)
     figures = {
         "gait_joint_angles": figure_joint_angles(gait, s),
         "gait_joint_rates": figure_joint_rates(gait, s),
@@ -313,4 +279,41 @@ def figure_walk_steps(results: dict, gait: Gait, title: str, lambdas: dict | Non
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
     fig.suptitle(title)
+    return fig
+
+
+# --------------------------------------------------------------------------- studies (basin maps, Fig. 4 ramps)
+def figure_basin_maps(a: np.ndarray, b: np.ndarray, maps: dict) -> Figure:
+    """Walk success (1 green, 0 red) on the grid ``a`` (multiples of the Fig. 2 errors, columns) x
+    ``b`` (extra error of q0 [rad], rows), one panel per ``{label: (len(b), len(a)) array}``."""
+    fig, axes = _figure(1, len(maps), size=(5.2 * len(maps), 4.4))
+    for ax, (label, m) in zip(axes[0], maps.items()):
+        ax.pcolormesh(a, b, m, cmap="RdYlGn", vmin=0, vmax=1, shading="nearest")
+        ax.set(xlabel="multiple a of the Fig. 2 errors", ylabel=r"extra error b of $q_0$ [rad]",
+               title=f"{label}: green walks, red falls")
+    return fig
+
+
+def figure_ramps(curves: dict, units: dict) -> Figure:
+    """Walking speed per step on the Fig. 4 ramps.
+
+    Args:
+        curves: ``{(kind, sign): [(label, speeds, fell), ...]}`` with kind "force" or "slope"
+            and sign +1 / -1 (the direction of growth).
+        units: growth per step of each kind, as text (``{"force": "0.5 N", "slope": "1 deg"}``).
+    """
+    panels = (("force", 1), ("force", -1), ("slope", 1), ("slope", -1))
+    fig, axes = _figure(1, len(panels), size=(18.0, 4.2))
+    for ax, (kind, sign) in zip(axes[0], panels):
+        for k, (label, speeds, fell) in enumerate(curves.get((kind, sign), [])):
+            if speeds:
+                ax.plot(np.arange(1, len(speeds) + 1), speeds, "o-", ms=3, color=f"C{k}",
+                        label=label + (" (fell)" if fell else ""))
+        pm = "+" if sign > 0 else "-"
+        ax.set(xlabel=f"step (the {kind} grows by {pm}{units[kind]} per step)", ylabel="walking speed [m/s]",
+               title=f"Fig. 4 analogue: {kind} ramp {pm}")
+        ax.ticklabel_format(axis="y", useOffset=False)
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="x-small")
     return fig

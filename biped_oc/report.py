@@ -55,12 +55,10 @@ def table_rows(results: dict) -> list[dict]:
     return rows
 
 
-def _figures(outdir: Path, results: dict, log) -> dict:
-    from .gait import Gait
-    from .plotting import (_figure, figure_walk_angles, figure_walk_steps, plot_gait, save_figures)
+def _figures(outdir: Path, results: dict, gait, log) -> dict:
+    from .plotting import figure_basin_maps, figure_ramps, figure_walk_angles, figure_walk_steps, plot_gait, save_figures
     from .simulation import load_result
 
-    gait = Gait.load(results["gait"]["path"])
     figs = {}
     paths = {"gait": [p.name for p in plot_gait(gait, outdir / "figures")]}
     walks = {w["design"]: w for w in results["convergence"]["walks"] if w["scale"] == 1.0}
@@ -78,74 +76,48 @@ def _figures(outdir: Path, results: dict, log) -> dict:
                 if r.t.size:
                     figs[f"fig2_angles_{objective}_case{label[-1]}"] = figure_walk_angles(
                         r, gait, f"{label}, {objective} objective: joint angles vs desired gait")
-                    last = r.step >= max(r.step.max() - 1, 0)
-                    sub = _subset(r, last)
                     figs[f"fig3_last_two_steps_{objective}_case{label[-1]}"] = figure_walk_angles(
-                        sub, gait, f"Fig. 3 analogue: last two steps, {label}, {objective} objective")
-    # basin maps
+                        r.select(r.step >= max(r.step.max() - 1, 0)), gait,
+                        f"Fig. 3 analogue: last two steps, {label}, {objective} objective")
     bas = results["basins"]
-    maps = {k: np.array(v) for k, v in bas["maps"].items() if not k.endswith("_reasons")}
+    maps = {DESIGN_LABELS.get(k, k): np.array(v) for k, v in bas["maps"].items() if not k.endswith("_reasons")}
     if maps:
-        fig, axes = _figure(1, len(maps), size=(5.2 * len(maps), 4.4))
-        for ax, (k, m) in zip(axes[0], maps.items()):
-            a, b = np.array(bas["a"]), np.array(bas["b"])
-            ax.pcolormesh(a, b, m, cmap="RdYlGn", vmin=0, vmax=1, shading="nearest")
-            ax.set(xlabel="multiple a of the Fig. 2 errors", ylabel=r"extra error b of $q_0$ [rad]",
-                   title=f"{DESIGN_LABELS.get(k, k)}: green walks, red falls")
-        figs["basin_maps"] = fig
-    # ramps (Fig. 4 analogue)
-    runs = results["ramps"]["runs"]
-    fig, axes = _figure(1, 4, size=(18.0, 4.2))
-    for ax, (kind, sign) in zip(axes[0], (("force", 1), ("force", -1), ("slope", 1), ("slope", -1))):
-        for k, name in enumerate(DESIGN_LABELS):
-            for r in runs:
-                if r["design"] == name and r["kind"] == kind and np.sign(r["rate"]) == sign and r["speeds"]:
-                    ax.plot(np.arange(1, len(r["speeds"]) + 1), r["speeds"], "o-", ms=3, color=f"C{k}",
-                            label=DESIGN_LABELS[name] + (" (fell)" if r["fell"] else ""))
-        unit = "0.5 N" if kind == "force" else "1 deg"
-        ax.set(xlabel=f"step (the {kind} grows by {'+' if sign > 0 else '-'}{unit} per step)", ylabel="walking speed [m/s]",
-               title=f"Fig. 4 analogue: {kind} ramp {'+' if sign > 0 else '-'}")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize="x-small")
-    figs["fig4_ramps"] = fig
+        figs["basin_maps"] = figure_basin_maps(np.array(bas["a"]), np.array(bas["b"]), maps)
+    curves = {}
+    for r in results["ramps"]["runs"]:
+        curves.setdefault((r["kind"], int(np.sign(r["rate"]))), []).append(
+            (DESIGN_LABELS.get(r["design"], r["design"]), r["speeds"], r["fell"]))
+    figs["fig4_ramps"] = figure_ramps(curves, {"force": "0.5 N", "slope": "1 deg"})
     paths["report"] = [p.name for p in save_figures(figs, outdir / "figures")]
     return paths
 
 
-def _subset(r, mask):
-    from .simulation import SimulationResult
-
-    return SimulationResult(r.fell, r.fall_reason, r.fall_time, r.steps, r.t[mask], r.rho[mask], r.step[mask], r.q[mask],
-                            r.v[mask], r.u[mask], r.y[mask], r.stance_foot[mask], r.slope[mask], r.settings)
-
-
-def _animations(outdir: Path, results: dict, log) -> list[str]:
+def _animations(outdir: Path, results: dict, gait, log) -> list[str]:
     out = []
     try:
         from . import viz
-        from .gait import Gait
         from .simulation import load_result
-    except Exception as exc:  # the viewer is optional
+    except ImportError as exc:  # the viewer is optional
         log(f"  (no animations: {exc})")
         return out
-    gait = Gait.load(results["gait"]["path"])
     for w in results["convergence"]["walks"]:
         if w["scale"] != 1.0 or not w["design"].startswith("robust") or not Path(w["npz"]).exists():
             continue
         path = outdir / f"animation_{w['design']}.html"
         try:
-            viz.export_html(load_result(w["npz"]), path, gait=gait, ghost=True)
+            viz.export_html(load_result(w["npz"]), path, robot=gait.robot, gait=gait, ghost=True)
             out.append(path.name)
         except Exception as exc:
             log(f"  (animation of {w['design']} failed: {exc})")
     return out
 
 
-def write_report(outdir, results: dict, log=print) -> Path:
-    """Write figures, the comparison table and ``index.html`` into ``outdir``."""
+def write_report(outdir, results: dict, context, log=print) -> Path:
+    """Write figures, the comparison table and ``index.html`` into ``outdir`` (``context``: the
+    run's robot and gait)."""
     outdir = Path(outdir)
-    figs = _figures(outdir, results, log)
-    anims = _animations(outdir, results, log)
+    figs = _figures(outdir, results, context.gait, log)
+    anims = _animations(outdir, results, context.gait, log)
     rows = table_rows(results)
     g = results["gait"]["report"]
     paper = results["paper"]

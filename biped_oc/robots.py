@@ -1,4 +1,13 @@
-"""Locate robot descriptions shipped by ``example-robot-data``.
+"""Robot descriptions: the shipped planar bipeds by name, and ``example-robot-data``.
+
+Shipped robots (:func:`load_robot`, the ``--robot`` option of every command):
+
+* ``"paper"``: the paper's five-link biped, Table I (``urdf/five_link_biped.urdf``);
+
+any other value is read as the path of a URDF of the same topology
+(:meth:`biped_oc.model.Biped.from_urdf` checks it).
+
+The rest of this module locates robot descriptions shipped by ``example-robot-data``.
 
 ``example-robot-data`` 6.0.0 on PyPI ships data only, no Python module (there is no
 ``import example_robot_data``). Its files live under the installed distribution's
@@ -27,6 +36,42 @@ import importlib.metadata as md
 from pathlib import Path, PurePosixPath
 
 from .exceptions import ModelError
+
+#: Shipped robots: name -> (URDF file in ``urdf/``, keyword arguments of :class:`~biped_oc.model.Biped`).
+SHIPPED = {
+    "paper": ("five_link_biped.urdf", {}),
+}
+DEFAULT_ROBOT = "paper"
+
+
+def shipped_robots() -> list[str]:
+    """Names of the robots shipped with the package."""
+    return list(SHIPPED)
+
+
+def load_robot(spec=DEFAULT_ROBOT, **kwargs):
+    """A :class:`~biped_oc.model.Biped` from a shipped robot's name or a URDF path.
+
+    Args:
+        spec: a name of :data:`SHIPPED`, a path to a ``.urdf`` file, or a ``Biped`` (returned as is).
+        **kwargs: environment and options of :class:`~biped_oc.model.Biped` (slope, force, mu,
+            armature), overriding the shipped robot's.
+
+    Raises:
+        ModelError: an unknown name, a missing file or a URDF of the wrong topology.
+    """
+    from .model import Biped, urdf_dir
+
+    if isinstance(spec, Biped):
+        return spec
+    name = str(spec)
+    if name in SHIPPED:
+        fname, opts = SHIPPED[name]
+        return Biped(urdf_dir() / fname, **{"name": name, **opts, **kwargs})
+    path = Path(name)
+    if path.suffix.lower() != ".urdf" and not path.exists():
+        raise ModelError(f"unknown robot {name!r}: give a shipped robot ({', '.join(SHIPPED)}) or the path of a .urdf file")
+    return Biped.from_urdf(path, **kwargs)
 
 DISTRIBUTION = "example-robot-data"
 """Name of the distribution on PyPI."""

@@ -98,6 +98,11 @@ class SimulationResult:
     def speeds(self) -> np.ndarray:
         return np.array([s.speed for s in self.steps])
 
+    def select(self, mask) -> "SimulationResult":
+        """The same result with only the dense samples where ``mask`` ``(N,)`` is true (all step records kept)."""
+        dense = {k: getattr(self, k)[mask] for k in ("t", "rho", "step", "q", "v", "u", "y", "stance_foot", "slope")}
+        return SimulationResult(self.fell, self.fall_reason, self.fall_time, self.steps, settings=self.settings, **dense)
+
     def post_impact_states(self) -> np.ndarray:
         """``(n_steps, 10)`` post-impact states (q+, v+)."""
         return np.array([np.r_[s.q_plus, s.v_plus] for s in self.steps])
@@ -230,7 +235,8 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
     settings = dict(opts, steps=steps, hip_min=hip_min, q0=q.tolist(), v0=v.tolist(),
                     force=None if callable(force) else force, slope=None if callable(slope) else slope,
                     outputs=getattr(controller.outputs, "to_dict", lambda: repr(controller.outputs))(),
-                    Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest())
+                    Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest(),
+                    robot=base.identity())
     plants: dict = {}
     rec, dense = [], {k: [] for k in ("t", "rho", "step", "q", "v", "u", "y", "stance_foot", "slope")}
     t, foot_w = float(t0), np.asarray(stance_foot, dtype=float)

@@ -39,14 +39,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 
+from . import _validation as val
 from .controller import Controller
+from .exceptions import BipedOCError, StateError
 from .model import B, NQ, NU
-from .outputs import Outputs, Reference
+from .outputs import Reference
 
 NX = 2 * NQ + 1
 DEFAULT_INTERVALS = 160
+MAX_INTERVALS = 20000
+"""Most Radau steps accepted per step (the grid holds 3 * intervals (11, 11) matrices)."""
 UNIT_TOL = 1e-4  # the flow eigenvalue is 1 to ~1e-7 at 160 steps, ~4e-6 at 80
 # Radau IIA, 3 stages, order 5, L-stable and stiffly accurate (Hairer & Wanner, IV.5)
 _S6 = np.sqrt(6.0)
@@ -130,12 +133,10 @@ class OrbitGrid:
         n = self.rho.size
         self.Minv_taux = np.zeros((n, NQ, NX))
         self.MinvB = np.zeros((n, NQ, NU))
-        m, d = robot.model, robot._ws.data
         q, v, a, _ = self.ref
         for i in range(n):
-            pin.computeRNEADerivatives(m, d, q[i], v[i], a[i])
-            M = np.triu(d.M) + np.triu(d.M, 1).T
-            sol = np.linalg.solve(M, np.hstack([d.dtau_dq, d.dtau_dv, B]))
+            dtau_dq, dtau_dv, M = robot.rnea_derivatives(q[i], v[i], a[i])
+            sol = np.linalg.solve(M, np.hstack([dtau_dq, dtau_dv, B]))
             self.Minv_taux[i, :, 1:] = sol[:, : 2 * NQ]
             self.MinvB[i] = sol[:, 2 * NQ :]
         # jump at the landing (independent of the outputs on the orbit)
@@ -165,26 +166,8 @@ def orbit_grid(controller: Controller, intervals: int = DEFAULT_INTERVALS) -> Or
 def _residual_jacobians(controller: Controller, grid: OrbitGrid):
     """Phi_x ``(n, 4, 11)`` and Phi_a ``(n, 4, 5)`` of the imposed output dynamics on the orbit."""
     q, v, a, j = grid.ref
-    out = controller.outputs
-    if isinstance(out, Outputs):  # closed form, batched
-        Kp, Kd = controller.Kp[:, None], controller.Kd[:, None]
-        Yp, Yv = out.Yp, out.Yv
-        n = q.shape[0]
-        if out.case == 2:
-            P_rho = -(j @ Yv.T + a @ Yp.T + Kp.T * (v @ Yp.T + a @ Yv.T))
-            P_q, P_v, P_a = Kp * Yp, Yp + Kp * Yv, Yv
-        else:
-            P_rho = -(j @ Yp.T + Kd.T * (a @ Yp.T) + Kp.T * (v @ Yp.T))
-            P_q, P_v, P_a = Kp * Yp, Kd * Yp, Yp
-        Phi_x = np.concatenate([P_rho[:, :, None], np.broadcast_to(P_q, (n, NU, NQ)), np.broadcast_to(P_v, (n, NU, NQ))], axis=2)
-        return Phi_x, np.broadcast_to(P_a, (n, NU, NQ))
-    Phi_x, Phi_a = [], []
-    for i in range(q.shape[0]):
-        ref = Reference(float(grid.rho[i]), q[i], v[i], a[i], j[i])
-        P_rho, P_q, P_v, P_a = controller.output_residual_jacobian(ref, q[i], v[i], a[i])
-        Phi_x.append(np.hstack([P_rho[:, None], P_q, P_v]))
-        Phi_a.append(P_a)
-    return np.array(Phi_x), np.array(Phi_a)
+    P_rho, P_q, P_v, P_a = controller.output_residual_jacobian_batch(Reference(grid.rho, q, v, a, j), q, v, a)
+    return np.concatenate([P_rho[:, :, None], P_q, P_v], axis=2), P_a
 
 
 def vector_field_jacobians(controller: Controller, grid: OrbitGrid):
@@ -240,6 +223,7 @@ def monodromy(controller: Controller, intervals: int = DEFAULT_INTERVALS) -> Mon
         controller: a :class:`~biped_oc.controller.Controller` (any output function).
         intervals: Radau IIA steps over one step (the Jacobian is evaluated at 3 points each).
     """
+    intervals = val.integer(intervals, "intervals (Radau IIA steps per step)", 1, MAX_INTERVALS)
     grid = orbit_grid(controller, intervals)
     J, cond = vector_field_jacobians(controller, grid)
     Phi_flow = flow_monodromy(J, grid.h)
@@ -267,7 +251,7 @@ def step_map(controller: Controller, x0, **sim_options) -> np.ndarray:
     opts = {"rtol": 1e-11, "atol": 1e-12, "ground_checks": False, **sim_options}
     res = simulate(controller, x0[:NQ], x0[NQ:], steps=1, **opts)
     if res.fell:
-        raise RuntimeError(f"the step map is undefined here: the robot fell ({res.fall_reason})")
+        raise StepMapError(f"the step map is undefined here: the robot fell ({res.fall_reason})")
     s = res.steps[0]
     return np.r_[s.q_plus, s.v_plus]
 
@@ -275,11 +259,11 @@ def step_map(controller: Controller, x0, **sim_options) -> np.ndarray:
 def step_map_jacobian_fd(controller: Controller, eps: float = 1e-6, **sim_options) -> np.ndarray:
     """Central finite-difference Jacobian ``(10, 10)`` of :func:`step_map` at the gait's
     post-impact state: the independent check of :func:`monodromy`."""
+    from .numdiff import jacobian
+
     q0, v0, _ = controller.gait.evaluate(0.0)
-    x0 = np.r_[q0, v0]
-    cols = []
-    for i in range(2 * NQ):
-        e = np.zeros(2 * NQ)
-        e[i] = eps
-        cols.append((step_map(controller, x0 + e, **sim_options) - step_map(controller, x0 - e, **sim_options)) / (2 * eps))
-    return np.column_stack(cols)
+    return jacobian(lambda x: step_map(controller, x, **sim_options), np.r_[q0, v0], eps, relative=False)
+
+
+class StepMapError(BipedOCError, RuntimeError):
+    """The step map is undefined at a state: the step from it falls."""

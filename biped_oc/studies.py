@@ -1,22 +1,63 @@
-"""Walking studies of Section IV: the Fig. 2 walk from initial errors, orbital distance.
+"""Walking studies of Section IV and their workers: the Fig. 2 walk, the basin measure s*,
+basin maps and the robustness ramps of Fig. 4.
 
 The Fig. 2 initial errors are applied in this package's coordinates (see the README
 table): ``q(0+) - q_d(0+) = s * E_Q`` and ``dq(0+) - dq_d(0+) = s * E_V``.
+
+Every study takes a :class:`~biped_oc.controller.Controller` (its robot, gait and design:
+the context) and runs its walks through a ``concurrent.futures.Executor`` (a local process
+pool by default, or a dask cluster's executor). The workers are the top-level functions
+:func:`walk` and :func:`ramp`; they take and return typed frozen dataclasses
+(:class:`WalkJob` / :class:`WalkOutcome`, :class:`RampJob` / :class:`RampOutcome`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import contextlib
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from .controller import Controller
+from .exceptions import BipedOCError, StateError
 from .simulation import SimulationResult, simulate
 
 #: Fig. 2 initial position errors [rad].
 E_Q = np.array([-0.08, 0.15, -0.09, -0.1, 0.09])
 #: Fig. 2 initial velocity errors [rad/s].
 E_V = np.array([0.1, -0.15, -0.2, 0.2, 0.2])
+
+BASIN_START_TOLERANCE = 0.1
+"""How far under the ground the trailing (lifting) foot may start in basin studies [m].
+The Fig. 2 error direction lowers it by 1.17 cm per unit of s in this package's
+coordinates; with simulate()'s default of 3 cm every s* would be capped near 2.6."""
+CONVERGED = 1e-3
+"""A walk converges when its last post-impact state is this close to the gait's [rad, rad/s]."""
+DEG = np.pi / 180
+
+
+@dataclass(frozen=True)
+class WalkOptions:
+    """How the walks of a study are simulated (the plant's checks and the integrator).
+
+    Attributes:
+        ground_checks: fall on a non-positive normal force or leaving the friction cone
+            (False: the paper's idealization, stance foot glued).
+        torque_limit: saturate |u| at the plant [N m] (None: unlimited, as in the paper).
+        rtol, atol: integrator tolerances (studies use 1e-6 / 1e-8: a fall or success
+            does not change at tighter ones).
+        start_tolerance: how far below the ground the trailing foot may start [m].
+    """
+
+    ground_checks: bool = False
+    torque_limit: float | None = None
+    rtol: float = 1e-6
+    atol: float = 1e-8
+    start_tolerance: float = BASIN_START_TOLERANCE
+
+    def kwargs(self) -> dict:
+        return asdict(self)
 
 
 def initial_state(gait, scale: float = 1.0, dq=E_Q, dv=E_V) -> tuple[np.ndarray, np.ndarray]:
@@ -37,6 +78,12 @@ def step_distances(gait, result: SimulationResult) -> np.ndarray:
     return np.array([np.linalg.norm(np.r_[s.q_plus, s.v_plus] - x0) for s in result.steps])
 
 
+def predicted_decay(lambda_s: float, d0: float, n: int) -> np.ndarray:
+    """Distance after k steps predicted by the largest step-map eigenvalue: ``d0 lambda_s^k``."""
+    return d0 * lambda_s ** np.arange(n)
+
+
+# --------------------------------------------------------------------------- the Fig. 2 walk
 @dataclass
 class WalkSummary:
     """Summary of one walk (for tables and JSON)."""
@@ -69,6 +116,186 @@ def fig2_walk(controller: Controller, scale: float = 1.0, steps: int = 15, **sim
     return res, summ
 
 
-def predicted_decay(lambda_s: float, d0: float, n: int) -> np.ndarray:
-    """Distance after k steps predicted by the largest step-map eigenvalue: ``d0 lambda_s^k``."""
-    return d0 * lambda_s ** np.arange(n)
+# --------------------------------------------------------------------------- worker: one walk from an error
+@dataclass(frozen=True)
+class WalkJob:
+    """A walk from the gait's post-impact state plus ``(dq, dv)``.
+
+    Attributes:
+        controller: the controller (its robot, gait and design).
+        dq, dv: initial errors ``(5,)`` [rad], [rad/s].
+        steps: steps to walk.
+        options: the plant's checks and the integrator.
+        tol: convergence threshold on the last post-impact distance.
+        scale: the multiple of the Fig. 2 errors, when that is what (dq, dv) are (a label).
+    """
+
+    controller: Controller
+    dq: np.ndarray
+    dv: np.ndarray
+    steps: int
+    options: WalkOptions = field(default_factory=WalkOptions)
+    tol: float = CONVERGED
+    scale: float | None = None
+
+
+@dataclass(frozen=True)
+class WalkOutcome:
+    """Result of a :class:`WalkJob`: success (no fall and converged), why not, and a few measures."""
+
+    ok: bool
+    reason: str
+    steps: int
+    peak_torque: float | None = None
+    final_distance: float | None = None
+    scale: float | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def walk(job: WalkJob) -> WalkOutcome:
+    """Worker: run a :class:`WalkJob`. A start the simulator refuses (e.g. a knee under the
+    ground) is a failure with its reason, not an exception."""
+    c = job.controller
+    q0, v0, _ = c.gait.evaluate(0.0)
+    try:
+        res = simulate(c, q0 + np.asarray(job.dq), v0 + np.asarray(job.dv), steps=job.steps, **job.options.kwargs())
+    except BipedOCError as exc:
+        return WalkOutcome(False, str(exc), 0, scale=job.scale)
+    d = step_distances(c.gait, res)
+    ok = (not res.fell) and d.size > 0 and d[-1] < job.tol
+    return WalkOutcome(bool(ok), res.fall_reason or ("" if ok else "did not converge"), len(res.steps),
+                       res.peak_torque, float(d[-1]) if d.size else None, job.scale)
+
+
+@contextlib.contextmanager
+def executor_or_pool(executor: Executor | None, workers: int):
+    """``executor``, or a local process pool of ``workers`` for the duration of the block."""
+    if executor is not None:
+        yield executor
+        return
+    with ProcessPoolExecutor(workers) as pool:
+        yield pool
+
+
+# --------------------------------------------------------------------------- the basin measure s*
+@dataclass(frozen=True)
+class Basin:
+    """The basin measure: ``s_star`` (the largest walking multiple found), the final bracket
+    ``[lo, hi]`` (hi None when ``s_max`` itself walked: ``capped``) and every trial."""
+
+    s_star: float
+    bracket: tuple
+    trials: tuple
+    capped: bool
+
+    def to_dict(self) -> dict:
+        return {"s_star": self.s_star, "bracket": list(self.bracket), "capped": self.capped,
+                "trials": [t.to_dict() for t in self.trials]}
+
+
+def s_star(controller: Controller, executor: Executor | None = None, *, s_max: float = 3.0, tol: float = 0.05,
+           steps: int = 15, options: WalkOptions | None = None, workers: int = 2) -> Basin:
+    """The basin measure s*: the largest multiple of the Fig. 2 errors that walks and converges.
+
+    A parallel section search: each round evaluates ``workers`` scales spread inside the
+    current bracket [lo, hi] (lo walks, hi does not), through ``executor``.
+    Assumes success is monotone in s along the bracket (checked only at the evaluated points).
+    """
+    options = options or WalkOptions()
+
+    def jobs(scales):
+        return [WalkJob(controller, s * E_Q, s * E_V, steps, options, scale=float(s)) for s in scales]
+
+    with executor_or_pool(executor, workers) as ex:
+        lo, hi = 0.0, s_max
+        first = list(ex.map(walk, jobs([s_max])))[0]
+        trials = [first]
+        if first.ok:
+            return Basin(s_max, (s_max, None), tuple(trials), True)
+        while hi - lo > tol:
+            res = list(ex.map(walk, jobs(np.linspace(lo, hi, workers + 2)[1:-1])))
+            trials += res
+            lo = max([lo] + [r.scale for r in res if r.ok])
+            hi = min([hi] + [r.scale for r in res if not r.ok and r.scale > lo])
+        return Basin(lo, (lo, hi), tuple(trials), False)
+
+
+def basin_map(controller: Controller, a, b, steps: int, executor: Executor | None = None, *,
+              options: WalkOptions | None = None, workers: int = 2) -> dict:
+    """Walk success on the grid of initial errors ``a_i E_fig2 + b_j e_q0`` (rows b, columns a)."""
+    options = options or WalkOptions()
+    e0 = np.eye(5)[0]
+    pts = [(ai, bi) for bi in b for ai in a]
+    with executor_or_pool(executor, workers) as ex:
+        res = list(ex.map(walk, [WalkJob(controller, ai * E_Q + bi * e0, ai * E_V, steps, options) for ai, bi in pts]))
+    return {"ok": np.array([r.ok for r in res]).reshape(len(b), len(a)).astype(int).tolist(),
+            "reasons": [r.reason for r in res]}
+
+
+# --------------------------------------------------------------------------- worker: a ramp (Fig. 4)
+@dataclass(frozen=True)
+class RampJob:
+    """A walk from the orbit with a COM force [N] (``kind="force"``) or a ground slope [rad]
+    (``kind="slope"``) growing by ``rate`` per step: ``rate * (k + 1)`` during step k."""
+
+    controller: Controller
+    kind: str
+    rate: float
+    steps: int
+    options: WalkOptions = field(default_factory=lambda: WalkOptions(rtol=1e-8, atol=1e-9, start_tolerance=0.03))
+
+
+@dataclass(frozen=True)
+class RampOutcome:
+    kind: str
+    rate: float
+    steps: int
+    fell: bool
+    fall_reason: str | None
+    value_at_fall: float | None
+    speeds: list
+    values: list
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def ramp(job: RampJob) -> RampOutcome:
+    """Worker: run a :class:`RampJob` until a fall or ``steps`` steps."""
+    if job.kind not in ("force", "slope"):
+        raise StateError(f"ramp kind must be 'force' or 'slope', got {job.kind!r}")
+    c = job.controller
+    q0, v0, _ = c.gait.evaluate(0.0)
+
+    def schedule(k):
+        return job.rate * (k + 1)
+
+    res = simulate(c, q0, v0, steps=job.steps, **{job.kind: schedule}, **job.options.kwargs())
+    n = len(res.steps)
+    return RampOutcome(job.kind, job.rate, n, res.fell, res.fall_reason, schedule(n) if res.fell else None,
+                       res.speeds().tolist(), [schedule(k) for k in range(n)])
+
+
+# --------------------------------------------------------------------------- worker: a recorded Fig. 2 walk
+@dataclass(frozen=True)
+class RecordedWalkJob:
+    """A :func:`fig2_walk` whose trajectory is saved to ``npz`` (the reproduction's convergence stage)."""
+
+    controller: Controller
+    scale: float
+    steps: int
+    npz: str
+    options: WalkOptions = field(default_factory=lambda: WalkOptions(rtol=1e-8, atol=1e-9))
+
+
+def recorded_walk(job: RecordedWalkJob) -> dict:
+    """Worker: walk, save the trajectory, return the summary with speeds and the monodromy's lambda_s."""
+    from .stability import monodromy
+
+    res, summ = fig2_walk(job.controller, job.scale, job.steps, **job.options.kwargs())
+    res.save(job.npz)
+    last = res.y[res.step == res.step.max()] if res.y.size else np.zeros((0, 4))
+    return {**summ.to_dict(), "speeds": res.speeds().tolist(), "lambda_s": monodromy(job.controller).lambda_s,
+            "npz": job.npz, "max_abs_y_last_step": float(np.max(np.abs(last))) if last.size else None}

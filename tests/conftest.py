@@ -11,6 +11,8 @@ that wants several states parametrizes ``seed`` directly, which overrides the
 
 from __future__ import annotations
 
+from concurrent.futures import Executor, Future
+
 import numpy as np
 import pytest
 
@@ -68,6 +70,14 @@ def gait(robot):
     return Gait.default(robot)
 
 
+@pytest.fixture(scope="session")
+def ctx(robot, gait):
+    """The context of the shipped robot, gait and designs."""
+    from biped_oc.context import Context
+
+    return Context.load(robot, gait)
+
+
 @pytest.fixture
 def seed() -> int:
     """Default seed; parametrize ``seed`` in a test to draw several states."""
@@ -88,3 +98,16 @@ def draw_state(rng):
         return random_state(rng, angle, rate)
 
     return draw
+
+
+class SerialExecutor(Executor):
+    """Runs every task in the calling process, in order, and counts them (caching and resume tests)."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def submit(self, fn, *args, **kwargs):
+        self.calls += 1
+        f = Future()
+        f.set_result(fn(*args, **kwargs))
+        return f

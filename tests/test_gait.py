@@ -28,7 +28,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.special import comb
 
-from biped_oc import GaitError
+from biped_oc import FileFormatError, GaitError
 from biped_oc.gait import Gait, bezier
 from biped_oc.gait_design import GaitSpec, design_gait
 from biped_oc.io import _FILE_MODE
@@ -246,30 +246,42 @@ def test_save_load_round_trip(gait, tmp_path, rng):
 
 def test_load_restores_the_robot_environment(tmp_path):
     d = json.loads(Gait.default().save(tmp_path / "g.json").read_text())
-    d["robot"].update(slope=0.05, force=3.0, mu=0.8)
+    d["robot"].update(slope=0.05, mu=0.8)  # the slope does not change the dynamics: still periodic
     (tmp_path / "slope.json").write_text(json.dumps(d))
     robot = Gait.load(tmp_path / "slope.json").robot
-    assert (robot.slope, robot.force, robot.mu) == (0.05, 3.0, 0.8)
+    assert (robot.slope, robot.force, robot.mu) == (0.05, 0.0, 0.8)
+
+
+def test_a_gait_that_is_not_periodic_is_refused_unless_allowed(tmp_path):
+    """A push folded into gravity changes the zero dynamics: the recorded orbit no longer closes."""
+    d = json.loads(Gait.default().save(tmp_path / "g.json").read_text())
+    d["robot"].update(force=3.0)
+    (tmp_path / "push.json").write_text(json.dumps(d))
+    with pytest.raises(GaitError, match=r"is not a periodic orbit of paper: periodicity residual 0\.\d+ > 1e-08"):
+        Gait.load(tmp_path / "push.json")
+    with pytest.warns(UserWarning, match="is not a periodic orbit"):
+        gait = Gait.load(tmp_path / "push.json", allow_nonperiodic=True)
+    assert gait.robot.force == 3.0
 
 
 @pytest.mark.parametrize(
     "text, message",
     [
         ('{"hello": 1}', "is not a biped_oc gait file"),
-        ("[1, 2, 3]", "is not a biped_oc gait file"),
-        ("this is not JSON", "cannot read gait file"),
-        ('{"format": "biped_oc.gait/1", "T": 0.5}', "incomplete or malformed"),
+        ("[1, 2, 3]", "holds a JSON list, not an object"),
+        ("this is not JSON", "is not valid JSON"),
+        ('{"format": "biped_oc.gait/2", "T": 0.5}', "incomplete or malformed"),
     ],
 )
 def test_load_rejects_non_gait_files(tmp_path, text, message):
     path = tmp_path / "x.json"
     path.write_text(text)
-    with pytest.raises(GaitError, match=message):
+    with pytest.raises(FileFormatError, match=message):
         Gait.load(path)
 
 
 def test_load_missing_file(tmp_path):
-    with pytest.raises(GaitError, match="cannot read gait file"):
+    with pytest.raises(FileFormatError, match="gait file .*nope.json does not exist"):
         Gait.load(tmp_path / "nope.json")
 
 
@@ -343,7 +355,7 @@ def test_cli_gait_input_file(gait, tmp_path, capsys):
     [
         (["gait", "--speed", "5"], "beyond walking"),
         (["gait", "--degree", "3"], "degree must be >= 5"),
-        (["gait", "--no-design", "--input", "missing.json"], "cannot read gait file"),
+        (["gait", "--no-design", "--input", "missing.json"], "missing.json does not exist"),
     ],
 )
 def test_cli_gait_failure_exits_2(tmp_path, capsys, monkeypatch, argv, message):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from concurrent.futures import Executor, Future
 from dataclasses import asdict
 
 import numpy as np
@@ -22,18 +21,7 @@ from biped_oc.optimization import (
 from biped_oc.outputs import Outputs
 from biped_oc.stability import monodromy
 
-
-class SerialExecutor(Executor):
-    """Runs in the calling process and counts the calls (to test caching and resume)."""
-
-    def __init__(self):
-        self.calls = 0
-
-    def submit(self, fn, *args, **kwargs):
-        self.calls += 1
-        f = Future()
-        f.set_result(fn(*args, **kwargs))
-        return f
+from conftest import SerialExecutor
 
 
 def test_case1_parameterization_round_trip():
@@ -78,21 +66,25 @@ def test_settings_are_validated():
         Settings(seed=0).validate()
 
 
-def test_paper_objective_is_lambda_s_and_penalizes_instability(robot, gait):
+def _evaluate(ctx, settings, x):
+    return evaluate(ctx, settings.parameterization(), settings.objective_spec(), x)
+
+
+def test_paper_objective_is_lambda_s_and_penalizes_instability(robot, gait, ctx):
     s = Settings(case=1, intervals=160)
     x = case1_parameters(Outputs.default(1))
-    r = evaluate(asdict(s), x)
-    assert r["f"] == pytest.approx(monodromy(Controller(robot, gait, Outputs.default(1))).lambda_s, rel=1e-9)
-    bad = evaluate(asdict(s), case1_parameters(Outputs(np.eye(5))))  # plain relative angles: unstable
-    assert bad["f"] > 10 and not bad["stable"]
+    r = _evaluate(ctx, s, x)
+    assert r.f == pytest.approx(monodromy(Controller(robot, gait, Outputs.default(1))).lambda_s, rel=1e-9)
+    bad = _evaluate(ctx, s, case1_parameters(Outputs(np.eye(5))))  # plain relative angles: unstable
+    assert bad.f > 10 and not bad.stable
 
 
-def test_short_run_decreases_objective_and_resumes_from_checkpoint(tmp_path):
+def test_short_run_decreases_objective_and_resumes_from_checkpoint(tmp_path, ctx):
     st = Settings(case=1, objective="paper", budget=48, seed=7, popsize=8, restarts=1, sigma0=0.2)
     ck = tmp_path / "ck.json"
     ex = SerialExecutor()
-    res = optimize(st, ex, checkpoint=ck)
-    start = evaluate(asdict(st), st.start())["f"]
+    res = optimize(st, ctx, ex, checkpoint=ck)
+    start = _evaluate(ctx, st, st.start()).f
     assert res.best["lambda_s"] <= start + 1e-9
     assert res.history[-1]["best_f"] <= res.history[0]["gen_min"]
     assert ex.calls <= res.evaluations  # every candidate evaluated at most once (cache)
@@ -100,43 +92,56 @@ def test_short_run_decreases_objective_and_resumes_from_checkpoint(tmp_path):
     stored = json.loads(ck.read_text())
     assert len(stored["evaluations"]) == res.evaluations
     ex2 = SerialExecutor()
-    res2 = optimize(st, ex2, checkpoint=ck)
+    res2 = optimize(st, ctx, ex2, checkpoint=ck)
     assert ex2.calls == 0
     assert res2.best["x"] == res.best["x"]
     # an "interrupted" run: keep only the first half of the evaluations, then resume
     keep = dict(list(stored["evaluations"].items())[: res.evaluations // 2])
     ck.write_text(json.dumps({"settings": stored["settings"], "evaluations": keep}))
     ex3 = SerialExecutor()
-    res3 = optimize(st, ex3, checkpoint=ck)
+    res3 = optimize(st, ctx, ex3, checkpoint=ck)
     assert ex3.calls == res.evaluations - len(keep)
     assert res3.best["x"] == res.best["x"]  # the same seeded run
 
 
-def test_checkpoint_with_other_settings_is_refused(tmp_path):
+def test_checkpoint_with_other_settings_or_gait_is_refused(tmp_path, ctx):
     ck = tmp_path / "ck.json"
     ck.write_text(json.dumps({"settings": asdict(Settings(seed=99)), "evaluations": {}}))
     with pytest.raises(ValueError, match="other settings"):
-        optimize(Settings(seed=1, budget=8, restarts=1), SerialExecutor(), checkpoint=ck)
+        optimize(Settings(seed=1, budget=8, restarts=1), ctx, SerialExecutor(), checkpoint=ck)
+    ck.write_text(json.dumps({"settings": asdict(Settings(seed=1, budget=8, restarts=1)), "gait_digest": "0" * 64,
+                              "evaluations": {}}))
+    with pytest.raises(ValueError, match="for another gait"):
+        optimize(Settings(seed=1, budget=8, restarts=1), ctx, SerialExecutor(), checkpoint=ck)
 
 
-def test_result_file_round_trip(tmp_path):
+def test_result_file_round_trip(tmp_path, ctx):
     from biped_oc.io import write_json_atomic
 
     st = Settings(case=1, budget=16, popsize=8, restarts=1, seed=2)
-    res = optimize(st, SerialExecutor())
+    res = optimize(st, ctx, SerialExecutor())
     path = write_json_atomic(tmp_path / "r.json", res.to_dict())
     d = json.loads(path.read_text())
     assert d["settings"] == asdict(st)
     assert d["best"]["gait_digest"] and d["versions"]["pin"]
     out = Outputs(np.array(d["H_Tp"]), None if d["H_Tv"] is None else np.array(d["H_Tv"]))
     np.testing.assert_allclose(out.H_Tp, res.outputs.H_Tp)
+    # the result as a design: tied to its robot and gait
+    design = res.design()
+    assert design.gait_digest == ctx.gait.digest() and design.robot_digest == ctx.robot.digest()
+    np.testing.assert_array_equal(design.H_Tp, res.outputs.H_Tp)
 
 
-def test_dask_executor_path(tmp_path):
+def test_dask_executor_path(tmp_path, ctx):
     distributed = pytest.importorskip("distributed", reason="dask.distributed is not installed (pip install 'biped-oc[dask]')")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         with distributed.Client(cluster) as client:
             st = Settings(case=1, budget=16, popsize=8, restarts=1, seed=5)
-            res = optimize(st, client.get_executor())
-            ref = optimize(st, SerialExecutor())
+            res = optimize(st, ctx, client.get_executor())
+            ref = optimize(st, ctx, SerialExecutor())
     assert res.best["x"] == ref.best["x"]  # the executor does not change the run
+
+
+def test_case1_start_is_the_hand_picked_direction():
+    x = case1_parameters(Outputs.default(1, "hand_picked"))
+    np.testing.assert_allclose(Settings(case=1).start(0), x, rtol=0, atol=1e-15)

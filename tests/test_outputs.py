@@ -30,7 +30,8 @@ import pytest
 
 from biped_oc import SingularMatrixError, StateError
 from biped_oc.numdiff import DEFAULT_STEP, jacobian
-from biped_oc.outputs import OutputFunction, OutputJacobian, Outputs, Reference, default_outputs_path
+from biped_oc.design import designs_dir
+from biped_oc.outputs import OutputFunction, OutputJacobian, Outputs, Reference
 
 EPS = np.finfo(float).eps
 FD_LINEAR_TOL = 1e3 * EPS / DEFAULT_STEP
@@ -263,7 +264,7 @@ def test_default_outputs_load(case):
     if case == 2:
         assert np.linalg.cond(out.H_Tv) < 1e10
     assert out.name
-    same = Outputs.load(default_outputs_path(), case)
+    same = Outputs.load(designs_dir() / "paper.json", case)
     np.testing.assert_array_equal(same.H_Tp, out.H_Tp)
     np.testing.assert_array_equal(same.H_Tv, out.H_Tv)
 
@@ -271,7 +272,7 @@ def test_default_outputs_load(case):
 def test_default_outputs_bad_requests():
     with pytest.raises(StateError, match="case must be 1 or 2, got 3"):
         Outputs.default(3)
-    with pytest.raises(StateError, match=r"has no entry 'no-such-set' / case1; it has \[.*'default'"):
+    with pytest.raises(StateError, match=r"has no design 'no-such-set' for case 1; it has: default \(1/2\)"):
         Outputs.default(1, which="no-such-set")
 
 

@@ -358,7 +358,7 @@ def test_controller_failure_mid_step_is_a_fall_with_its_time(robot, gait, monkey
 
     # the condition check at the accepted steps (check=True) is a fall too, not an exception
     monkeypatch.setattr(c, "solve", solve)
-    monkeypatch.setattr(ctl, "DECOUPLING_COND_MAX", 0.5 * max(
+    monkeypatch.setattr(ctl, "COND_MAX", 0.5 * max(
         np.linalg.cond(Outputs.default(2).Yv @ np.linalg.solve(robot.mass_matrix(q), np.vstack([np.zeros((1, 4)), np.eye(4)])))
         for q in gait.evaluate(np.linspace(0, gait.T, 9))[0]))
     res = simulate(c, q0, v0, steps=1)

@@ -1,0 +1,113 @@
+"""Options shared by the subcommands: the context (``--robot``, ``--gait``, ``--design``), the
+output cases and the executor (``--workers``, ``--dask``)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+def _float_at_least(lo: float, strict: bool):
+    """argparse type: a finite number above ``lo`` (strictly, if ``strict``)."""
+    what = f"{'a positive' if strict and lo == 0 else 'a'} finite number{'' if strict else f' >= {lo:g}'}"
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (v < float("inf") and (v > lo if strict else v >= lo)):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return v
+
+    return parse
+
+
+positive_float = _float_at_least(0.0, strict=True)
+nonnegative_float = _float_at_least(0.0, strict=False)
+
+
+def add_robot(p) -> None:
+    from ..robots import SHIPPED
+
+    p.add_argument("--robot", default="paper", metavar="NAME|FILE.urdf",
+                   help=f"the robot: a shipped one ({', '.join(SHIPPED)}) or a URDF of the same topology (default paper)")
+
+
+def add_context(p, design: bool = True) -> None:
+    """``--robot``, ``--gait`` (and ``--design``) of a command that uses a gait (and designs)."""
+    add_robot(p)
+    p.add_argument("--gait", metavar="FILE", help="gait file (default: the gait shipped for the robot)")
+    p.add_argument("--allow-mismatch", action="store_true",
+                   help="accept a gait or design recorded for another robot or gait (a warning instead of an error)")
+    if design:
+        p.add_argument("--design", default="default", metavar="NAME|FILE[:NAME]",
+                       help="the design: a shipped name (default, paper, robust, hand_picked) or a design file "
+                            "written by `biped-oc optimize` / `reproduce`, optionally with the name of a set in it "
+                            "(default: default)")
+
+
+def context(args):
+    """The :class:`~biped_oc.context.Context` of ``--robot``, ``--gait`` and a ``--design`` file."""
+    from ..context import Context
+
+    design = getattr(args, "design", None)
+    files = design.rsplit(":", 1)[0] if design and design.split(":")[0].endswith(".json") else None
+    return Context.load(args.robot, args.gait, files, allow_mismatch=args.allow_mismatch)
+
+
+def design_name(args) -> str:
+    """The name of the design set within the context's designs (``FILE:NAME`` -> NAME)."""
+    design = args.design
+    if design.split(":")[0].endswith(".json"):
+        return design.rsplit(":", 1)[1] if ":" in design else "default"
+    return design
+
+
+def controller(args, ctx, case: int):
+    """The controller of ``--design`` for ``case`` (``--kp`` overrides the design's gain)."""
+    from ..controller import Controller
+
+    design = ctx.design(case, design_name(args))
+    if getattr(args, "kp", None) is not None:
+        design = design.with_(Kp=args.kp, Kd=None)
+    return Controller.from_design(ctx.robot, ctx.gait, design, allow_mismatch=args.allow_mismatch)
+
+
+def add_cases(p) -> None:
+    p.add_argument("--case", type=int, nargs="+", default=[1, 2], choices=[1, 2],
+                   help="output cases: 1 (H_Tv = 0) and/or 2 (both nonsingular) (default: 1 2)")
+
+
+def add_executor(p, what: str) -> None:
+    p.add_argument("--workers", type=positive_int, default=2, help="local process pool size (default 2)")
+    p.add_argument("--dask", metavar="ADDRESS", help=f"{what} on a dask.distributed cluster (scheduler address)")
+
+
+@contextlib.contextmanager
+def executor(args):
+    """The executor of ``--dask ADDRESS`` (closed afterwards), or None for the local process pool."""
+    if not args.dask:
+        yield None
+        return
+    try:
+        from distributed import Client
+    except ImportError as exc:  # pragma: no cover - depends on the extra
+        from ..exceptions import BipedOCError
+
+        raise BipedOCError("--dask needs the optional extra: pip install 'biped-oc[dask]'") from exc
+    with Client(args.dask) as client:
+        print(f"using the dask cluster at {args.dask} ({len(client.scheduler_info()['workers'])} workers)", file=sys.stderr)
+        yield client.get_executor()

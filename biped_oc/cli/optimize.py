@@ -1,0 +1,63 @@
+"""``biped-oc optimize``: the paper's two-step output optimization, written as a design file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import add_context, add_executor, context, executor, positive_int
+
+
+def run(args) -> int:
+    from ..design import DesignFile
+    from ..optimization import Settings, optimize
+
+    out = Path(args.output)
+    ckpt_dir = out.parent / (out.stem + ".checkpoints")
+    ctx = context(args)
+    with executor(args) as ex:
+        H_Tp = None
+        if 2 in args.case and 1 not in args.case:
+            which = args.design if args.design != "default" else args.objective
+            H_Tp = ctx.design(1, which).H_Tp.tolist()
+        for case in sorted(args.case):
+            budget = args.budget[case - 1] if len(args.budget) > 1 else args.budget[0]
+            st = Settings(case=case, objective=args.objective, budget=budget, seed=args.seed,
+                          H_Tp=H_Tp if case == 2 else None)
+            ckpt = None if args.no_checkpoint else ckpt_dir / f"case{case}_{args.objective}.json"
+            if ckpt and not args.resume and ckpt.exists():
+                ckpt.unlink()
+            r = optimize(st, ctx, ex, checkpoint=ckpt, progress=True, workers=args.workers)
+            b = r.best
+            print(f"Case {case} ({args.objective}): lambda_s = {b['lambda_s']:.5g}, transient gain {b['gain']:.4g}, "
+                  f"decoupling cond {b['cond']:.4g}" + (f", s* = {b['s_star']:.3g}" if "s_star" in b else "")
+                  + f"  [{r.evaluations} evaluations, {r.elapsed_s:.0f} s]")
+            if case == 1:
+                H_Tp = r.outputs.H_Tp.tolist()
+            files = DesignFile.load(out) if out.exists() else DesignFile(robot=ctx.robot.identity(),
+                                                                          gait_digest=ctx.gait.digest())
+            if files.gait_digest not in (None, ctx.gait.digest()):
+                from ..exceptions import IdentityError
+
+                raise IdentityError(f"{out} holds designs for another gait: choose another --output",
+                                    expected=ctx.gait.digest(), found=files.gait_digest)
+            files.put(r.design(args.objective), note=f"biped-oc optimize --objective {args.objective}")
+            files.save(out)  # other objectives and cases already in the file are kept
+    print(f"wrote {out} (use it with --design {out}:{args.objective}; Python: DesignFile.load(path))")
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("optimize", help="the paper's two-step output optimization (Case 1 H_Tp, then Case 2 H_Tv)",
+                       description="CMA-ES over the effective output parameters (Section III-B) with the paper's or "
+                                   "the robust objective; writes (or merges into) a design file.")
+    add_context(p)
+    p.add_argument("--objective", choices=["paper", "robust"], default="paper", help="objective (default paper)")
+    p.add_argument("--case", type=int, nargs="+", choices=[1, 2], default=[1, 2], help="cases to optimize (default 1 2)")
+    p.add_argument("--budget", type=positive_int, nargs="+", default=[2000, 3000],
+                   help="objective evaluations: one number, or Case 1 and Case 2 (default 2000 3000)")
+    p.add_argument("--seed", type=positive_int, default=1, help="CMA-ES seed, a positive integer (default 1)")
+    add_executor(p, "evaluate")
+    p.add_argument("--output", default="results/optimize/designs.json", help="design file to write or merge into")
+    p.add_argument("--resume", action="store_true", help="continue from the checkpoints of an interrupted run")
+    p.add_argument("--no-checkpoint", action="store_true", help="write no checkpoints")
+    p.set_defaults(func=run)

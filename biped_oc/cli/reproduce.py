@@ -1,0 +1,34 @@
+"""``biped-oc reproduce``: Section IV from scratch in one resumable report."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import add_executor, add_robot, executor
+
+
+def run(args) -> int:
+    from ..reproduce import Plan, Reproduction
+    from ..robots import load_robot
+
+    robot = load_robot(args.robot)
+    with executor(args) as ex:
+        plan = Plan.quick() if args.quick else Plan()
+        Reproduction(args.out, plan, ex, robot=robot, workers=args.workers, fresh=args.fresh,
+                     log=lambda m: print(m, file=sys.stderr, flush=True)).run()
+    print(f"open {Path(args.out) / 'index.html'}")
+    return 0
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("reproduce", help="the whole chain from scratch: gait, both optimizations, walks, basins, ramps, report",
+                       description="Design the gait, run the two-step optimization with both objectives, the Fig. 2-4 "
+                                   "experiments and the basin maps, and write a report folder. A rerun resumes the "
+                                   "finished stages.")
+    add_robot(p)
+    p.add_argument("--out", default="results/reproduce", help="report folder (default results/reproduce)")
+    p.add_argument("--quick", action="store_true", help="a reduced run (CI)")
+    p.add_argument("--fresh", action="store_true", help="recompute every stage (default: resume finished stages)")
+    add_executor(p, "run walks and evaluations")
+    p.set_defaults(func=run)

@@ -1,0 +1,298 @@
+"""The search: CMA-ES with seeded restarts over the effective parameters, resumable.
+
+Candidates are evaluated through a ``concurrent.futures.Executor`` (a local process pool by
+default, a dask cluster's executor to scale out), each worker given the context (robot and
+gait). Runs are reproducible (seeded) and resumable: every evaluated candidate is written
+to a JSON checkpoint; a resumed run replays the same seeded CMA-ES iterations and takes the
+values from the checkpoint instead of recomputing them.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import Executor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..context import Context
+from ..design import Design
+from ..exceptions import OptimizationError, StateError
+from ..model import NQ
+from ..outputs import Outputs
+from .objectives import OBJECTIVES, Candidate, Objective, Parameterization, evaluate
+from .parameterization import case2_start
+
+FINAL_INTERVALS = 160
+"""Radau steps of the final re-evaluation of the best candidates (the search uses fewer)."""
+RESTART_SPREAD = 0.5
+"""Case 2 restarts start at the Case 2 start times (1 + this x a standard normal), entrywise."""
+CASE1_START = (0.3931394725234767, -0.49291114130766517, -0.3112679142998585, 0.6999898323962074, -0.12492590599264383)
+"""The fixed Case 1 start: the null direction of H H_Tp of the shipped "hand_picked" design
+(a short search on the paper's robot). It is only a start: the seeded restarts cover other
+robots; ``Settings.x0`` overrides it."""
+DISTINCT = 1e-2
+"""Two candidates are distinct when their unit parameter vectors differ by more than this."""
+
+
+@dataclass
+class Settings:
+    """Everything that defines an optimization run (stored in the result file).
+
+    Attributes:
+        case: 1 (search H_Tp) or 2 (search H_Tv, H_Tp fixed).
+        objective: "paper" or "robust".
+        budget: number of objective evaluations; each restart stops after the CMA-ES
+            generation in which its share is reached (so a run may exceed it by a population).
+        seed: CMA-ES seed (a positive integer: cma treats 0 as 'seed from the clock').
+        sigma0: initial CMA-ES step (Case 2: relative to the RMS of the start parameters).
+        popsize: CMA-ES population (None: the default 4 + 3 ln n).
+        restarts: independent CMA-ES runs sharing the budget (the objective is multimodal):
+            the first starts at ``x0``, the others at seeded random points.
+        intervals: Radau steps of the monodromy during the search (the result is re-evaluated at 160).
+        H_Tp: fixed H_Tp for Case 2 (5, 5).
+        x0: start parameters (None: Case 1 the shipped "hand_picked" design, Case 2 ``Y_v = Y_p / 20``).
+        Kp: proportional gain.
+        lambda_floor, w_gain, w_cond: robust-objective constants.
+        top_k: robust: number of best distinct candidates whose basin s* is measured.
+        basin_steps, basin_max, basin_tol: s* settings (walk length, largest s tried, bisection tolerance).
+    """
+
+    case: int = 1
+    objective: str = "paper"
+    budget: int = 400
+    seed: int = 1
+    sigma0: float = 0.3
+    popsize: int | None = None
+    intervals: int = 80
+    H_Tp: list | None = None
+    x0: list | None = None
+    Kp: float = 40000.0
+    lambda_floor: float = 0.3
+    w_gain: float = 0.1
+    w_cond: float = 0.2
+    restarts: int = 4
+    top_k: int = 2
+    basin_steps: int = 15
+    basin_max: float = 6.0
+    basin_tol: float = 0.1
+
+    def validate(self) -> None:
+        if self.case not in (1, 2):
+            raise StateError(f"case must be 1 or 2, got {self.case}")
+        if self.objective not in OBJECTIVES:
+            raise StateError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if self.case == 2 and self.H_Tp is None:
+            raise StateError("Case 2 needs the fixed H_Tp (the Case 1 result): the paper's two-step procedure")
+        if not isinstance(self.budget, (int, np.integer)) or self.budget < 1:
+            raise StateError(f"budget must be a positive number of evaluations, got {self.budget!r}")
+        if not isinstance(self.seed, (int, np.integer)) or self.seed < 1:
+            raise StateError(f"seed must be a positive integer (cma treats 0 as 'seed from the clock'), got {self.seed!r}")
+        if not isinstance(self.restarts, (int, np.integer)) or self.restarts < 1:
+            raise StateError(f"restarts must be a positive integer, got {self.restarts!r}")
+        if not (np.isfinite(self.sigma0) and self.sigma0 > 0):
+            raise StateError(f"sigma0 must be positive, got {self.sigma0}")
+        if not (np.isfinite(self.Kp) and self.Kp > 0):
+            raise StateError(f"Kp must be positive, got {self.Kp}")
+
+    def parameterization(self) -> Parameterization:
+        return Parameterization(self.case, self.H_Tp)
+
+    def objective_spec(self) -> Objective:
+        return Objective(self.objective, self.Kp, self.intervals, self.lambda_floor, self.w_gain, self.w_cond)
+
+    def outputs(self, x) -> Outputs:
+        return self.parameterization().outputs(x)
+
+    def start(self, restart: int = 0) -> np.ndarray:
+        if restart > 0:
+            rng = np.random.default_rng([self.seed, restart])
+            if self.case == 1:
+                return rng.normal(size=NQ)
+            base = case2_start(self.H_Tp)
+            return base * (1.0 + RESTART_SPREAD * rng.normal(size=base.size))
+        if self.x0 is not None:
+            return np.asarray(self.x0, dtype=float)
+        if self.case == 1:  # a fixed start, independent of what the package ships as default
+            return np.array(CASE1_START)
+        return case2_start(self.H_Tp)
+
+
+@dataclass
+class OptimizationResult:
+    settings: dict
+    best: dict
+    outputs: Outputs
+    history: list
+    evaluations: int
+    elapsed_s: float
+    robot: dict
+    gait_digest: str
+    basin: dict | None = None
+    candidates: list = field(default_factory=list)
+
+    def design(self, name: str | None = None) -> Design:
+        """The result as a :class:`~biped_oc.design.Design` tied to its robot and gait."""
+        rec = {k: v for k, v in self.best.items() if k not in ("x", "basin")}
+        rec["settings"] = self.settings
+        return Design(name or self.settings["objective"], self.outputs.case, self.outputs.H_Tp,
+                      self.outputs.H_Tv if self.outputs.case == 2 else None, Kp=self.settings["Kp"],
+                      robot_digest=self.robot.get("digest"), gait_digest=self.gait_digest, record=rec)
+
+    def to_dict(self) -> dict:
+        from ..io import versions
+
+        return {
+            "format": "biped_oc.optimization/1",
+            "settings": self.settings,
+            "robot": self.robot,
+            "gait_digest": self.gait_digest,
+            "H_Tp": self.outputs.H_Tp.tolist(),
+            "H_Tv": self.outputs.H_Tv.tolist() if self.outputs.case == 2 else None,
+            "case": self.outputs.case,
+            "best": self.best,
+            "basin": self.basin,
+            "candidates": self.candidates,
+            "evaluations": self.evaluations,
+            "elapsed_s": self.elapsed_s,
+            "history": self.history,
+            "versions": versions(),
+        }
+
+
+def _key(x) -> str:
+    return ",".join(repr(float(v)) for v in np.asarray(x).ravel())
+
+
+def _load_checkpoint(path: Path | None, settings: Settings, context: Context) -> dict:
+    from ..io import read_json
+
+    if path is None or not path.exists():
+        return {}
+    d = read_json(path, "optimization checkpoint")
+    if d.get("settings") != asdict(settings):
+        raise StateError(f"checkpoint {path} was written with other settings; use another file or the same settings")
+    if d.get("gait_digest", context.gait.digest()) != context.gait.digest():
+        raise StateError(f"checkpoint {path} was written for another gait; use another file")
+    return {k: Candidate.from_dict(v) for k, v in d.get("evaluations", {}).items()}
+
+
+def optimize(settings: Settings, context: Context, executor: Executor | None = None, *, checkpoint=None,
+             progress: bool = False, workers: int = 2) -> OptimizationResult:
+    """Run CMA-ES on the chosen objective (see the module docstring).
+
+    Args:
+        settings: :class:`Settings`.
+        context: the robot and the gait (every worker gets it).
+        executor: where candidates are evaluated (default: a local process pool of
+            ``workers``; pass a dask ``Client.get_executor()`` to scale out).
+        checkpoint: JSON file updated after every generation; an existing file with the
+            same settings resumes the run.
+        progress: show a progress bar.
+
+    Raises:
+        OptimizationError: no stable candidate was found.
+    """
+    import cma
+
+    from ..io import write_json_atomic
+    from ..studies import WalkOptions, executor_or_pool, s_star
+
+    settings.validate()
+    t0 = time.perf_counter()
+    ckpt = Path(checkpoint) if checkpoint else None
+    cache = _load_checkpoint(ckpt, settings, context)
+    sdict = asdict(settings)
+    param, objective = settings.parameterization(), settings.objective_spec()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=settings.budget, desc=f"optimize case {settings.case} ({settings.objective})", unit="eval")
+    history, n_eval = [], 0
+
+    def run(ex, xs):
+        return list(ex.map(evaluate, [context] * len(xs), [param] * len(xs), [objective] * len(xs), xs))
+
+    def save():
+        if ckpt is not None:
+            write_json_atomic(ckpt, {"settings": sdict, "gait_digest": context.gait.digest(),
+                                     "evaluations": {k: c.to_dict() for k, c in cache.items()}})
+
+    try:
+        with executor_or_pool(executor, workers) as ex:
+            x_first = settings.start(0)  # the start is a candidate too: the result is never worse
+            if _key(x_first) not in cache:
+                cache[_key(x_first)] = run(ex, [x_first])[0]
+            n_eval += 1
+            for restart in range(settings.restarts):
+                per_run = (settings.budget - n_eval) // (settings.restarts - restart)
+                opts = {"seed": settings.seed + 1000 * restart, "verbose": -9, "maxfevals": per_run, "tolfun": 1e-12,
+                        "tolx": 1e-12}
+                if settings.popsize:
+                    opts["popsize"] = settings.popsize
+                x_start = settings.start(restart)
+                # Case 2 parameters are H H_Tv entries ~ 1/k: the step is relative to their size
+                sigma = settings.sigma0 * (1.0 if settings.case == 1 else float(np.sqrt(np.mean(x_start**2))))
+                es = cma.CMAEvolutionStrategy(x_start, sigma, opts)
+                while not es.stop():
+                    X = es.ask()
+                    todo = [x for x in X if _key(x) not in cache]
+                    for x, r in zip(todo, run(ex, todo) if todo else []):
+                        cache[_key(x)] = r
+                    F = [cache[_key(x)].f for x in X]
+                    es.tell(X, F)
+                    n_eval += len(X)
+                    history.append({"restart": restart, "evaluations": n_eval,
+                                    "best_f": float(min(c.f for c in cache.values())), "gen_min": float(min(F))})
+                    save()
+                    if bar is not None:
+                        bar.update(len(X))
+                        bar.set_postfix(best=f"{history[-1]['best_f']:.4g}", restart=restart)
+            ranked = sorted(cache.values(), key=lambda c: c.f)
+            if ranked[0].error is not None or not ranked[0].stable:
+                raise OptimizationError(
+                    f"no stable candidate in {len(ranked)} evaluations (best: {ranked[0].error or ranked[0].f}); "
+                    "increase the budget or change the start")
+            # the final re-evaluations at FINAL_INTERVALS run here (a few, and never from the checkpoint)
+            best = evaluate(context, param, objective, ranked[0].x, FINAL_INTERVALS).to_dict()
+            result_basin, candidates = None, []
+            if settings.objective == "robust":
+                for c in _distinct(ranked, settings.top_k):
+                    ctrl = _controller(context, settings, c.x)
+                    b = s_star(ctrl, ex, s_max=settings.basin_max, tol=settings.basin_tol, steps=settings.basin_steps,
+                               options=WalkOptions(), workers=workers)
+                    candidates.append({**evaluate(context, param, objective, c.x, FINAL_INTERVALS).to_dict(),
+                                       "s_star": b.s_star, "basin": b.to_dict()})
+                candidates.sort(key=lambda c: (-c["s_star"], c["f"]))
+                best = candidates[0]
+                result_basin = best["basin"]
+    finally:
+        if bar is not None:
+            bar.close()
+    out = settings.outputs(best["x"])
+    out.name = f"{settings.objective}-objective case {settings.case}"
+    return OptimizationResult(sdict, {**best, "gait_digest": context.gait.digest()}, out, history, n_eval,
+                              time.perf_counter() - t0, context.robot.identity(), context.gait.digest(),
+                              result_basin, candidates)
+
+
+def _controller(context: Context, settings: Settings, x):
+    from ..controller import Controller
+
+    return Controller(context.robot, context.gait, settings.outputs(x), Kp=settings.Kp)
+
+
+def _distinct(ranked: list, k: int, min_dist: float = DISTINCT) -> list:
+    """The ``k`` best stable candidates that differ in parameters by at least ``min_dist``."""
+    out = []
+    for r in ranked:
+        if r.error is not None or not r.stable:
+            continue
+        x = np.asarray(r.x) / (np.linalg.norm(r.x) or 1)
+        if all(np.linalg.norm(x - np.asarray(o.x) / np.linalg.norm(o.x)) > min_dist for o in out):
+            out.append(r)
+        if len(out) == k:
+            break
+    return out

@@ -1,0 +1,155 @@
+"""The command line: every subcommand on small settings, its files, its exit status, its errors.
+
+One error policy (biped_oc.cli): a package error prints one line and exits 2, no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from biped_oc.cli import build_parser, main
+from biped_oc.model import default_urdf
+from biped_oc.stability import monodromy
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _subparsers(parser):
+    return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+
+
+def test_every_subcommand_and_flag_has_help():
+    parser = build_parser()
+    for name, sub in _subparsers(parser).items():
+        assert sub.description or sub.format_usage(), name
+        for action in sub._actions:
+            if isinstance(action, argparse._HelpAction):
+                continue
+            assert action.help, f"biped-oc {name} {'/'.join(action.option_strings) or action.dest} has no help text"
+
+
+@pytest.mark.parametrize("command", sorted(_subparsers(build_parser())))
+def test_subcommand_help_exits_0(command, capsys):
+    with pytest.raises(SystemExit) as e:
+        main([command, "--help"])
+    assert e.value.code == 0
+    assert "usage: biped-oc" in capsys.readouterr().out
+
+
+def test_demo(capsys):
+    code, out, _ = run(capsys, "demo")
+    assert code == 0 and "M(q) [kg m^2]" in out and "impact" in out
+
+
+def test_stability_json_matches_the_api(capsys, ctx):
+    code, out, _ = run(capsys, "stability", "--case", "2", "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert d["case2"]["lambda_s"] == pytest.approx(monodromy(ctx.controller(2)).lambda_s, rel=1e-12)
+    assert d["case2"]["design"]["name"] == "robust" and d["case2"]["stable"] is True
+
+
+def test_stability_of_a_named_design_with_a_gain_override(capsys, ctx):
+    code, out, _ = run(capsys, "stability", "--case", "1", "--design", "paper", "--kp", "400")
+    assert code == 0 and "paper case 1" in out and "K_p = 400" in out
+    lam = monodromy(ctx.controller(1, "paper", Kp=400.0)).lambda_s
+    assert f"lambda_s = {lam:.6g}" in out
+
+
+def test_simulate_writes_trajectories_figures_and_summary(capsys, tmp_path):
+    code, out, _ = run(capsys, "simulate", "--case", "2", "--steps", "1", "--scale", "0.1", "--out", str(tmp_path))
+    assert code == 0 and "walked 1 steps" in out
+    for name in ("walk_case2.npz", "summary.json", "walk_steps.png", "walk_outputs.png", "walk_angles_case2.png"):
+        assert (tmp_path / name).is_file(), name
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["robot"]["name"] == "paper" and s["walks"]["Case 2"]["steps"] == 1
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "--steps", "0"], "must be at least 1"),
+    (["simulate", "--steps", "2.5"], "expected a whole number"),
+    (["stability", "--intervals", "0"], "must be at least 1"),
+    (["stability", "--kp", "0"], "must be a positive finite number"),
+    (["gait", "--nodes", "0", "--no-figures"], "must be at least 1"),
+    (["optimize", "--seed", "0"], "must be at least 1"),
+    (["stability", "--case", "3"], "invalid choice"),
+])
+def test_bad_flags_exit_2(capsys, argv, message):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["stability", "--design", "fastest"], "has no design 'fastest' for case 1"),
+    (["stability", "--gait", "missing.json"], "missing.json does not exist"),
+    (["stability", "--robot", "nope"], "unknown robot 'nope'"),
+    (["stability", "--design", "missing.json"], "missing.json does not exist"),
+    (["animate", "missing.npz", "--html", "x.html"], "missing.npz does not exist"),
+])
+def test_package_errors_exit_2_with_one_line(capsys, tmp_path, monkeypatch, argv, message):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(capsys, *argv)
+    assert code == 2
+    assert message in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_debug_shows_the_traceback(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(Exception, match="missing.json does not exist"):
+        main(["--debug", "stability", "--gait", "missing.json"])
+
+
+def test_a_mismatched_gait_is_refused(capsys, tmp_path, gait):
+    """A gait recorded for the paper's robot, given with another robot: exit 2, both named."""
+    heavy = tmp_path / "heavy.urdf"
+    heavy.write_text(default_urdf().read_text().replace('<mass value="10.0"/>', '<mass value="11.0"/>'))
+    path = gait.save(tmp_path / "g.json")
+    code, _, err = run(capsys, "stability", "--robot", str(heavy), "--gait", str(path))
+    assert code == 2 and "designed for robot 'paper'" in err and "not for 'heavy'" in err
+    code, _, err = run(capsys, "stability", "--robot", str(heavy))
+    assert code == 2 and "no gait is shipped for robot 'heavy'" in err
+
+
+@pytest.mark.slow
+def test_a_user_robot_goes_through_the_chain(capsys, tmp_path):
+    """A user URDF (the paper's robot with a 10.5 kg torso) through gait, optimize, stability and
+    simulate, with files and flags only (~40 s: a reduced gait design and short searches)."""
+    urdf = tmp_path / "mine.urdf"
+    urdf.write_text(default_urdf().read_text().replace('<mass value="10.0"/>', '<mass value="10.5"/>'))
+    g = tmp_path / "gait.json"
+    code, out, _ = run(capsys, "gait", "--robot", str(urdf), "--nodes", "60", "--output", str(g), "--no-figures")
+    assert code == 0 and "designed for mine" in out
+    d = tmp_path / "designs.json"
+    code, out, _ = run(capsys, "optimize", "--robot", str(urdf), "--gait", str(g), "--budget", "40", "60",
+                       "--no-checkpoint", "--output", str(d))
+    assert code == 0 and d.is_file()
+    code, out, _ = run(capsys, "stability", "--robot", str(urdf), "--gait", str(g), "--design", f"{d}:paper", "--json")
+    assert code in (0, 1)  # a short search may or may not reach a stable Case 2
+    rep = json.loads(out)
+    assert rep["case1"]["design"]["gait_digest"] == json.loads(g.read_text())["digest"]
+    code, out, _ = run(capsys, "simulate", "--robot", str(urdf), "--gait", str(g), "--design", f"{d}:paper",
+                       "--case", "1", "--steps", "1", "--scale", "0", "--out", str(tmp_path / "sim"))
+    assert code == 0 and "walked 1 steps" in out
+    # the same design file with the shipped gait: refused, naming the gait
+    code, _, err = run(capsys, "stability", "--robot", str(urdf), "--design", str(d))
+    assert code == 2 and ("no gait is shipped for robot 'mine'" in err)
+    code, _, err = run(capsys, "stability", "--design", f"{d}:paper")
+    assert code == 2 and "made for another gait" in err
+
+
+def test_gait_no_design_writes_figures_by_default(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, _ = run(capsys, "gait", "--no-design")
+    assert code == 0 and "6 figures written to results/gait/" in out
+    assert len(list((tmp_path / "results" / "gait").glob("*.png"))) == 6
