@@ -175,7 +175,7 @@ def bench_integrators(controller, repeats: int) -> list[dict]:
     c = counting_controller(controller)
 
     def simulate_step(method, rtol, atol, **kw):
-        return simulate(c, q0, v0, steps=1, method=method, rtol=rtol, atol=atol, ground_checks=False, **kw)
+        return simulate(c, q0, v0, steps=1, method=method, rtol=rtol, atol=atol, world="ideal", **kw)
 
     ref_res = simulate_step("Radau", REF_RTOL, REF_ATOL)
     if ref_res.fell:

@@ -19,6 +19,20 @@ The paper's transformed coordinates ``x_T = H_Tv x`` (eq. 7) are a linear change
 variables: :meth:`Controller.control_eq12` evaluates eq. (12) literally in them and a
 test checks that both give the same torque.
 
+Two extensions beyond the paper, both selected by the design (:mod:`biped_oc.design`):
+
+* **Post-impact correction** (``correction > 0``). At the start of a step the outputs and
+  their derivatives are measured, ``c = (y(0+), dy(0+))`` (Case 1) or ``c = y(0+)`` (Case 2),
+  and the imposed dynamics act on ``y - w(rho; c)`` where ``w`` blends ``c`` to zero over
+  ``rho_c = correction * T`` with quintic Hermite polynomials (value and slope at 0, zero
+  value, slope and curvature at rho_c). The outputs then start on their target and no
+  ``K_p``-sized torque spike corrects an impact error in microseconds. ``c`` is part of the
+  state (constant during a step, reset at the impact): the monodromy includes it.
+* **Constrained control** (:class:`ConstrainedController`). When the IO-linearizing torque
+  would exceed the torque bound or push the stance foot out of its friction cone (or lift
+  it), a small QP finds the torque whose output dynamics are closest to the imposed ones
+  subject to those limits (see the class). Elsewhere it returns the IO law bit for bit.
+
 The closed loop is the augmented autonomous system of eq. (17) with state
 ``x_e = (rho, q, v)`` in R^11 (we keep ``x`` rather than ``x_T``: the monodromy matrices
 are similar, ``diag(1, H_Tv, H_Tv)``, and have the same eigenvalues; Case 1 has no
@@ -34,22 +48,45 @@ import numpy as np
 
 from . import _validation as val
 from ._validation import COND_MAX
-from .design import DEFAULT_KP, Design, gains
+from .design import DEFAULT_KP, ControlLimits, Design, gains
 from .exceptions import SingularMatrixError, StateError
 from .gait import Gait
 from .model import B, NQ, NU, Biped
 from .outputs import OutputFunction, Outputs, Reference
 
+#: Quintic Hermite blend of the post-impact correction on s in [0, 1], as power-series
+#: coefficients (lowest first): H0 (value 1, slope 0, curvature 0 at s = 0) and H1 (value 0,
+#: slope 1, curvature 0 at 0), both with value, slope and curvature 0 at s = 1.
+_H0 = np.array([1.0, 0.0, 0.0, -10.0, 15.0, -6.0])
+_H1 = np.array([0.0, 1.0, 0.0, -6.0, 8.0, -3.0])
+
+
+def blend(s: float, order: int = 3) -> np.ndarray:
+    """``(2, order + 1)``: H0 and H1 (rows) and their s-derivatives (columns) at ``s``; zero for s >= 1."""
+    out = np.zeros((2, order + 1))
+    if s >= 1.0:
+        return out
+    for k in range(order + 1):
+        pw = s ** np.arange(6 - k)
+        fall = np.array([np.prod(np.arange(i + 1, i + k + 1)) for i in range(6 - k)])
+        out[0, k] = np.dot(_H0[k:] * fall, pw)
+        out[1, k] = np.dot(_H1[k:] * fall, pw)
+    return out
+
 
 @dataclass(frozen=True)
 class ClosedLoop:
-    """Closed-loop quantities at one state: acceleration a (5,), torque u (4,), outputs."""
+    """Closed-loop quantities at one state: acceleration a (5,), torque u (4,), outputs y, dy (4,)
+    (``y`` is the output of eq. 6, not the corrected one), the decoupling condition number
+    (NaN unless checked) and how the torque was found (``status``: ``"io"`` the IO law, else
+    the constrained controller's QP, see :class:`ConstrainedController`)."""
 
     a: np.ndarray
     u: np.ndarray
     y: np.ndarray
     dy: np.ndarray
     decoupling_cond: float
+    status: str = "io"
 
 
 class Controller:
@@ -65,7 +102,8 @@ class Controller:
             (critically damped: a double pole at ``-sqrt(Kp)``, -200 1/s for Kp = 40000).
     """
 
-    def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None):
+    def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None, *,
+                 correction: float = 0.0):
         if not isinstance(outputs, OutputFunction):
             raise StateError(f"outputs must be an OutputFunction (e.g. Outputs(H_Tp, H_Tv)), got {type(outputs).__name__}")
         if outputs.relative_degree not in (1, 2):
@@ -76,6 +114,10 @@ class Controller:
         self.Kp = gains(Kp, "Kp")
         self.Kd = gains(2.0 * np.sqrt(self.Kp) if Kd is None else Kd, "Kd")
         self.relative_degree = outputs.relative_degree
+        self.correction = val.scalar(correction, "correction (fraction of T)", -1e-15, 1.0 + 1e-15)
+        self.rho_c = self.correction * gait.T
+        #: size of the correction state c (0 without correction)
+        self.n_c = NU * self.relative_degree if self.correction > 0 else 0
         self.design: Design | None = None
 
     @classmethod
@@ -92,13 +134,53 @@ class Controller:
 
         design = case if isinstance(case, Design) else resolve(which, case, robot)
         design.check(robot, gait, allow_mismatch=allow_mismatch)
-        c = cls(robot, gait, design.outputs(), Kp=design.Kp, Kd=design.Kd)
+        kw = dict(Kp=design.Kp, Kd=design.Kd, correction=design.correction)
+        if design.controller == "qp":
+            c = ConstrainedController(robot, gait, design.outputs(), limits=design.limits, **kw)
+        else:
+            c = Controller(robot, gait, design.outputs(), **kw)
         c.design = design
         return c
 
     def __repr__(self) -> str:
         kd = f", Kd={self.Kd[0]:g}" if self.relative_degree == 2 else ""
-        return f"Controller({self.outputs!r}, Kp={self.Kp[0]:g}{kd})"
+        cor = f", correction={self.correction:g} T" if self.n_c else ""
+        return f"{type(self).__name__}({self.outputs!r}, Kp={self.Kp[0]:g}{kd}{cor})"
+
+    # ------------------------------------------------------------------ post-impact correction
+    def correction_coefficients(self, q, v) -> np.ndarray:
+        """The correction state ``c`` of a step that starts at (q, v), shape ``(n_c,)``: the
+        outputs' values (and rates, Case 1) at phase 0; empty without correction."""
+        if not self.n_c:
+            return np.zeros(0)
+        ders = self.outputs.derivatives(self.reference(0.0), np.asarray(q, float), np.asarray(v, float), np.zeros(NQ))
+        return np.concatenate(ders[: self.relative_degree])
+
+    def correction_jacobian(self, q, v) -> np.ndarray:
+        """``dc/d(q, v)`` at (q, v), shape ``(n_c, 10)``, through the output protocol."""
+        if not self.n_c:
+            return np.zeros((0, 2 * NQ))
+        jac = self.outputs.jacobians(self.reference(0.0), np.asarray(q, float), np.asarray(v, float), np.zeros(NQ))
+        return np.vstack([np.hstack([J.q, J.v]) for J in jac[: self.relative_degree]])
+
+    def _blend_rows(self, rho: float, shift: int = 0) -> np.ndarray:
+        """``(r + 1, r)``: the rho-derivatives of orders shift..shift+r (rows) of the blend
+        polynomials (columns) ``p_0(rho) = H0(rho / rho_c)`` and, in Case 1, ``p_1(rho) = rho_c
+        H1(rho / rho_c)`` (so that ``w(0) = y(0+)`` and ``w'(0) = dy(0+)``)."""
+        r = self.relative_degree
+        P = blend(rho / self.rho_c, r + shift)[:r]  # (r, r + shift + 1): derivatives in s
+        P = P * self.rho_c ** -np.arange(r + shift + 1.0) * np.array([1.0, self.rho_c])[:r, None]
+        return P[:, shift:].T
+
+    def correction_matrix(self, rho: float, shift: int = 0) -> np.ndarray:
+        """``W_c`` ``(4, n_c)``: the correction's part of the imposed dynamics is ``W_c c``
+        (``shift = 1``: its rho-derivative). ``W = w^(r) + sum_k K_k w^(k)`` with ``w = sum_j p_j(rho) c_j``."""
+        if not self.n_c or rho >= self.rho_c:
+            return np.zeros((NU, self.n_c))
+        rows = self._blend_rows(rho, shift)  # (r + 1, r)
+        gains = self._gain_list() + [np.ones(NU)]  # coefficients of w, w', ..., w^(r)
+        blocks = [sum(g * rows[k, j] for k, g in enumerate(gains)) for j in range(self.relative_degree)]
+        return np.hstack([np.diag(b) for b in blocks])
 
     # ------------------------------------------------------------------ pieces
     def reference(self, rho: float) -> Reference:
@@ -109,10 +191,13 @@ class Controller:
         """Coefficients of y, dy (lowest first) in the imposed output dynamics."""
         return [self.Kp] if self.relative_degree == 1 else [self.Kp, self.Kd]
 
-    def output_residual(self, ref, q, v, a) -> np.ndarray:
-        """Phi = y^(r) + sum_k K_k y^(k): zero under the control law, shape ``(4,)``."""
+    def output_residual(self, ref, q, v, a, c=None) -> np.ndarray:
+        """Phi = y^(r) + sum_k K_k y^(k) - W_c c: zero under the control law, shape ``(4,)``."""
         ders = self.outputs.derivatives(ref, q, v, a)
-        return ders[-1] + sum(K * d for K, d in zip(self._gain_list(), ders[:-1]))
+        phi = ders[-1] + sum(K * d for K, d in zip(self._gain_list(), ders[:-1]))
+        if self.n_c and c is not None and ref.rho < self.rho_c:
+            phi = phi - self.correction_matrix(ref.rho) @ c
+        return phi
 
     def output_residual_jacobian(self, ref, q, v, a):
         """Partials of Phi: ``(Phi_rho (4,), Phi_q (4, 5), Phi_v (4, 5), Phi_a (4, 5))``."""
@@ -134,20 +219,28 @@ class Controller:
         return tuple(out)
 
     # ------------------------------------------------------------------ control law
-    def solve(self, rho, q, v, *, check: bool = True) -> ClosedLoop:
+    def solve(self, rho, q, v, *, c=None, check: bool = True) -> ClosedLoop:
         """Torque and closed-loop acceleration at phase rho [s] and state (q, v).
 
         Args:
+            c: the step's correction state (:meth:`correction_coefficients` at the step's
+                start), ``(n_c,)``; None or empty: no correction.
             check: compute the condition number of the decoupling matrix ``Y M^-1 B`` and
                 raise :class:`SingularMatrixError` above ``COND_MAX`` (the simulation
                 checks it at every accepted integrator step). Without it, only an exactly
                 singular or non-finite solve raises.
         """
         q, v = val.vector(q, NQ, "q"), val.vector(v, NQ, "v")
+        if c is not None and self.n_c:
+            c = val.vector(c, self.n_c, "correction state c")
+        return self._solve(float(rho), q, v, c, check)
+
+    def _solve(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool) -> ClosedLoop:
+        """:meth:`solve` without input checks (the simulation's right-hand side)."""
         ref = self.reference(rho)
         M, h = self.robot.terms(q, v)
         Y = self.outputs.acceleration_matrix(ref, q, v)
-        phi0 = self.output_residual(ref, q, v, np.zeros(NQ))
+        phi0 = self.output_residual(ref, q, v, np.zeros(NQ), c)
         K = np.zeros((NQ + NU, NQ + NU))
         K[:NQ, :NQ], K[:NQ, NQ:], K[NQ:, :NQ] = M, -B, Y
         cond = float("nan")
@@ -167,9 +260,9 @@ class Controller:
         ders = self.outputs.derivatives(ref, q, v, a)
         return ClosedLoop(a, u, ders[0], ders[1], cond)
 
-    def torque(self, rho, q, v) -> np.ndarray:
+    def torque(self, rho, q, v, c=None) -> np.ndarray:
         """Control input u, shape ``(4,)`` [N m]."""
-        return self.solve(rho, q, v).u
+        return self.solve(rho, q, v, c=c).u
 
     def control_eq12(self, rho, q, v) -> np.ndarray:
         """Eq. (12) evaluated literally in the transformed coordinates x_T (Case 2 linear outputs)."""
@@ -192,36 +285,140 @@ class Controller:
         return np.linalg.solve(H_ @ g_T, vv + H_ @ (ddqTd - f_T) - H_ @ out.H_Tp @ HTv_inv @ (xT2 - dqTd))
 
     # ------------------------------------------------------------------ augmented system, eq. (17)
+    @property
+    def nx(self) -> int:
+        """Size of the augmented state ``x_e = (rho, q, v[, c])``: 11, plus ``n_c`` with a correction."""
+        return 2 * NQ + 1 + self.n_c
+
+    def _split(self, xe):
+        xe = val.vector(xe, self.nx, "x_e")
+        return xe[0], xe[1:6], xe[6:11], (xe[11:] if self.n_c else None)
+
     def vector_field(self, xe) -> np.ndarray:
-        """A_e(x_e) = (1, v, a) for x_e = (rho, q, v), shape ``(11,)``."""
-        xe = val.vector(xe, 2 * NQ + 1, "x_e")
-        cl = self.solve(xe[0], xe[1:6], xe[6:])
-        return np.r_[1.0, xe[6:], cl.a]
+        """A_e(x_e) = (1, v, a[, 0]) for x_e = (rho, q, v[, c]), shape ``(nx,)``."""
+        rho, q, v, c = self._split(xe)
+        cl = self._solve(float(rho), q, v, c, True)
+        return np.r_[1.0, v, cl.a, np.zeros(self.n_c)]
 
-    def acceleration_jacobian(self, rho, q, v, a=None):
-        """Analytic ``da/d(rho, q, v)``, shape ``(5, 11)``, and ``du/d(rho, q, v)``, ``(4, 11)``.
+    def acceleration_jacobian(self, rho, q, v, a=None, c=None):
+        """Analytic ``da/d(rho, q, v[, c])``, shape ``(5, nx)``, and ``du/d(...)``, ``(4, nx)``.
 
-        From differentiating ``M a - B u + h = 0`` and ``Phi = 0``::
+        From differentiating ``M a - B u + h = 0`` and ``Phi = 0`` (the IO law)::
 
             [M -B; Phi_a 0] [da; du] = -[tau_x; Phi_x],   tau = RNEA(q, v, a).
         """
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
         if a is None:
-            a = self.solve(rho, q, v).a
+            a = self._solve(float(rho), q, v, c, False).a
         ref = self.reference(rho)
         dtau_dq, dtau_dv, M = self.robot.rnea_derivatives(q, v, a)
-        tau_x = np.hstack([np.zeros((NQ, 1)), dtau_dq, dtau_dv])
+        tau_x = np.hstack([np.zeros((NQ, 1)), dtau_dq, dtau_dv, np.zeros((NQ, self.n_c))])
         P_rho, P_q, P_v, P_a = self.output_residual_jacobian(ref, q, v, a)
-        Phi_x = np.hstack([P_rho[:, None], P_q, P_v])
+        if self.n_c:
+            c = np.zeros(self.n_c) if c is None else np.asarray(c, dtype=float)
+            P_rho = P_rho - self.correction_matrix(float(rho), shift=1) @ c
+            Phi_x = np.hstack([P_rho[:, None], P_q, P_v, -self.correction_matrix(float(rho))])
+        else:
+            Phi_x = np.hstack([P_rho[:, None], P_q, P_v])
         K = np.block([[M, -B], [P_a, np.zeros((NU, NU))]])
         sol = np.linalg.solve(K, -np.vstack([tau_x, Phi_x]))
         return sol[:NQ], sol[NQ:]
 
     def vector_field_jacobian(self, xe) -> np.ndarray:
-        """dA_e/dx_e, shape ``(11, 11)`` (analytic)."""
-        xe = val.vector(xe, 2 * NQ + 1, "x_e")
-        da, _ = self.acceleration_jacobian(xe[0], xe[1:6], xe[6:])
-        J = np.zeros((2 * NQ + 1, 2 * NQ + 1))
-        J[1:6, 6:] = np.eye(NQ)
-        J[6:] = da
+        """dA_e/dx_e, shape ``(nx, nx)`` (analytic)."""
+        rho, q, v, c = self._split(xe)
+        da, _ = self.acceleration_jacobian(rho, q, v, c=c)
+        J = np.zeros((self.nx, self.nx))
+        J[1:6, 6:11] = np.eye(NQ)
+        J[6:11] = da
         return J
+
+
+class ConstrainedController(Controller):
+    """The IO-linearizing controller made physical: torque bound, unilateral contact, friction.
+
+    At each state it first computes the IO-linearizing torque ``u_io`` (the paper's law, with
+    the design's correction). If ``|u_io| <= torque`` and the stance-foot reaction it
+    implies (on the controller's nominal model: no push, its own slope) satisfies
+    ``F_n >= normal_force`` and ``|F_t| <= mu F_n``, that torque is returned unchanged
+    (status ``"io"``). Otherwise it solves the QP in ``u`` (4 variables)::
+
+        minimize   |D u + b|^2            (the residual Phi of the imposed output dynamics)
+        subject to |u_i| <= torque,  F_n(u) >= normal_force,  |F_t(u)| <= mu F_n(u)
+
+    with ``a = M^-1 (B u - h)``, ``Phi = Y a + phi0 = D u + b`` and the ground reaction
+    ``F = m (J_c a + gamma_c - g)``, all affine in ``u``; solved exactly by the active-set
+    solver DAQP (status ``"qp"``). When no torque within the bound keeps the contact margins
+    it relaxes, in this order, and says so in ``status``: the normal-force margin (``F_n >=
+    0``), then the contact rows become soft (violated as little as possible: the plant
+    decides whether the foot lifts or slips). The torque bound is never relaxed; a QP
+    failure returns the IO torque clipped to the bound (status ``"clipped"``), never an
+    exception.
+
+    Args:
+        limits: :class:`~biped_oc.design.ControlLimits`.
+        (the others as :class:`Controller`)
+    """
+
+    def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None, *,
+                 correction: float = 0.0, limits: ControlLimits | None = None):
+        super().__init__(robot, gait, outputs, Kp, Kd, correction=correction)
+        self.limits = limits or ControlLimits()
+
+    def __repr__(self) -> str:
+        lim = self.limits
+        return super().__repr__()[:-1] + f", |u| <= {lim.torque:g} N m, mu {lim.mu:g}, F_n >= {lim.normal_force:g} N)"
+
+    def _contact_rows(self, q, v, MinvB, Minvh):
+        """Ground reaction (tangential, normal) affine in u: ``F = F_u u + F_0`` ``(2, 4), (2,)``."""
+        robot = self.robot
+        Jc, gc = robot.com_terms(q, v)
+        m = robot.total_mass
+        Fu = m * (Jc @ MinvB)
+        F0 = m * (gc - Jc @ Minvh - robot.gravity_field())
+        T = np.vstack([robot.tangent, robot.normal])
+        return T @ Fu, T @ F0
+
+    def _solve(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool) -> ClosedLoop:
+        cl = super()._solve(rho, q, v, c, check)
+        lim = self.limits
+        Jc, gc = self.robot.com_terms(q, v)
+        F = self.robot.total_mass * (Jc @ cl.a + gc - self.robot.gravity_field())
+        Ft, Fn = self.robot.tangent @ F, self.robot.normal @ F
+        if np.max(np.abs(cl.u)) <= lim.torque and Fn >= lim.normal_force and abs(Ft) <= lim.mu * Fn:
+            return cl
+        return self._qp(rho, q, v, c, cl)
+
+    def _qp(self, rho, q, v, c, cl: ClosedLoop) -> ClosedLoop:
+        from .qp import solve_box_qp
+
+        lim = self.limits
+        ref = self.reference(rho)
+        M, h = self.robot.terms(q, v)
+        X = np.linalg.solve(M, np.column_stack([B, h]))
+        MinvB, Minvh = X[:, :NU], X[:, NU]
+        Y = self.outputs.acceleration_matrix(ref, q, v)
+        D = Y @ MinvB
+        b = self.output_residual(ref, q, v, np.zeros(NQ), c) - Y @ Minvh
+        Fu, F0 = self._contact_rows(q, v, MinvB, Minvh)
+        # rows: F_n >= F_min;  F_t - mu F_n <= 0;  -F_t - mu F_n <= 0
+        A = np.vstack([Fu[1], Fu[0] - lim.mu * Fu[1], -Fu[0] - lim.mu * Fu[1]])
+        lo = np.array([lim.normal_force - F0[1], -np.inf, -np.inf])
+        hi = np.array([np.inf, -(F0[0] - lim.mu * F0[1]), F0[0] + lim.mu * F0[1]])
+        status = "qp"
+        for relax in ("", "normal-force margin dropped", "contact soft"):
+            if relax == "normal-force margin dropped":
+                lo[0] = -F0[1]
+            sol = solve_box_qp(D.T @ D, D.T @ b, lim.torque, A, lo, hi, soft=relax == "contact soft")
+            if sol.ok:
+                status = "qp" if not relax else f"qp: {relax}"
+                break
+        else:
+            u = np.clip(cl.u, -lim.torque, lim.torque)
+            a = MinvB @ u - Minvh
+            ders = self.outputs.derivatives(ref, q, v, a)
+            return ClosedLoop(a, u, ders[0], ders[1], cl.decoupling_cond, "clipped")
+        u = sol.x
+        a = MinvB @ u - Minvh
+        ders = self.outputs.derivatives(ref, q, v, a)
+        return ClosedLoop(a, u, ders[0], ders[1], cl.decoupling_cond, status)

@@ -54,6 +54,37 @@ def gains(K, name: str) -> np.ndarray:
     return k.copy()  # never an alias of the caller's array
 
 
+CONTROLLERS = ("io", "qp")
+"""Control laws: ``"io"`` the paper's input-output linearization (eq. 12), unconstrained;
+``"qp"`` the constrained one (torque bound, unilateral contact, friction; equal to ``"io"``
+wherever no constraint is active)."""
+
+
+@dataclass(frozen=True)
+class ControlLimits:
+    """What the constrained controller knows of the physical world (its margins included).
+
+    Attributes:
+        torque: |u_i| bound [N m] (the motors').
+        mu: friction coefficient the controller keeps the stance foot within (below the
+            ground's, a margin for the unknown push and slope).
+        normal_force: least normal ground force the controller keeps [N] (> 0: a margin
+            against the stance foot lifting).
+    """
+
+    torque: float = 100.0
+    mu: float = 0.6
+    normal_force: float = 20.0
+
+    def __post_init__(self):
+        val.scalar(self.torque, "torque limit [N m]", 0.0)
+        val.scalar(self.mu, "controller friction coefficient mu", 0.0)
+        val.scalar(self.normal_force, "least normal force [N]", -1e-12)
+
+    def to_dict(self) -> dict:
+        return {"torque": self.torque, "mu": self.mu, "normal_force": self.normal_force}
+
+
 @dataclass(frozen=True, eq=False)
 class Design:
     """Everything that defines a controller (see the module docstring).
@@ -64,6 +95,12 @@ class Design:
         H_Tp, H_Tv: ``(5, 5)`` output matrices of eq. (6) (``H_Tv`` None in Case 1).
         Kp: proportional gain, ``(4,)`` diagonal.
         Kd: derivative gain ``(4,)`` (Case 1 only; None means ``2 sqrt(K_p)``).
+        correction: the post-impact correction's length as a fraction of T (0: none, the
+            paper's controller): the outputs start each step from their measured value and
+            are blended to zero by ``correction * T`` instead of being driven there at the
+            rate K_p (:meth:`biped_oc.controller.Controller.correction_coefficients`).
+        controller: ``"io"`` (the paper's law) or ``"qp"`` (constrained, with ``limits``).
+        limits: the constrained controller's :class:`ControlLimits` (None for ``"io"``).
         robot_digest, gait_digest: what it was made for (None: not recorded, not checked).
         record: how it was made and what it measured (free-form, JSON-able).
     """
@@ -74,6 +111,9 @@ class Design:
     H_Tv: np.ndarray | None = None
     Kp: np.ndarray = field(default_factory=lambda: np.full(NU, DEFAULT_KP))
     Kd: np.ndarray | None = None
+    correction: float = 0.0
+    controller: str = "io"
+    limits: ControlLimits | None = None
     robot_digest: str | None = None
     gait_digest: str | None = None
     record: dict = field(default_factory=dict)
@@ -91,6 +131,15 @@ class Design:
             if self.case == 2:
                 raise StateError("Kd is a Case 1 gain (relative degree 2); Case 2 imposes dy/dt = -Kp y (eq. 14)")
             object.__setattr__(self, "Kd", gains(self.Kd, "Kd"))
+        object.__setattr__(self, "correction", val.scalar(self.correction, "correction (fraction of T)", -1e-15, 1.0 + 1e-15))
+        if self.controller not in CONTROLLERS:
+            raise StateError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if isinstance(self.limits, dict):
+            object.__setattr__(self, "limits", ControlLimits(**self.limits))
+        if self.controller == "qp" and self.limits is None:
+            object.__setattr__(self, "limits", ControlLimits())
+        if self.controller == "io" and self.limits is not None:
+            raise StateError("limits belong to the constrained controller (controller='qp')")
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Design) and json.dumps(self.to_dict(), sort_keys=True, default=str) == json.dumps(
@@ -107,6 +156,13 @@ class Design:
     @property
     def label(self) -> str:
         return f"{self.name} case {self.case}"
+
+    def world_label(self) -> str:
+        """What the controller assumes: the paper's unconstrained law, or its limits."""
+        if self.controller == "io":
+            return "IO-linearizing (unconstrained)"
+        lim = self.limits
+        return f"constrained QP (|u| <= {lim.torque:g} N m, mu {lim.mu:g}, F_n >= {lim.normal_force:g} N)"
 
     def with_(self, **changes) -> "Design":
         """A copy with some fields changed (e.g. ``design.with_(Kp=100.0)``)."""
@@ -131,6 +187,8 @@ class Design:
             "name": self.name, "case": self.case, "H_Tp": self.H_Tp.tolist(),
             "H_Tv": None if self.H_Tv is None else self.H_Tv.tolist(),
             "Kp": self.Kp.tolist(), "Kd": None if self.Kd is None else self.Kd.tolist(),
+            "correction": self.correction, "controller": self.controller,
+            "limits": None if self.limits is None else self.limits.to_dict(),
             "robot_digest": self.robot_digest, "gait_digest": self.gait_digest, "record": self.record,
         }
 
@@ -140,7 +198,8 @@ class Design:
         if not isinstance(d, dict) or "H_Tp" not in d:
             raise FileFormatError(f"a design entry must be an object with H_Tp, got {type(d).__name__}")
         H_Tv = d.get("H_Tv")
-        known = {"name", "case", "H_Tp", "H_Tv", "Kp", "Kd", "robot_digest", "gait_digest", "record"}
+        known = {"name", "case", "H_Tp", "H_Tv", "Kp", "Kd", "correction", "controller", "limits", "robot_digest",
+                 "gait_digest", "record"}
         record = dict(d.get("record") or {}, **{k: v for k, v in d.items() if k not in known})
         H_Tv_arr = None if H_Tv is None else np.array(H_Tv, dtype=float)
         case = d.get("case", 2 if H_Tv_arr is not None and np.any(H_Tv_arr) else 1)
@@ -148,7 +207,8 @@ class Design:
             H_Tv_arr = None
         return cls(
             name=name or d.get("name", ""), case=int(case), H_Tp=np.array(d["H_Tp"], dtype=float), H_Tv=H_Tv_arr,
-            Kp=d.get("Kp", DEFAULT_KP), Kd=d.get("Kd"), robot_digest=d.get("robot_digest") or robot_digest,
+            Kp=d.get("Kp", DEFAULT_KP), Kd=d.get("Kd"), correction=d.get("correction", 0.0),
+            controller=d.get("controller", "io"), limits=d.get("limits"), robot_digest=d.get("robot_digest") or robot_digest,
             gait_digest=d.get("gait_digest") or gait_digest, record=record,
         )
 

@@ -437,6 +437,19 @@ class Biped:
         pin.computeRNEADerivatives(self.model, d, q, v, a)
         return d.dtau_dq.copy(), d.dtau_dv.copy(), symmetric(d.M)
 
+    def com_terms(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(J_c, gamma_c)``: the centre of mass's acceleration is ``J_c a + gamma_c`` (world x, z),
+        ``(2, 5)`` and ``(2,)`` (no input checks). The ground reaction of single support is then
+        linear in the acceleration: :meth:`ground_reaction` ``= m (J_c a + gamma_c - g)``."""
+        m, d = self.model, self._ws.data
+        Jc = pin.jacobianCenterOfMass(m, d, q)[_XZ]
+        pin.centerOfMass(m, d, q, v, np.zeros(NQ))
+        return Jc, d.acom[0][_XZ]
+
+    def gravity_field(self) -> np.ndarray:
+        """The uniform field the masses feel, (x, z) [m/s^2]: gravity and the COM push per unit mass."""
+        return np.array([self.force / self.total_mass, -GRAVITY])
+
     def unactuated_acceleration(self, q: np.ndarray, v: np.ndarray, qdd_a: np.ndarray) -> float:
         """qdd[0] such that row 0 of eq. (1) holds, ``M[0, :] qdd + h[0] = 0`` (B has a zero
         first row), given the actuated accelerations ``qdd_a`` ``(4,)`` (no input checks).
@@ -521,8 +534,7 @@ class Biped:
         the COM push (as a uniform field, see the module docstring).
         """
         _, _, acom = self.com(q, v, a)
-        g = np.array([self.force / self.total_mass, -GRAVITY])
-        F = self.total_mass * (acom - g)
+        F = self.total_mass * (acom - self.gravity_field())
         return np.array([self.tangent @ F, self.normal @ F])
 
     def energy(self, q, v) -> tuple[float, float]:

@@ -9,11 +9,17 @@ map (impact + relabelling) and restarts the phase at 0.
   closed-loop Jacobian by default; K_p = 40000 makes the closed loop stiff, so
   explicit methods need sub-millisecond steps (``biped-oc bench`` measures them).
 * Events: swing-foot strike and scuff (solve_ivp root finding, so strike times are
-  exact to the root tolerance), hip too low. Normal force, friction cone and
-  torque are checked on every integrator step.
+  exact to the root tolerance), hip too low.
+* The world (:class:`World`): the paper's *ideal* world (stance foot glued to the ground,
+  unlimited torque), or a *physical* one: unilateral contact with friction at the stance
+  foot (a fall when the normal force is not positive or the reaction leaves the friction
+  cone, checked on every integrator step) and motors that saturate at a torque bound. The
+  landing's impact must satisfy A2 (no rebound, no slip) in both worlds.
 * Disturbances: a horizontal force at the COM and the ground slope, each a number
   or a function of the step index. The controller uses its own (nominal) model and
-  does not know the push; the plant does.
+  does not know the push or the slope; the plant does.
+* A post-impact correction (a design option) is computed from the state at the start of
+  each step and held for the step, like the phase.
 * A fall ends the simulation with ``fell = True`` and ``fall_reason``; no exception.
 """
 
@@ -27,10 +33,71 @@ from scipy.integrate import solve_ivp
 
 from . import _validation as val
 from .controller import Controller
-from .exceptions import BipedOCError
+from .exceptions import BipedOCError, StateError
 from .model import NQ, Biped
 
 Schedule = float | Callable[[int], float]
+
+
+@dataclass(frozen=True)
+class World:
+    """What the robot's surroundings enforce on the plant.
+
+    Attributes:
+        contact: unilateral contact with friction at the stance foot during single support:
+            the robot falls when the normal force is not positive or ``|F_t| > mu F_n``.
+            False: the stance foot is glued to the ground (the paper's assumption).
+        torque_limit: the motors saturate at ``|u_i| <= torque_limit`` [N m]; None: unlimited.
+        mu: the ground's friction coefficient (contact checks and the landing's A2 check).
+    """
+
+    contact: bool = False
+    torque_limit: float | None = None
+    mu: float = 0.7
+
+    def __post_init__(self):
+        if self.torque_limit is not None:
+            object.__setattr__(self, "torque_limit", val.scalar(self.torque_limit, "torque limit [N m]", 0.0))
+        object.__setattr__(self, "mu", val.scalar(self.mu, "friction coefficient mu", 0.0))
+
+    @classmethod
+    def ideal(cls, mu: float = 0.7) -> "World":
+        """The paper's world: stance foot glued, unlimited torque (A2 still checked at landings)."""
+        return cls(False, None, mu)
+
+    @classmethod
+    def physical(cls, torque_limit: float = 100.0, mu: float = 0.7) -> "World":
+        """Unilateral contact with friction ``mu`` and motors bounded by ``torque_limit`` [N m]."""
+        return cls(True, torque_limit, mu)
+
+    @classmethod
+    def of(cls, spec) -> "World":
+        """A world from a :class:`World`, ``"ideal"``, ``"physical"`` or a :meth:`to_dict` record."""
+        if isinstance(spec, World):
+            return spec
+        if spec == "ideal":
+            return cls.ideal()
+        if spec == "physical":
+            return cls.physical()
+        if isinstance(spec, dict):
+            return cls(bool(spec["contact"]), spec.get("torque_limit"), spec.get("mu", 0.7))
+        raise StateError(f"world must be 'ideal', 'physical' or a World, got {spec!r}")
+
+    @property
+    def name(self) -> str:
+        return "ideal" if not self.contact and self.torque_limit is None else "physical"
+
+    def label(self) -> str:
+        """A one-line statement of the world, for every result that reports a number."""
+        if self.name == "ideal":
+            return "ideal world (stance foot glued, unlimited torque)"
+        parts = ["unilateral contact, mu " + f"{self.mu:g}" if self.contact else "stance foot glued"]
+        parts.append(f"|u| <= {self.torque_limit:g} N m" if self.torque_limit is not None else "unlimited torque")
+        return f"physical world ({', '.join(parts)})"
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "contact": self.contact, "torque_limit": self.torque_limit, "mu": self.mu,
+                "label": self.label()}
 
 
 @dataclass
@@ -48,6 +115,11 @@ class StepRecord:
         peak_torque: max |u| during the step [N m].
         slope, force: environment of the step [rad], [N].
         stance_foot: world (x, z) of the stance foot during this step [m].
+        min_normal_force: least normal ground force on the stance foot during the step [N].
+        max_friction_ratio: largest |F_t / F_n| during the step.
+        constrained: fraction of the step's samples where the constrained controller's QP
+            was active (0 for the IO law).
+        relaxed: samples where it had to relax a contact margin (see ConstrainedController).
     """
 
     index: int
@@ -65,6 +137,10 @@ class StepRecord:
     slope: float
     force: float
     stance_foot: np.ndarray
+    min_normal_force: float = float("nan")
+    max_friction_ratio: float = float("nan")
+    constrained: float = 0.0
+    relaxed: int = 0
 
 
 @dataclass
@@ -129,13 +205,22 @@ def load_result(path) -> SimulationResult:
 
     from .io import read_npz
 
-    d = read_npz(path)
-    meta = json.loads(str(d["meta"]))
-    n = d["step_index"].size
-    steps = [StepRecord(**{k: (d[f"step_{k}"][i] if d[f"step_{k}"].ndim > 1 else d[f"step_{k}"][i].item())
-                           for k in StepRecord.__dataclass_fields__}) for i in range(n)]
-    return SimulationResult(meta["fell"], meta["fall_reason"], meta["fall_time"], steps, d["t"], d["rho"], d["step"],
-                            d["q"], d["v"], d["u"], d["y"], d["stance_foot"], d["slope"], meta.get("settings", {}))
+    from .exceptions import FileFormatError
+
+    d = read_npz(path, "simulation result")
+    try:
+        meta = json.loads(str(d["meta"]))
+        n = d["step_index"].size
+        fields = [k for k in StepRecord.__dataclass_fields__ if f"step_{k}" in d]  # older files lack the newer fields
+        steps = [StepRecord(**{k: (d[f"step_{k}"][i] if d[f"step_{k}"].ndim > 1 else d[f"step_{k}"][i].item())
+                               for k in fields}) for i in range(n)]
+    except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
+        raise FileFormatError(f"{path} is not a biped_oc simulation result ({type(exc).__name__}: {exc})") from exc
+    try:
+        return SimulationResult(meta["fell"], meta["fall_reason"], meta["fall_time"], steps, d["t"], d["rho"], d["step"],
+                                d["q"], d["v"], d["u"], d["y"], d["stance_foot"], d["slope"], meta.get("settings", {}))
+    except KeyError as exc:
+        raise FileFormatError(f"{path} is not a biped_oc simulation result (no {exc})") from exc
 
 
 def _schedule(s: Schedule, name: str) -> Callable[[int], float]:
@@ -154,28 +239,31 @@ class _Fall(Exception):
 class _StepIntegrator:
     """Integrates one single-support phase of the closed loop on a given plant."""
 
-    def __init__(self, controller: Controller, plant: Biped, opts: dict):
-        self.c, self.plant, self.o = controller, plant, opts
-        self.same_model = plant.force == controller.robot.force and opts["torque_limit"] is None
+    def __init__(self, controller: Controller, plant: Biped, world: World, opts: dict, c):
+        self.ctrl, self.plant, self.world, self.o, self.c = controller, plant, world, opts, c
+        self.same_force = plant.force == controller.robot.force
+        self.limit = world.torque_limit
         self.last_rho = 0.0
 
     def accel(self, rho, q, v, check: bool = False):
+        """The plant's acceleration, the applied torque and the controller's solution."""
         self.last_rho = rho
-        cl = self.c.solve(rho, q, v, check=check)
-        if self.same_model:
-            return cl.a, cl.u, cl.y
-        u = cl.u if self.o["torque_limit"] is None else np.clip(cl.u, -self.o["torque_limit"], self.o["torque_limit"])
-        return self.plant.forward_dynamics(q, v, u), u, cl.y
+        cl = self.ctrl._solve(float(rho), q, v, self.c, check)
+        u = cl.u
+        if self.limit is not None and np.max(np.abs(u)) > self.limit:
+            u = np.clip(u, -self.limit, self.limit)
+        elif self.same_force:
+            return cl.a, u, cl
+        return self.plant.forward_dynamics(q, v, u), u, cl
 
     def rhs(self, rho, x):
-        a, _, _ = self.accel(rho, x[:NQ], x[NQ:])
-        return np.r_[x[NQ:], a]
+        return np.r_[x[NQ:], self.accel(rho, x[:NQ], x[NQ:])[0]]
 
     def jac(self, rho, x):
-        da, _ = self.c.acceleration_jacobian(rho, x[:NQ], x[NQ:])
+        da, _ = self.ctrl.acceleration_jacobian(rho, x[:NQ], x[NQ:], c=self.c)
         J = np.zeros((2 * NQ, 2 * NQ))
         J[:NQ, NQ:] = np.eye(NQ)
-        J[NQ:] = da[:, 1:]
+        J[NQ:] = da[:, 1:11]
         return J
 
     # events -------------------------------------------------------------
@@ -194,28 +282,27 @@ class _StepIntegrator:
         return sol
 
 
-def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule = 0.0, slope: Schedule = 0.0,
-             method: str = "Radau", rtol: float = 1e-8, atol: float = 1e-9, max_step: float = np.inf,
-             torque_limit: float | None = None, hip_min: float | None = None, start_tolerance: float = 0.03,
-             ground_checks: bool = True, callback: Callable[[StepRecord], None] | None = None,
-             t0: float = 0.0, stance_foot=(0.0, 0.0)) -> SimulationResult:
+def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | str = "ideal", force: Schedule = 0.0,
+             slope: Schedule = 0.0, method: str = "Radau", rtol: float = 1e-8, atol: float = 1e-9,
+             max_step: float = np.inf, hip_min: float | None = None, start_tolerance: float = 0.03,
+             callback: Callable[[StepRecord], None] | None = None, t0: float = 0.0,
+             stance_foot=(0.0, 0.0)) -> SimulationResult:
     """Simulate the hybrid closed loop for ``steps`` steps from the post-impact state (q0, v0).
 
     Args:
         controller: the :class:`~biped_oc.controller.Controller` (its robot is the nominal model).
         q0, v0: initial state at phase 0, shape ``(5,)`` [rad], [rad/s].
         steps: number of steps to complete.
+        world: the plant's :class:`World`: ``"ideal"`` (default, the paper's: stance foot
+            glued, unlimited torque), ``"physical"`` (unilateral contact with mu 0.7, |u| <=
+            100 N m) or a ``World(...)``.
         force: COM push [N]: a number or a function of the step index.
         slope: ground slope [rad]: a number or a function of the step index.
         method: ``solve_ivp`` method ("Radau", "BDF", "LSODA", "DOP853", "RK45").
         rtol, atol: integrator tolerances.
         max_step: largest integrator step [s].
-        torque_limit: saturate |u| at this value [N m] (None: no limit, as in the paper).
         hip_min: fall when the hip's height over the ground drops below this [m]
             (default 0.55 leg length).
-        ground_checks: fall when the normal ground force is not positive or the force leaves
-            the friction cone (``robot.mu``) during single support. The paper's simulations
-            have no such limits; set False to reproduce that idealization.
         start_tolerance: how far below the ground the trailing (lifting) foot may start [m].
             Initial errors off the post-impact set move it: the Fig. 2 errors put it
             1.2 cm under the ground in this package's coordinates.
@@ -226,13 +313,15 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
         :class:`SimulationResult` (``fell`` and ``fall_reason`` say whether and why it fell).
     """
     base = controller.robot
+    world = World.of(world)
     q = val.vector(q0, NQ, "q0")
     v = val.vector(v0, NQ, "v0")
+    steps = val.integer(steps, "steps", 1)
     force_of, slope_of = _schedule(force, "force [N]"), _schedule(slope, "slope [rad]")
     hip_min = 0.55 * base.leg_length if hip_min is None else float(hip_min)
-    opts = {"method": method, "rtol": rtol, "atol": atol, "max_step": max_step, "torque_limit": torque_limit,
-            "ground_checks": bool(ground_checks)}
-    settings = dict(opts, steps=steps, hip_min=hip_min, q0=q.tolist(), v0=v.tolist(),
+    opts = {"method": method, "rtol": val.scalar(rtol, "rtol", 0.0), "atol": val.scalar(atol, "atol", 0.0),
+            "max_step": max_step}
+    settings = dict(opts, world=world.to_dict(), steps=steps, hip_min=hip_min, q0=q.tolist(), v0=v.tolist(),
                     force=None if callable(force) else force, slope=None if callable(slope) else slope,
                     outputs=getattr(controller.outputs, "to_dict", lambda: repr(controller.outputs))(),
                     Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest(),
@@ -252,7 +341,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
         plant = plants[env]
         if k == 0:
             plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
-        integ = _StepIntegrator(controller, plant, opts)
+        integ = _StepIntegrator(controller, plant, world, opts, controller.correction_coefficients(q, v))
         try:
             x_minus, rho_imp, samples = _one_step(integ, np.r_[q, v], hip_min)
         except _Fall as f:
@@ -264,7 +353,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
             break
         qm, vm = x_minus[:NQ], x_minus[NQ:]
         imp = plant.impact(qm, vm)
-        bad = imp.a2_violations(plant.mu)
+        bad = imp.a2_violations(world.mu)
         foot_g = plant.swing_foot_ground(qm, vm)
         if bad:
             fall = _Fall("A2 violated at landing: " + "; ".join(bad), t + rho_imp)
@@ -274,6 +363,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
             index=k, t_start=t, t_impact=t + rho_imp, duration=rho_imp, q_minus=qm, v_minus=vm, q_plus=imp.q,
             v_plus=imp.v, step_length=float(foot_g[0]), speed=float(foot_g[0] / rho_imp), impulse=imp.impulse,
             peak_torque=float(np.max(np.abs(samples["u"]))), slope=env[0], force=env[1], stance_foot=foot_w.copy(),
+            **_contact_summary(samples),
         ))
         if callback is not None:
             callback(rec[-1])
@@ -294,7 +384,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, force: Schedule
 
 def _one_step(integ: _StepIntegrator, x0, hip_min):
     """Integrate one SSP. Returns (pre-impact state, impact phase, dense samples)."""
-    T_lim = integ.c.gait.rho_max
+    T_lim = integ.ctrl.gait.rho_max
 
     def scuff(r, x):
         return integ.foot(x)[1]
@@ -344,7 +434,7 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
         f.samples = _safe_samples(integ, chunks, cut=f.t)
         raise f from exc
     samples = _samples(integ, chunks, end=(r_imp, x_minus))
-    if integ.o["ground_checks"]:
+    if integ.world.contact:
         _check_path(integ, samples)
     return x_minus, r_imp, samples
 
@@ -373,25 +463,38 @@ def _samples(integ: _StepIntegrator, chunks, end=None, cut=None):
         rho, X = rho[keep], X[keep]
     _, idx = np.unique(rho, return_index=True)
     rho, X = rho[idx], X[idx]
-    u, y, F = [], [], []
+    u, y, F, status = [], [], [], []
     for i, (r, x) in enumerate(zip(rho, X)):
         try:
-            a, uu, yy = integ.accel(r, x[:NQ], x[NQ:], check=True)
+            a, uu, cl = integ.accel(r, x[:NQ], x[NQ:], check=True)
         except BipedOCError as exc:
             f = _Fall(f"controller failed: {exc}", float(r))
             f.samples = None if i == 0 else {"rho": rho[:i], "q": X[:i, :NQ], "v": X[:i, NQ:], "u": np.array(u),
-                                             "y": np.array(y), "F": np.array(F)}
+                                             "y": np.array(y), "F": np.array(F), "status": status}
             raise f from exc
         u.append(uu)
-        y.append(yy)
+        y.append(cl.y)
         F.append(integ.plant.ground_reaction(x[:NQ], x[NQ:], a))
-    return {"rho": rho, "q": X[:, :NQ], "v": X[:, NQ:], "u": np.array(u), "y": np.array(y), "F": np.array(F)}
+        status.append(cl.status)
+    return {"rho": rho, "q": X[:, :NQ], "v": X[:, NQ:], "u": np.array(u), "y": np.array(y), "F": np.array(F),
+            "status": status}
+
+
+def _contact_summary(s) -> dict:
+    """The step record's contact and constraint measures from the step's samples."""
+    Fn, Ft = s["F"][:, 1], s["F"][:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(Fn > 0, np.abs(Ft) / np.where(Fn > 0, Fn, 1.0), np.inf)
+    st = s["status"]
+    return {"min_normal_force": float(np.min(Fn)), "max_friction_ratio": float(np.max(ratio)),
+            "constrained": float(np.mean([x != "io" for x in st])) if st else 0.0,
+            "relaxed": int(sum(x.startswith("qp:") or x == "clipped" for x in st))}
 
 
 def _check_path(integ: _StepIntegrator, s) -> None:
     """Normal force and friction cone along the step (raises _Fall at the first violation)."""
     Fn, Ft = s["F"][:, 1], s["F"][:, 0]
-    mu = integ.plant.mu
+    mu = integ.world.mu
     bad_n = np.flatnonzero(Fn <= 0)
     bad_f = np.flatnonzero(np.abs(Ft) > mu * np.maximum(Fn, 0))
     first = min([b[0] for b in (bad_n, bad_f) if b.size], default=None)

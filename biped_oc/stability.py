@@ -144,23 +144,41 @@ class OrbitGrid:
         q0, v0, a0, _ = gait.evaluate_exact(np.array([0.0]))
         self.A_minus = np.r_[1.0, vT[0], aT[0]]
         self.A_plus = np.r_[1.0, v0[0], a0[0]]
-        DG = np.zeros((NX, NX))
-        DG[1:, 1:] = robot.impact_jacobian(qT[0], vT[0])
-        psi_x = np.r_[0.0, robot.swing_foot_height_gradient(qT[0]), np.zeros(NQ)]
-        self.a1 = float(psi_x @ self.A_minus)
-        self.saltation = DG + np.outer(self.A_plus - DG @ self.A_minus, psi_x) / self.a1
+        self.x_plus = np.r_[q0[0], v0[0]]
+        self.DG = robot.impact_jacobian(qT[0], vT[0])  # (10, 10): d(q+, v+)/d(q-, v-)
+        self.psi_x = np.r_[0.0, robot.swing_foot_height_gradient(qT[0]), np.zeros(NQ)]
+        self.a1 = float(self.psi_x @ self.A_minus)
         self.a2_violations = robot.impact(qT[0], vT[0]).a2_violations(robot.mu)
+        self.torque = np.array([robot.inverse_dynamics(*x)[1:] for x in zip(q, v, a)])  # u_d on the grid
+        self.reaction = np.array([robot.ground_reaction(*x) for x in zip(q, v, a)])  # (t, n) on the grid
+
+    def saltation(self, C_x: np.ndarray | None = None) -> np.ndarray:
+        """The jump ``S`` of eq. (21) in saltation form, ``(nx, nx)``.
+
+        Without correction (``C_x`` None or empty) on ``x_e = (rho, q, v)``; with it on
+        ``(rho, q, v, c)``, where the correction state is reset to ``c+ = C(x+)`` (``C_x`` its
+        Jacobian, ``(n_c, 10)``) and is constant during the step (its vector field is 0).
+        """
+        n_c = 0 if C_x is None else C_x.shape[0]
+        nx = NX + n_c
+        DG = np.zeros((nx, nx))
+        DG[1:NX, 1:NX] = self.DG
+        if n_c:
+            DG[NX:, 1:NX] = C_x @ self.DG
+        A_minus, A_plus = np.r_[self.A_minus, np.zeros(n_c)], np.r_[self.A_plus, np.zeros(n_c)]
+        psi_x = np.r_[self.psi_x, np.zeros(n_c)]
+        return DG + np.outer(A_plus - DG @ A_minus, psi_x) / self.a1
 
 
 def orbit_grid(controller: Controller, intervals: int = DEFAULT_INTERVALS) -> OrbitGrid:
     """Cached :class:`OrbitGrid` of the controller's gait and model."""
-    gait = controller.gait
+    gait, robot = controller.gait, controller.robot
     cache = gait.__dict__.setdefault("_orbit_grids", {})
-    key = (intervals, id(controller.robot))
-    # the entry keeps the robot alive: its id cannot be recycled by another robot
-    if key not in cache or cache[key][0] is not controller.robot:
-        cache[key] = (controller.robot, OrbitGrid(gait, controller.robot, intervals))
-    return cache[key][1]
+    # by content, not identity: a worker's unpickled robot finds the grid its gait already has
+    key = (intervals, robot.digest(), robot.slope, robot.force, robot.mu)
+    if key not in cache:
+        cache[key] = OrbitGrid(gait, robot, intervals)
+    return cache[key]
 
 
 def _residual_jacobians(controller: Controller, grid: OrbitGrid):
@@ -171,18 +189,25 @@ def _residual_jacobians(controller: Controller, grid: OrbitGrid):
 
 
 def vector_field_jacobians(controller: Controller, grid: OrbitGrid):
-    """dA_e/dx_e at the grid points, ``(n, 11, 11)``, and the decoupling condition numbers ``(n,)``.
+    """dA_e/dx_e at the grid points, ``(n, nx, nx)``, and the decoupling condition numbers ``(n,)``.
 
-    ``da = -M^-1 tau_x + M^-1 B (Y M^-1 B)^-1 (Y M^-1 tau_x - Phi_x)`` with ``Y = Phi_a``.
+    ``da = -M^-1 tau_x + M^-1 B (Y M^-1 B)^-1 (Y M^-1 tau_x - Phi_x)`` with ``Y = Phi_a``;
+    with a post-impact correction, ``Phi`` also depends on the correction state ``c`` (columns
+    ``-W_c(rho)``; on the orbit ``c = 0``, so nothing else changes).
     """
     Phi_x, Y = _residual_jacobians(controller, grid)
+    n, n_c = Phi_x.shape[0], controller.n_c
+    taux = grid.Minv_taux
+    if n_c:
+        Phi_x = np.concatenate([Phi_x, -np.array([controller.correction_matrix(r) for r in grid.rho])], axis=2)
+        taux = np.concatenate([taux, np.zeros((n, NQ, n_c))], axis=2)
     D = Y @ grid.MinvB  # decoupling matrices (n, 4, 4)
-    du = np.linalg.solve(D, Y @ grid.Minv_taux - Phi_x)
-    da = -grid.Minv_taux + grid.MinvB @ du
-    n = da.shape[0]
-    J = np.zeros((n, NX, NX))
-    J[:, 1 : 1 + NQ, 1 + NQ :] = np.eye(NQ)
-    J[:, 1 + NQ :, :] = da
+    du = np.linalg.solve(D, Y @ taux - Phi_x)
+    da = -taux + grid.MinvB @ du
+    nx = NX + n_c
+    J = np.zeros((n, nx, nx))
+    J[:, 1 : 1 + NQ, 1 + NQ : NX] = np.eye(NQ)
+    J[:, 1 + NQ : NX, :] = da
     return J, np.linalg.cond(D)
 
 
@@ -227,15 +252,36 @@ def monodromy(controller: Controller, intervals: int = DEFAULT_INTERVALS) -> Mon
     grid = orbit_grid(controller, intervals)
     J, cond = vector_field_jacobians(controller, grid)
     Phi_flow = flow_monodromy(J, grid.h)
-    Phi = grid.saltation @ Phi_flow
-    DP = Phi[1:, 1:] - np.outer(grid.A_plus[1:], Phi[0, 1:])
+    C_x = controller.correction_jacobian(grid.x_plus[:NQ], grid.x_plus[NQ:]) if controller.n_c else None
+    Phi = grid.saltation(C_x) @ Phi_flow
+    # the step map on the section rho = 0: start at (0, dx, C_x dx), shift back along the flow
+    E = np.vstack([np.zeros((1, 2 * NQ)), np.eye(2 * NQ)] + ([C_x] if C_x is not None else []))
+    DP = (Phi[1:NX] - np.outer(grid.A_plus[1:], Phi[0])) @ E
     ev = _sorted(np.linalg.eigvals(Phi))
     sev = _sorted(np.linalg.eigvals(DP))
+    info = {"intervals": intervals, "correction": controller.correction}
+    violations = list(grid.a2_violations)
+    limits = getattr(controller, "limits", None)
+    if limits is not None:  # the constrained law is the IO law only where no constraint is active
+        margins = orbit_constraint_margins(grid, limits)
+        info["orbit_constraint_margins"] = margins
+        if min(margins.values()) <= 0:
+            violations.append("a constraint of the constrained controller is active on the orbit "
+                              f"(margins {margins}): the monodromy of the IO law does not describe it")
     return MonodromyResult(
         matrix=Phi, eigenvalues=ev, step_map=DP, step_eigenvalues=sev, lambda_s=float(np.abs(sev[0])),
-        unit_distance=float(np.min(np.abs(ev - 1.0))), a1=grid.a1, a2_violations=list(grid.a2_violations),
-        decoupling_cond=float(np.max(cond)), info={"intervals": intervals},
+        unit_distance=float(np.min(np.abs(ev - 1.0))), a1=grid.a1, a2_violations=violations,
+        decoupling_cond=float(np.max(cond)), info=info,
     )
+
+
+def orbit_constraint_margins(grid: OrbitGrid, limits) -> dict:
+    """How far the orbit stays inside the constrained controller's limits (all > 0: none active):
+    torque [N m], normal force above its floor [N], friction ``mu F_n - |F_t|`` [N]."""
+    Ft, Fn = grid.reaction[:, 0], grid.reaction[:, 1]
+    return {"torque": float(limits.torque - np.max(np.abs(grid.torque))),
+            "normal_force": float(np.min(Fn) - limits.normal_force),
+            "friction": float(np.min(limits.mu * Fn - np.abs(Ft)))}
 
 
 def _sorted(ev: np.ndarray) -> np.ndarray:
@@ -248,7 +294,7 @@ def step_map(controller: Controller, x0, **sim_options) -> np.ndarray:
     from .simulation import simulate
 
     x0 = np.asarray(x0, dtype=float)
-    opts = {"rtol": 1e-11, "atol": 1e-12, "ground_checks": False, **sim_options}
+    opts = {"rtol": 1e-11, "atol": 1e-12, "world": "ideal", **sim_options}
     res = simulate(controller, x0[:NQ], x0[NQ:], steps=1, **opts)
     if res.fell:
         raise StepMapError(f"the step map is undefined here: the robot fell ({res.fall_reason})")

@@ -21,7 +21,7 @@ import numpy as np
 
 from .controller import Controller
 from .exceptions import BipedOCError, StateError
-from .simulation import SimulationResult, simulate
+from .simulation import SimulationResult, World, simulate
 
 #: Fig. 2 initial position errors [rad].
 E_Q = np.array([-0.08, 0.15, -0.09, -0.1, 0.09])
@@ -42,22 +42,19 @@ class WalkOptions:
     """How the walks of a study are simulated (the plant's checks and the integrator).
 
     Attributes:
-        ground_checks: fall on a non-positive normal force or leaving the friction cone
-            (False: the paper's idealization, stance foot glued).
-        torque_limit: saturate |u| at the plant [N m] (None: unlimited, as in the paper).
+        world: the plant's :class:`~biped_oc.simulation.World` (default: the paper's ideal one).
         rtol, atol: integrator tolerances (studies use 1e-6 / 1e-8: a fall or success
             does not change at tighter ones).
         start_tolerance: how far below the ground the trailing foot may start [m].
     """
 
-    ground_checks: bool = False
-    torque_limit: float | None = None
+    world: World = field(default_factory=World.ideal)
     rtol: float = 1e-6
     atol: float = 1e-8
     start_tolerance: float = BASIN_START_TOLERANCE
 
     def kwargs(self) -> dict:
-        return asdict(self)
+        return {"world": self.world, "rtol": self.rtol, "atol": self.atol, "start_tolerance": self.start_tolerance}
 
 
 def initial_state(gait, scale: float = 1.0, dq=E_Q, dv=E_V) -> tuple[np.ndarray, np.ndarray]:

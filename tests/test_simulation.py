@@ -38,7 +38,7 @@ import pytest
 from biped_oc import R, StateError
 from biped_oc.controller import Controller
 from biped_oc.outputs import Outputs
-from biped_oc.simulation import SimulationResult, StepRecord, load_result, simulate
+from biped_oc.simulation import SimulationResult, StepRecord, World, load_result, simulate
 
 CASES = [1, 2]
 #: Fig. 2 initial errors q(0+) - q_d(0+) [rad] and dq(0+) - dq_d(0+) [rad/s].
@@ -70,7 +70,7 @@ def zero_error(controllers, x_d0):
 def small_error(controllers, x_d0):
     """One step from 0.1 x the Fig. 2 errors without ground checks, each case."""
     q0, v0 = x_d0
-    return {case: simulate(controllers[case], q0 + 0.1 * FIG2_E, v0 + 0.1 * FIG2_DE, steps=1, ground_checks=False)
+    return {case: simulate(controllers[case], q0 + 0.1 * FIG2_E, v0 + 0.1 * FIG2_DE, steps=1)
             for case in CASES}
 
 
@@ -179,7 +179,7 @@ def test_outputs_follow_the_imposed_linear_dynamics(case, small_error, controlle
 @pytest.mark.parametrize("case", CASES)
 def test_event_times_agree_with_a_finer_integration(case, small_error, controllers, x_d0):
     q0, v0 = x_d0
-    fine = simulate(controllers[case], q0 + 0.1 * FIG2_E, v0 + 0.1 * FIG2_DE, steps=1, ground_checks=False,
+    fine = simulate(controllers[case], q0 + 0.1 * FIG2_E, v0 + 0.1 * FIG2_DE, steps=1,
                     rtol=1e-11, atol=1e-12)
     a, b = small_error[case].steps[0], fine.steps[0]
     assert abs(a.t_impact - b.t_impact) < 1e-8
@@ -192,8 +192,8 @@ def test_push_changes_the_walking_speed(controllers, zero_error, x_d0, gait):
     c = controllers[2]
     v_free = np.mean(zero_error[2].speeds())
     assert v_free == pytest.approx(gait.speed(), abs=1e-8)
-    fwd = simulate(c, *x_d0, steps=3, force=0.5, ground_checks=False)
-    back = simulate(c, *x_d0, steps=3, force=lambda k: -0.5, ground_checks=False)
+    fwd = simulate(c, *x_d0, steps=3, force=0.5)
+    back = simulate(c, *x_d0, steps=3, force=lambda k: -0.5)
     for res, F in ((fwd, 0.5), (back, -0.5)):
         assert not res.fell, res.fall_reason
         assert len(res.steps) == 3
@@ -226,8 +226,9 @@ def test_slope_schedule_is_honoured(controllers, x_d0, robot):
 
 # --------------------------------------------------------------------------- falls are results, not exceptions
 def test_fig2_errors_with_ground_checks_fall_at_once(controllers, x_d0):
+    """The paper's controller in a world with unilateral contact: the K_p spike lifts the foot."""
     q0, v0 = x_d0
-    res = simulate(controllers[2], q0 + FIG2_E, v0 + FIG2_DE, steps=2)
+    res = simulate(controllers[2], q0 + FIG2_E, v0 + FIG2_DE, steps=2, world=World(contact=True))
     assert res.fell
     assert res.fall_reason and ("friction" in res.fall_reason or "normal ground force" in res.fall_reason)
     assert res.fall_time == pytest.approx(0.0, abs=1e-3)
@@ -296,8 +297,7 @@ def test_torque_limit_saturates(controllers, x_d0, small_error):
     q0, v0 = x_d0
     limit = 50.0
     assert small_error[2].peak_torque > 10 * limit  # unsaturated, the law asks for much more
-    res = simulate(controllers[2], q0 + 0.1 * FIG2_E, v0 + 0.1 * FIG2_DE, steps=1, torque_limit=limit,
-                   ground_checks=False)
+    res = simulate(controllers[2], q0 + 0.1 * FIG2_E, v0 + 0.1 * FIG2_DE, steps=1, world=World(torque_limit=limit))
     assert res.t.size > 10
     assert np.max(np.abs(res.u)) <= limit
     assert np.max(np.abs(res.u)) == pytest.approx(limit)  # the limit is active
@@ -330,7 +330,7 @@ def test_save_and_load_round_trip(zero_error, tmp_path):
 
 def test_save_and_load_a_fall(controllers, x_d0, tmp_path):
     q0, v0 = x_d0
-    res = simulate(controllers[1], q0 + FIG2_E, v0 + FIG2_DE, steps=1)
+    res = simulate(controllers[1], q0 + FIG2_E, v0 + FIG2_DE, steps=1, world="physical")
     assert res.fell and res.steps == []
     res.save(tmp_path / "fall.npz")
     _assert_same_result(load_result(tmp_path / "fall.npz"), res)
@@ -342,14 +342,14 @@ def test_controller_failure_mid_step_is_a_fall_with_its_time(robot, gait, monkey
     from biped_oc.exceptions import SingularMatrixError
 
     c = ctl.Controller(robot, gait, Outputs.default(2))
-    solve = c.solve
+    solve = c._solve  # the simulation's (unchecked) entry to the control law
 
-    def failing(rho, q, v, *, check=True):
+    def failing(rho, q, v, corr, check):
         if rho > 0.3:
             raise SingularMatrixError("decoupling matrix singular (test)", where=f"rho={rho}")
-        return solve(rho, q, v, check=check)
+        return solve(rho, q, v, corr, check)
 
-    monkeypatch.setattr(c, "solve", failing)
+    monkeypatch.setattr(c, "_solve", failing)
     q0, v0, _ = gait.evaluate(0.0)
     res = simulate(c, q0, v0, steps=2)
     assert res.fell and "controller failed" in res.fall_reason
@@ -357,7 +357,7 @@ def test_controller_failure_mid_step_is_a_fall_with_its_time(robot, gait, monkey
     assert res.steps == []
 
     # the condition check at the accepted steps (check=True) is a fall too, not an exception
-    monkeypatch.setattr(c, "solve", solve)
+    monkeypatch.setattr(c, "_solve", solve)
     monkeypatch.setattr(ctl, "COND_MAX", 0.5 * max(
         np.linalg.cond(Outputs.default(2).Yv @ np.linalg.solve(robot.mass_matrix(q), np.vstack([np.zeros((1, 4)), np.eye(4)])))
         for q in gait.evaluate(np.linspace(0, gait.T, 9))[0]))

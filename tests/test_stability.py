@@ -249,7 +249,7 @@ def test_exactly_one_unit_eigenvalue_the_flow_direction(default_controller, fine
 
 def test_saltation_matrix_structure(default_controller, robot, gait):
     grid = orbit_grid(default_controller, FINE)
-    S = grid.saltation
+    S = grid.saltation()
     # the flow before the jump goes to the flow after it (exactly, for any DG and psi_x)
     assert np.allclose(S @ grid.A_minus, grid.A_plus, rtol=0, atol=1e-12 * np.abs(grid.A_plus).max())
     # a phase offset at the landing changes nothing after it: the structural zero of Phi

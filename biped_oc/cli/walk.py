@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -17,10 +16,14 @@ def run(args) -> int:
     from ..stability import monodromy
     from ..studies import fig2_walk
 
+    from ..simulation import World
+
     out = Path(args.out)
     ctx = context(args)
+    world = World.physical(args.torque_limit, args.mu) if args.world == "physical" else World.ideal(args.mu)
     results, lambdas = {}, {}
-    summary = {"settings": {k: v for k, v in vars(args).items() if k != "func"}, "robot": ctx.robot.identity(),
+    summary = {"settings": {k: v for k, v in vars(args).items() if k != "func"}, "world": world.to_dict(),
+               "robot": ctx.robot.identity(),
                "gait_digest": ctx.gait.digest(), "versions": versions(), "walks": {}}
     for case in args.case:
         c = controller(args, ctx, case)
@@ -28,15 +31,14 @@ def run(args) -> int:
         label = f"Case {case}"
         lambdas[label] = mono.lambda_s
         bar = tqdm(total=args.steps, desc=f"{label} walk (x{args.scale:g} Fig. 2 errors)", unit="step", file=sys.stderr)
-        res, walk = fig2_walk(c, args.scale, args.steps, ground_checks=args.ground_checks, rtol=args.rtol,
-                              callback=lambda rec: bar.update(1))
+        res, walk = fig2_walk(c, args.scale, args.steps, world=world, rtol=args.rtol, callback=lambda rec: bar.update(1))
         bar.close()
         res.save(out / f"walk_case{case}.npz")
         results[label] = res
         summary["walks"][label] = {**walk.to_dict(), "lambda_s": mono.lambda_s, "design": c.design.to_dict(),
                                    "speeds": res.speeds().tolist()}
         status = f"FELL after {walk.steps} steps: {walk.fall_reason}" if walk.fell else f"walked {walk.steps} steps"
-        print(f"{label} ({c.design.label}): lambda_s = {mono.lambda_s:.4f}; {status}; peak |u| = {walk.peak_torque:.4g} N m"
+        print(f"{label} ({c.design.label}, {world.label()}): lambda_s = {mono.lambda_s:.4f}; {status}; peak |u| = {walk.peak_torque:.4g} N m"
               + (f"; final speed {walk.final_speed:.4f} m/s, distance to orbit {walk.final_distance:.3g}" if walk.steps else ""))
     walked = {k: r for k, r in results.items() if r.t.size}
     figs = {f"walk_angles_case{k[-1]}": figure_walk_angles(r, ctx.gait, f"{k}: joint angles vs desired gait")
@@ -61,8 +63,12 @@ def add_parser(sub) -> None:
                    help="override the design's K_p [1/s (Case 2), 1/s^2 (Case 1)] (Kd then 2 sqrt(Kp))")
     p.add_argument("--steps", type=positive_int, default=15, help="steps to walk (default 15)")
     p.add_argument("--scale", type=float, default=1.0, help="multiple s of the Fig. 2 initial errors (default 1)")
-    p.add_argument("--ground-checks", action=argparse.BooleanOptionalAction, default=False,
-                   help="fall on F_n <= 0 or leaving the friction cone (off by default, as in the paper)")
+    p.add_argument("--world", choices=("ideal", "physical"), default="ideal",
+                   help="the plant: ideal (the paper's: stance foot glued, unlimited torque; default) or physical "
+                        "(unilateral contact with friction, torque bound)")
+    p.add_argument("--torque-limit", type=positive_float, default=100.0,
+                   help="physical world: the motors' bound [N m] (default 100)")
+    p.add_argument("--mu", type=positive_float, default=0.7, help="the ground's friction coefficient (default 0.7)")
     p.add_argument("--rtol", type=positive_float, default=1e-8, help="integrator relative tolerance (default 1e-8)")
     p.add_argument("--out", default="results/simulate", help="output folder (default results/simulate)")
     p.set_defaults(func=run)

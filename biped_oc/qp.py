@@ -1,0 +1,43 @@
+"""Small dense QPs for the constrained controller, solved exactly by DAQP (an active-set solver).
+
+DAQP (Arnstrom, Bemporad, Axehill 2022) solves the few-variable QPs of a torque controller in
+microseconds and exactly (active set, no tolerance-limited iterations), which keeps the
+closed-loop vector field piecewise smooth for the integrator (measured in
+NOTES-ecosystem: 5 us per solve, error 4e-12, against 64 us for proxsuite at 1e-10).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_INF = 1e30  # DAQP's "no bound"
+_SOFT = 8  # DAQP's constraint sense: soft (violated as little as possible if infeasible)
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """``x`` the minimizer, ``ok`` whether it is optimal (``exitflag`` 1, or 2 for a soft-optimal
+    solution when soft rows were allowed), ``exitflag`` DAQP's status."""
+
+    x: np.ndarray
+    ok: bool
+    exitflag: int
+
+
+def solve_box_qp(H: np.ndarray, f: np.ndarray, box: float, A: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 *, soft: bool = False) -> QPSolution:
+    """``min 1/2 x'Hx + f'x`` s.t. ``|x_i| <= box`` and ``lo <= A x <= hi`` (``A`` rows soft if ``soft``)."""
+    import daqp
+
+    n = H.shape[0]
+    bu = np.r_[np.full(n, box), np.minimum(hi, _INF)]
+    bl = np.r_[np.full(n, -box), np.maximum(lo, -_INF)]
+    sense = np.zeros(n + A.shape[0], dtype=np.int32)
+    if soft:
+        sense[n:] = _SOFT
+    x, _, flag, _ = daqp.solve(np.ascontiguousarray(H), np.ascontiguousarray(f), np.ascontiguousarray(A), bu, bl, sense)
+    x = np.clip(np.asarray(x, dtype=float), -box, box)  # DAQP may overshoot a bound by its tolerance (~1e-7)
+    ok = (flag == 1 or (soft and flag == 2)) and bool(np.all(np.isfinite(x)))
+    return QPSolution(x, ok, int(flag))

@@ -1,0 +1,207 @@
+"""The physical-world extensions of the controller: the post-impact correction, the constrained
+(QP) controller, the plant's World, and the monodromy of a corrected design.
+
+Measured on this machine (pin 4.1, daqp 0.11): the constrained torque equals the IO law bit for
+bit where no limit is active; where one is, it is the QP's optimum (checked against SLSQP on
+the same problem to 1e-6 relative) and every limit holds to 1e-9. With a correction of 0.3 T
+the monodromy's step map equals the finite-difference step map of the full simulation to
+2e-7 (Case 2) and 6e-7 (Case 1) of its largest entry.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from biped_oc import StateError
+from biped_oc.controller import ConstrainedController, Controller, blend
+from biped_oc.design import ControlLimits
+from biped_oc.numdiff import jacobian
+from biped_oc.simulation import World, simulate
+from biped_oc.stability import monodromy, step_map_jacobian_fd
+from biped_oc.studies import E_Q, E_V
+
+CASES = [1, 2]
+
+
+@pytest.fixture(scope="module")
+def qp(ctx):
+    return {case: ctx.controller(case, "paper", controller="qp") for case in CASES}
+
+
+@pytest.fixture(scope="module")
+def corrected(ctx):
+    return {case: ctx.controller(case, "default", correction=0.3) for case in CASES}
+
+
+# --------------------------------------------------------------------------- the blend
+def test_blend_polynomials():
+    b0, b1 = blend(0.0), blend(1.0)
+    np.testing.assert_allclose(b0[0, :3], [1, 0, 0], atol=1e-15)  # H0: value 1, flat start
+    np.testing.assert_allclose(b0[1, :3], [0, 1, 0], atol=1e-15)  # H1: slope 1
+    assert np.all(b1 == 0)  # and nothing from s = 1 on
+    for s in (1 - 1e-9,):
+        assert np.abs(blend(s)[:, :3]).max() < 1e-7  # C^2 at s = 1
+    # the derivative columns are the derivatives
+    s0 = 0.37
+    fd = jacobian(lambda s: blend(s[0])[:, :3].ravel(), np.array([s0]))[:, 0].reshape(2, 3)
+    np.testing.assert_allclose(fd, blend(s0)[:, 1:4], rtol=1e-8, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- the correction
+@pytest.mark.parametrize("case", CASES)
+def test_correction_starts_the_outputs_on_target(case, corrected, gait):
+    """y - w(rho; c) is zero from the first instant: no K_p-sized transient (ideal world)."""
+    c = corrected[case]
+    q0, v0 = gait.evaluate(0.0)[:2]
+    q, v = q0 + 0.3 * E_Q, v0 + 0.3 * E_V
+    corr = c.correction_coefficients(q, v)
+    assert corr.shape == (4 * c.relative_degree,)
+    res = simulate(c, q, v, steps=1, start_tolerance=0.1, rtol=1e-10, atol=1e-11)
+    assert not res.fell
+    y0 = corr[:4]
+    # the outputs follow the blend y0 H0 (+ dy0 rho_c H1): never a jump, zero after rho_c
+    W = np.array([blend(r / c.rho_c, 0)[:, 0] for r in res.rho])
+    target = W[:, :1] * y0 + (W[:, 1:] * c.rho_c * corr[4:] if case == 1 else 0.0)
+    assert np.max(np.abs(res.y - target)) < 1e-5 * np.max(np.abs(y0))
+    assert np.max(np.abs(res.y[res.rho > c.rho_c])) < 1e-5 * np.max(np.abs(y0))
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_corrected_vector_field_jacobian_matches_finite_differences(case, corrected, gait, rng):
+    c = corrected[case]
+    rho = 0.1
+    q, v = gait.evaluate(rho)[:2]
+    xe = np.r_[rho, q + 0.02 * rng.normal(size=5), v + 0.1 * rng.normal(size=5), rng.normal(size=c.n_c)]
+    J = c.vector_field_jacobian(xe)
+    fd = jacobian(c.vector_field, xe)
+    assert J.shape == (c.nx, c.nx) == (11 + c.n_c, 11 + c.n_c)
+    assert np.abs(J - fd).max() < 1e-6 * max(1.0, np.abs(fd).max())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", CASES)
+def test_monodromy_with_correction_is_the_fd_step_map(case, corrected):
+    """The correction's dependence on the post-impact state is in the monodromy (eq. 21 extended)."""
+    c = corrected[case]
+    m = monodromy(c, 320)
+    rtol, method = {1: (1e-11, "DOP853"), 2: (1e-10, "Radau")}[case]  # Case 1 is not stiff (poles at -200 1/s)
+    DP = step_map_jacobian_fd(c, eps=1e-5, rtol=rtol, atol=rtol / 10, method=method)
+    assert np.abs(DP - m.step_map).max() < 1e-5 * np.abs(DP).max()
+    ev = np.sort(np.abs(np.linalg.eigvals(DP)))[::-1]
+    assert np.max(np.abs(ev[:4] - np.abs(m.step_eigenvalues[:4]))) < 1e-4
+    # the correction changes the closed loop: lambda_s differs from the uncorrected design's
+    assert abs(m.lambda_s - monodromy(Controller(c.robot, c.gait, c.outputs, c.Kp)).lambda_s) > 1e-2
+
+
+def test_no_correction_changes_nothing(ctx):
+    a, b = ctx.controller(2), ctx.controller(2, correction=0.0)
+    assert b.n_c == 0 and b.nx == 11
+    assert monodromy(a).lambda_s == monodromy(b).lambda_s
+
+
+# --------------------------------------------------------------------------- the constrained controller
+@pytest.mark.parametrize("case", CASES)
+def test_equals_the_io_law_where_no_limit_is_active(case, qp, ctx, gait):
+    io = ctx.controller(case, "paper")
+    for rho in np.linspace(0.0, gait.T, 7):
+        q, v = gait.evaluate(rho)[:2]
+        a, b = io.solve(rho, q, v), qp[case].solve(rho, q, v)
+        assert b.status == "io"
+        assert np.array_equal(a.u, b.u) and np.array_equal(a.a, b.a)  # bit for bit
+
+
+def _limits_hold(c, q, v, cl, tol=1e-9):
+    F = c.robot.ground_reaction(q, v, cl.a)
+    lim = c.limits
+    assert np.max(np.abs(cl.u)) <= lim.torque * (1 + tol)
+    assert F[1] >= lim.normal_force - tol * 100
+    assert abs(F[0]) <= lim.mu * F[1] + tol * 100
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("seed", range(3))
+def test_active_limits_hold_and_the_torque_is_the_qp_optimum(case, qp, gait, rng):
+    c = qp[case]
+    rho = rng.uniform(0.05, gait.T - 0.05)
+    q, v = gait.evaluate(rho)[:2]
+    q, v = q + 0.05 * rng.normal(size=5), v + 0.3 * rng.normal(size=5)
+    cl = c.solve(rho, q, v)
+    assert cl.status.startswith("qp") and cl.status != "qp: contact soft"
+    _limits_hold(c, q, v, cl)
+    # the same problem by SLSQP from the IO torque: the same optimum
+    ref = c.reference(rho)
+    M, h = c.robot.terms(q, v)
+    Y = c.outputs.acceleration_matrix(ref, q, v)
+    phi0 = c.output_residual(ref, q, v, np.zeros(5))
+
+    def residual(u):
+        a = np.linalg.solve(M, np.r_[0.0, u] - h)
+        return Y @ a + phi0
+
+    def contact(u):
+        a = np.linalg.solve(M, np.r_[0.0, u] - h)
+        Ft, Fn = c.robot.ground_reaction(q, v, a)
+        return np.array([Fn - c.limits.normal_force, c.limits.mu * Fn - Ft, c.limits.mu * Fn + Ft])
+
+    scale = np.abs(residual(cl.u)).max() + 1.0
+    sol = minimize(lambda u: np.sum((residual(u) / scale) ** 2), np.clip(cl.u, -99, 99), method="SLSQP",
+                   bounds=[(-c.limits.torque, c.limits.torque)] * 4, constraints=[{"type": "ineq", "fun": contact}],
+                   options={"ftol": 1e-14, "maxiter": 500})
+    f_qp, f_ref = np.sum((residual(cl.u) / scale) ** 2), sol.fun
+    assert f_qp <= f_ref * (1 + 1e-6) + 1e-12
+
+
+@pytest.mark.parametrize("floor, status", [(400.0, "qp: normal-force margin dropped"), (None, "qp: contact soft")])
+def test_impossible_contact_is_relaxed_not_raised(ctx, gait, floor, status):
+    """Margins no torque within 5 N m can meet: the QP relaxes them in order and says so."""
+    q, v = gait.evaluate(0.1)[:2]
+    if floor is None:  # even F_n >= 0 is impossible: a robot spinning about its foot (centripetal lift)
+        floor, v = 0.0, v + np.array([-12.0, 0.0, 0.0, 0.0, 0.0])
+    c = ConstrainedController(ctx.robot, gait, ctx.design(2, "paper").outputs(), limits=ControlLimits(5.0, 0.6, floor))
+    cl = c.solve(0.1, q, v)
+    assert cl.status == status
+    assert np.max(np.abs(cl.u)) <= 5.0 * (1 + 1e-12)
+
+
+def test_limits_are_validated():
+    with pytest.raises(StateError, match="torque limit"):
+        ControlLimits(torque=0.0)
+    with pytest.raises(StateError, match="limits belong to the constrained controller"):
+        from biped_oc.design import Design
+
+        Design("x", 1, np.eye(5), limits=ControlLimits())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", CASES)
+def test_the_paper_design_at_kp_40000_walks_the_physical_fig2_experiment(case, qp):
+    """The QP makes the paper's gains physical: |u| <= 100 N m, F_n >= 20 N, |F_t/F_n| <= 0.6 <= mu."""
+    from biped_oc.studies import fig2_walk
+
+    res, summ = fig2_walk(qp[case], 1.0, 3, world="physical", start_tolerance=0.1, rtol=1e-6, atol=1e-8)
+    assert not res.fell, res.fall_reason
+    assert res.peak_torque <= 100.0 + 1e-9
+    assert min(s.min_normal_force for s in res.steps) >= 20.0 - 1e-6
+    assert max(s.max_friction_ratio for s in res.steps) <= 0.6 + 1e-9
+    assert res.steps[0].constrained > 0  # the QP was needed
+
+
+# --------------------------------------------------------------------------- the world
+def test_world_names_and_labels():
+    assert World.ideal().name == "ideal" and "stance foot glued" in World.ideal().label()
+    p = World.physical(80.0, 0.6)
+    assert p.name == "physical" and p.label() == "physical world (unilateral contact, mu 0.6, |u| <= 80 N m)"
+    assert World.of("physical") == World.physical() and World.of(p.to_dict()) == p
+    with pytest.raises(StateError, match="world must be 'ideal', 'physical'"):
+        World.of("moon")
+    with pytest.raises(StateError, match="torque limit"):
+        World(torque_limit=-1.0)
+
+
+def test_the_ideal_controller_falls_in_the_physical_world(ctx, gait):
+    q0, v0 = gait.evaluate(0.0)[:2]
+    res = simulate(ctx.controller(2, "paper"), q0 + E_Q, v0 + E_V, steps=1, world="physical", start_tolerance=0.1)
+    assert res.fell and ("friction" in res.fall_reason or "normal ground force" in res.fall_reason)
+    assert res.settings["world"]["name"] == "physical"
