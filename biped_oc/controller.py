@@ -42,9 +42,11 @@ are similar, ``diag(1, H_Tv, H_Tv)``, and have the same eigenvalues; Case 1 has 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dgesv
 
 from . import _validation as val
 from ._validation import COND_MAX
@@ -54,6 +56,10 @@ from .gait import Gait
 from .model import B, NQ, NU, Biped
 from .outputs import OutputFunction, Outputs, Reference
 
+_DIAG = (np.arange(NU), np.arange(NU))
+_ZERO = np.zeros(NQ)
+_ZERO.flags.writeable = False
+
 #: Quintic Hermite blend of the post-impact correction on s in [0, 1], as power-series
 #: coefficients (lowest first): H0 (value 1, slope 0, curvature 0 at s = 0) and H1 (value 0,
 #: slope 1, curvature 0 at 0), both with value, slope and curvature 0 at s = 1.
@@ -61,17 +67,23 @@ _H0 = np.array([1.0, 0.0, 0.0, -10.0, 15.0, -6.0])
 _H1 = np.array([0.0, 1.0, 0.0, -6.0, 8.0, -3.0])
 
 
+def _derivative_table(c: np.ndarray, orders: int) -> np.ndarray:
+    """``(orders, len(c))``: row k holds the power-series coefficients of the k-th derivative."""
+    rows = [np.asarray(c, dtype=float)]
+    for _ in range(orders - 1):
+        rows.append(np.r_[rows[-1][1:] * np.arange(1, len(c)), 0.0])
+    return np.array(rows)
+
+
+_BLEND = np.stack([_derivative_table(_H0, 5), _derivative_table(_H1, 5)])  # (2, derivative order, power)
+_POWERS6 = np.arange(6.0)
+
+
 def blend(s: float, order: int = 3) -> np.ndarray:
     """``(2, order + 1)``: H0 and H1 (rows) and their s-derivatives (columns) at ``s``; zero for s >= 1."""
-    out = np.zeros((2, order + 1))
     if s >= 1.0:
-        return out
-    for k in range(order + 1):
-        pw = s ** np.arange(6 - k)
-        fall = np.array([np.prod(np.arange(i + 1, i + k + 1)) for i in range(6 - k)])
-        out[0, k] = np.dot(_H0[k:] * fall, pw)
-        out[1, k] = np.dot(_H1[k:] * fall, pw)
-    return out
+        return np.zeros((2, order + 1))
+    return _BLEND[:, : order + 1] @ (s ** _POWERS6)
 
 
 @dataclass(frozen=True)
@@ -118,6 +130,8 @@ class Controller:
         self.rho_c = self.correction * gait.T
         #: size of the correction state c (0 without correction)
         self.n_c = NU * self.relative_degree if self.correction > 0 else 0
+        #: (4, r + 1): the coefficients of w, ..., w^(r) in the imposed dynamics, per output
+        self._blend_gains = np.column_stack(self._gain_list() + [np.ones(NU)])
         self.design: Design | None = None
 
     @classmethod
@@ -177,15 +191,22 @@ class Controller:
         (``shift = 1``: its rho-derivative). ``W = w^(r) + sum_k K_k w^(k)`` with ``w = sum_j p_j(rho) c_j``."""
         if not self.n_c or rho >= self.rho_c:
             return np.zeros((NU, self.n_c))
-        rows = self._blend_rows(rho, shift)  # (r + 1, r)
-        gains = self._gain_list() + [np.ones(NU)]  # coefficients of w, w', ..., w^(r)
-        blocks = [sum(g * rows[k, j] for k, g in enumerate(gains)) for j in range(self.relative_degree)]
-        return np.hstack([np.diag(b) for b in blocks])
+        rows = self._blend_rows(rho, shift)  # (r + 1, r): derivative order x block
+        blocks = self._blend_gains @ rows  # (4, r): sum_k K_k p_j^(k) + p_j^(r), per output
+        out = np.zeros((NU, self.n_c))
+        for j in range(self.relative_degree):
+            out[_DIAG[0], NU * j + _DIAG[1]] = blocks[:, j]
+        return out
 
     # ------------------------------------------------------------------ pieces
     def reference(self, rho: float) -> Reference:
+        """The desired gait at phase rho [s] (checked against the gait's domain)."""
         q, v, a, j = self.gait.evaluate(rho, order=3)
         return Reference(float(rho), q, v, a, j)
+
+    def _reference(self, rho: float) -> Reference:
+        """:meth:`reference` without checks (the right-hand side's hot path)."""
+        return Reference(rho, *self.gait.reference_table(rho))
 
     def _gain_list(self):
         """Coefficients of y, dy (lowest first) in the imposed output dynamics."""
@@ -194,29 +215,33 @@ class Controller:
     def output_residual(self, ref, q, v, a, c=None) -> np.ndarray:
         """Phi = y^(r) + sum_k K_k y^(k) - W_c c: zero under the control law, shape ``(4,)``."""
         ders = self.outputs.derivatives(ref, q, v, a)
-        phi = ders[-1] + sum(K * d for K, d in zip(self._gain_list(), ders[:-1]))
+        if self.relative_degree == 1:
+            phi = ders[1] + self.Kp * ders[0]
+        else:
+            phi = ders[2] + self.Kd * ders[1] + self.Kp * ders[0]
         if self.n_c and c is not None and ref.rho < self.rho_c:
             phi = phi - self.correction_matrix(ref.rho) @ c
         return phi
 
     def output_residual_jacobian(self, ref, q, v, a):
         """Partials of Phi: ``(Phi_rho (4,), Phi_q (4, 5), Phi_v (4, 5), Phi_a (4, 5))``."""
-        batch = Reference(np.atleast_1d(ref.rho), *(np.atleast_2d(x) for x in (ref.q, ref.v, ref.a, ref.j)))
-        return tuple(P[0] for P in self.output_residual_jacobian_batch(batch, q[None], v[None], a[None]))
+        return self._residual_partials(self.outputs.jacobians(ref, q, v, a))
 
     def output_residual_jacobian_batch(self, ref: Reference, q, v, a):
         """:meth:`output_residual_jacobian` at ``N`` points (``ref`` a batch, ``q, v, a`` ``(N, 5)``):
         ``Phi_rho (N, 4)``, ``Phi_q, Phi_v, Phi_a (N, 4, 5)``, through the output protocol's
         :meth:`~biped_oc.outputs.OutputFunction.jacobians_batch`."""
-        jac = self.outputs.jacobians_batch(ref, q, v, a)
+        return self._residual_partials(self.outputs.jacobians_batch(ref, q, v, a))
+
+    def _residual_partials(self, jac):
+        """Phi's partials from the outputs' (one point or a batch: the gains broadcast)."""
         top = jac[-1]
-        out = [np.array(top.rho, dtype=float), np.array(top.q, dtype=float), np.array(top.v, dtype=float),
-               np.array(top.a, dtype=float)]
+        rho, q, v = top.rho, top.q, top.v
         for K, J in zip(self._gain_list(), jac[:-1]):
-            out[0] += K * J.rho
-            out[1] += K[:, None] * J.q
-            out[2] += K[:, None] * J.v
-        return tuple(out)
+            rho = rho + K * J.rho
+            q = q + K[:, None] * J.q
+            v = v + K[:, None] * J.v
+        return rho, q, v, np.asarray(top.a, dtype=float)
 
     # ------------------------------------------------------------------ control law
     def solve(self, rho, q, v, *, c=None, check: bool = True) -> ClosedLoop:
@@ -233,32 +258,69 @@ class Controller:
         q, v = val.vector(q, NQ, "q"), val.vector(v, NQ, "v")
         if c is not None and self.n_c:
             c = val.vector(c, self.n_c, "correction state c")
-        return self._solve(float(rho), q, v, c, check)
+        return self._solve(self.gait.check_phase(rho), q, v, c, check)
 
     def _solve(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool) -> ClosedLoop:
-        """:meth:`solve` without input checks (the simulation's right-hand side)."""
-        ref = self.reference(rho)
+        """:meth:`solve` without input checks (the simulation's samples)."""
+        a, u, status, cond, ref = self._law(rho, q, v, c, check)
+        ders = self.outputs.derivatives(ref, q, v, a)
+        return ClosedLoop(a, u, ders[0], ders[1], cond, status)
+
+    def _law_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
+        """:meth:`_law` at ``N`` states at once (``rho (N,)``, ``q, v (N, 5)``), unchecked:
+        ``(a (N, 5), u (N, 4), statuses)``. The numpy work is done once for all; outputs that
+        are not batched fall back to one :meth:`_law` per state."""
+        if not self.outputs.batched:
+            out = [self._law(float(r), qi, vi, c, False) for r, qi, vi in zip(rho, q, v)]
+            return np.array([o[0] for o in out]), np.array([o[1] for o in out]), [o[2] for o in out]
+        n = rho.size
+        R = self.gait.reference_tables(rho)
+        ref = Reference(rho, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
+        M, h = self.robot.terms_batch(q, v)
+        K = np.zeros((n, NQ + NU, NQ + NU))
+        rhs = np.empty((n, NQ + NU))
+        K[:, :NQ, :NQ] = M
+        rhs[:, :NQ] = -h
+        K[:, :NQ, NQ:] = -B
+        K[:, NQ:, :NQ] = self.outputs.acceleration_matrix(ref, q, v)
+        ders = self.outputs.derivatives(ref, q, v, 0.0 * q)
+        phi0 = ders[1] + self.Kp * ders[0] if self.relative_degree == 1 else ders[2] + self.Kd * ders[1] + self.Kp * ders[0]
+        if self.n_c and c is not None:
+            for i in range(n):
+                if rho[i] < self.rho_c:
+                    phi0[i] -= self.correction_matrix(float(rho[i])) @ c
+        rhs[:, NQ:] = -phi0
+        sol = np.array([dgesv(K[i], rhs[i])[2] for i in range(n)])
+        return sol[:, :NQ], sol[:, NQ:], ["io"] * n
+
+    def decoupling_condition(self, ref, q, v, M) -> float:
+        """Condition number of the decoupling matrix ``Y M^-1 B`` at a state (M its mass matrix)."""
+        sv = np.linalg.svd(self.outputs.acceleration_matrix(ref, q, v) @ dgesv(M, B)[2], compute_uv=False)
+        return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+    def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
+        """The control law at one state, no input checks: ``(a, u, status, cond, ref)``.
+
+        The right-hand side of the simulation calls this (not :meth:`solve`): one CRBA, one
+        RNEA, the reference from its precomputed table and one 9 x 9 LAPACK solve.
+        """
+        ref = self._reference(rho)
         M, h = self.robot.terms(q, v)
         Y = self.outputs.acceleration_matrix(ref, q, v)
-        phi0 = self.output_residual(ref, q, v, np.zeros(NQ), c)
+        phi0 = self.output_residual(ref, q, v, _ZERO, c)
         K = np.zeros((NQ + NU, NQ + NU))
-        K[:NQ, :NQ], K[:NQ, NQ:], K[NQ:, :NQ] = M, -B, Y
-        cond = float("nan")
-        if check:
-            cond = float(np.linalg.cond(Y @ np.linalg.solve(M, B)))
-        try:
-            sol = np.linalg.solve(K, np.r_[-h, -phi0])
-        except np.linalg.LinAlgError:
-            sol = np.full(NQ + NU, np.nan)
-        if (check and not cond < COND_MAX) or not np.all(np.isfinite(sol)):
+        K[:NQ, :NQ] = M
+        K[:NQ, NQ:] = -B
+        K[NQ:, :NQ] = Y
+        cond = self.decoupling_condition(ref, q, v, M) if check else float("nan")
+        sol = dgesv(K, np.concatenate((-h, -phi0)))[2]
+        if (check and not cond < COND_MAX) or not math.isfinite(sol.sum()):
             raise SingularMatrixError(
                 f"decoupling matrix Y M^-1 B is singular (cond {cond:.3g}) at rho = {float(rho):.6g} s, "
                 f"q = {np.array2string(q, precision=4)}, v = {np.array2string(v, precision=4)}",
                 cond=cond, where=f"rho={float(rho)}",
             )
-        a, u = sol[:NQ], sol[NQ:]
-        ders = self.outputs.derivatives(ref, q, v, a)
-        return ClosedLoop(a, u, ders[0], ders[1], cond)
+        return sol[:NQ], sol[NQ:], "io", cond, ref
 
     def torque(self, rho, q, v, c=None) -> np.ndarray:
         """Control input u, shape ``(4,)`` [N m]."""
@@ -292,7 +354,7 @@ class Controller:
 
     def _split(self, xe):
         xe = val.vector(xe, self.nx, "x_e")
-        return xe[0], xe[1:6], xe[6:11], (xe[11:] if self.n_c else None)
+        return self.gait.check_phase(xe[0]), xe[1:6], xe[6:11], (xe[11:] if self.n_c else None)
 
     def vector_field(self, xe) -> np.ndarray:
         """A_e(x_e) = (1, v, a[, 0]) for x_e = (rho, q, v[, c]), shape ``(nx,)``."""
@@ -309,8 +371,8 @@ class Controller:
         """
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
         if a is None:
-            a = self._solve(float(rho), q, v, c, False).a
-        ref = self.reference(rho)
+            a = self._law(float(rho), q, v, c, False)[0]
+        ref = self._reference(float(rho))
         dtau_dq, dtau_dv, M = self.robot.rnea_derivatives(q, v, a)
         tau_x = np.hstack([np.zeros((NQ, 1)), dtau_dq, dtau_dv, np.zeros((NQ, self.n_c))])
         P_rho, P_q, P_v, P_a = self.output_residual_jacobian(ref, q, v, a)
@@ -320,8 +382,11 @@ class Controller:
             Phi_x = np.hstack([P_rho[:, None], P_q, P_v, -self.correction_matrix(float(rho))])
         else:
             Phi_x = np.hstack([P_rho[:, None], P_q, P_v])
-        K = np.block([[M, -B], [P_a, np.zeros((NU, NU))]])
-        sol = np.linalg.solve(K, -np.vstack([tau_x, Phi_x]))
+        K = np.zeros((NQ + NU, NQ + NU))
+        K[:NQ, :NQ] = M
+        K[:NQ, NQ:] = -B
+        K[NQ:, :NQ] = P_a
+        sol = dgesv(K, -np.vstack([tau_x, Phi_x]))[2]
         return sol[:NQ], sol[NQ:]
 
     def vector_field_jacobian(self, xe) -> np.ndarray:
@@ -379,21 +444,61 @@ class ConstrainedController(Controller):
         T = np.vstack([robot.tangent, robot.normal])
         return T @ Fu, T @ F0
 
-    def _solve(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool) -> ClosedLoop:
-        cl = super()._solve(rho, q, v, c, check)
-        lim = self.limits
-        Jc, gc = self.robot.com_terms(q, v)
-        F = self.robot.total_mass * (Jc @ cl.a + gc - self.robot.gravity_field())
-        Ft, Fn = self.robot.tangent @ F, self.robot.normal @ F
-        if np.max(np.abs(cl.u)) <= lim.torque and Fn >= lim.normal_force and abs(Ft) <= lim.mu * Fn:
-            return cl
-        return self._qp(rho, q, v, c, cl)
+    def _law_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
+        """:meth:`_law` at ``N`` states at once (``rho (N,)``, ``q, v (N, 5)``), unchecked:
+        ``(a (N, 5), u (N, 4), statuses)``. The numpy work is done once for all; outputs that
+        are not batched fall back to one :meth:`_law` per state."""
+        if not self.outputs.batched:
+            out = [self._law(float(r), qi, vi, c, False) for r, qi, vi in zip(rho, q, v)]
+            return np.array([o[0] for o in out]), np.array([o[1] for o in out]), [o[2] for o in out]
+        n = rho.size
+        R = self.gait.reference_tables(rho)
+        ref = Reference(rho, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
+        M, h = self.robot.terms_batch(q, v)
+        K = np.zeros((n, NQ + NU, NQ + NU))
+        rhs = np.empty((n, NQ + NU))
+        K[:, :NQ, :NQ] = M
+        rhs[:, :NQ] = -h
+        K[:, :NQ, NQ:] = -B
+        K[:, NQ:, :NQ] = self.outputs.acceleration_matrix(ref, q, v)
+        ders = self.outputs.derivatives(ref, q, v, 0.0 * q)
+        phi0 = ders[1] + self.Kp * ders[0] if self.relative_degree == 1 else ders[2] + self.Kd * ders[1] + self.Kp * ders[0]
+        if self.n_c and c is not None:
+            for i in range(n):
+                if rho[i] < self.rho_c:
+                    phi0[i] -= self.correction_matrix(float(rho[i])) @ c
+        rhs[:, NQ:] = -phi0
+        sol = np.array([dgesv(K[i], rhs[i])[2] for i in range(n)])
+        return sol[:, :NQ], sol[:, NQ:], ["io"] * n
 
-    def _qp(self, rho, q, v, c, cl: ClosedLoop) -> ClosedLoop:
+    def _feasible(self, q, v, a, u) -> bool:
+        """Whether the IO law's torque and the reaction it implies are within the limits."""
+        lim = self.limits
+        if np.max(np.abs(u)) > lim.torque:
+            return False
+        Jc, gc = self.robot.com_terms(q, v)
+        F = self.robot.total_mass * (Jc @ a + gc - self.robot.gravity_field())
+        Ft, Fn = self.robot.tangent @ F, self.robot.normal @ F
+        return Fn >= lim.normal_force and abs(Ft) <= lim.mu * Fn
+
+    def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
+        a, u, status, cond, ref = super()._law(rho, q, v, c, check)
+        if self._feasible(q, v, a, u):
+            return a, u, status, cond, ref
+        a, u, status = self._qp(ref, q, v, c, u)
+        return a, u, status, cond, ref
+
+    def _law_batch(self, rho, q, v, c):
+        a, u, status = super()._law_batch(rho, q, v, c)
+        for i in range(rho.size):
+            if not self._feasible(q[i], v[i], a[i], u[i]):
+                a[i], u[i], status[i] = self._qp(self._reference(float(rho[i])), q[i], v[i], c, u[i])
+        return a, u, status
+
+    def _qp(self, ref, q, v, c, u_io):
         from .qp import solve_box_qp
 
         lim = self.limits
-        ref = self.reference(rho)
         M, h = self.robot.terms(q, v)
         X = np.linalg.solve(M, np.column_stack([B, h]))
         MinvB, Minvh = X[:, :NU], X[:, NU]
@@ -414,11 +519,6 @@ class ConstrainedController(Controller):
                 status = "qp" if not relax else f"qp: {relax}"
                 break
         else:
-            u = np.clip(cl.u, -lim.torque, lim.torque)
-            a = MinvB @ u - Minvh
-            ders = self.outputs.derivatives(ref, q, v, a)
-            return ClosedLoop(a, u, ders[0], ders[1], cl.decoupling_cond, "clipped")
-        u = sol.x
-        a = MinvB @ u - Minvh
-        ders = self.outputs.derivatives(ref, q, v, a)
-        return ClosedLoop(a, u, ders[0], ders[1], cl.decoupling_cond, status)
+            u = np.clip(u_io, -lim.torque, lim.torque)
+            return MinvB @ u - Minvh, u, "clipped"
+        return MinvB @ sol.x - Minvh, sol.x, status

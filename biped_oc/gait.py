@@ -137,6 +137,10 @@ def _monomial_derivatives(alpha: np.ndarray, T: float, order: int) -> list[np.nd
     return out
 
 
+def _monomial_derivatives_upto(act: list, order: int) -> list:
+    return act[: order + 1] + [np.zeros((0, NU))] * max(0, order + 1 - len(act))
+
+
 @dataclass(frozen=True)
 class GaitParameters:
     """The numbers that define a gait (what the gait file stores).
@@ -205,25 +209,54 @@ class Gait:
         self.T = params.T
         self.degree = params.alpha.shape[1] - 1
         self.rho_max = (1.0 + params.margin) * params.T
-        self._act = _monomial_derivatives(params.alpha, params.T, 3)
+        self._act = _monomial_derivatives(params.alpha, params.T, max(3, self.degree))
         self._knots, node_derivs = self._integrate_unactuated()
         self._h = self._knots[1] - self._knots[0]
         self._q0c = _septic_hermite(node_derivs, self._h)
-        # scalar fast path: zero-padded stacks of all derivative orders
-        self._q0c_all = np.zeros((self._q0c[0].shape[0], 4, 8))
-        for k in range(4):
-            self._q0c_all[:, k, : 8 - k] = self._q0c[k]
-        self._hinv = self._h ** -np.arange(4.0)
-        self._act_all = np.zeros((4, self.degree + 1, NU))
-        for k in range(4):
-            self._act_all[k, : self.degree + 1 - k] = self._act[k]
+        self._table = self._local_table()
+        self._powers = np.arange(float(self._table.shape[2]))
+        # the same table with (derivative, coordinate) flattened: one matmul evaluates a batch
+        self._table_flat = np.ascontiguousarray(self._table.transpose(0, 2, 1, 3).reshape(self._table.shape[0], -1, 4 * NQ))
 
     # ------------------------------------------------------------------ construction helpers
+    def _local_table(self) -> np.ndarray:
+        """Scalar fast path: on each Hermite interval i, the power-series coefficients in the local
+        variable ``t = (rho - rho_i) / h`` of ``d^k q_d / d rho^k`` (k = 0..3, all five coordinates),
+        shape ``(intervals, 4, n_coef, 5)``: one matrix product evaluates the reference."""
+        n, h = self._knots.size - 1, self._h
+        ncoef = max(8, self.degree + 1)
+        table = np.zeros((n, 4, ncoef, NQ))
+        for k in range(4):  # q0: the Hermite pieces, already in t (times h^k)
+            table[:, k, : 8 - k, 0] = self._q0c[k] / h**k
+        # the actuated polynomials re-expanded about each knot: b_j = h^j p^(j)(rho_i) / j!
+        derivs = self.actuated(self._knots[:-1], self.degree)  # degree + 1 arrays (n, 4)
+        fact = np.cumprod(np.r_[1.0, np.arange(1.0, self.degree + 1)])
+        b = np.stack([derivs[j] * h**j / fact[j] for j in range(self.degree + 1)], axis=1)  # (n, M+1, 4)
+        for k in range(4):
+            for j in range(self.degree + 1 - k):  # d^k/drho^k of sum_j b_j t^j
+                table[:, k, j, 1:] = b[:, j + k] * np.prod(np.arange(j + 1, j + k + 1)) / h**k
+        return table
+
+    def reference_tables(self, rho: np.ndarray) -> np.ndarray:
+        """:meth:`reference_table` at several phases, ``(N, 4, 5)`` (no checks)."""
+        rho = np.asarray(rho, dtype=float)
+        s = rho / self._h
+        i = np.minimum(s.astype(int), self._table.shape[0] - 1)
+        pw = (s - i)[:, None, None] ** self._powers  # (N, 1, n_coef)
+        return (pw @ self._table_flat[i]).reshape(rho.size, 4, NQ)
+
+    def reference_table(self, rho: float) -> np.ndarray:
+        """``(4, 5)``: q_d, dq_d, ddq_d, dddq_d at the phase rho [s], no checks (the hot path;
+        rho must be in the gait's domain)."""
+        i = min(int(rho / self._h), self._table.shape[0] - 1)
+        return (rho / self._h - i) ** self._powers @ self._table[i]
+
     def actuated(self, rho, order: int = 3) -> list[np.ndarray]:
         """Actuated joints q[1:] and their rho-derivatives (Bezier), each ``(4,)`` or ``(N, 4)``."""
         r = np.asarray(rho, dtype=float)
         powers = np.atleast_1d(r)[:, None] ** np.arange(self.degree + 1)
-        out = [powers[:, : c.shape[0]] @ c for c in self._act[: order + 1]]
+        out = [powers[:, : c.shape[0]] @ c if c.shape[0] else np.zeros((powers.shape[0], NU))
+               for c in _monomial_derivatives_upto(self._act, order)]
         return out if r.ndim else [o[0] for o in out]
 
     def _unactuated(self, r: np.ndarray, k: int) -> np.ndarray:
@@ -266,6 +299,10 @@ class Gait:
         return nodes, derivs
 
     # ------------------------------------------------------------------ evaluation
+    def check_phase(self, rho) -> float:
+        """``rho`` as a float inside the gait's domain, or :class:`GaitError`."""
+        return float(self._check_phase(float(rho)))
+
     def _check_phase(self, rho) -> np.ndarray:
         r = np.asarray(rho, dtype=float)
         if r.ndim == 0 and 0.0 <= r <= self.rho_max:
@@ -310,11 +347,7 @@ class Gait:
         return q, v, a, j
 
     def _evaluate_scalar(self, r: float, order: int):
-        i = min(int(r / self._h), self._q0c_all.shape[0] - 1)
-        t = (r - self._knots[i]) / self._h
-        u0 = (self._q0c_all[i] @ t ** np.arange(8.0)) * self._hinv
-        act = np.einsum("kmj,m->kj", self._act_all, r ** np.arange(self.degree + 1.0))
-        return tuple(np.r_[u0[k], act[k]] for k in range(order + 1))
+        return tuple(self.reference_table(r)[: order + 1])
 
     def state(self, rho) -> np.ndarray:
         """Desired state x_d = (q_d, dq_d), shape ``(10,)``."""

@@ -274,9 +274,15 @@ class _Workspace:
         self.free_data = free.createData()
 
 
+_LOWER = np.tril_indices(NQ, -1)
+_UPPER_T = (_LOWER[1], _LOWER[0])
+
+
 def symmetric(M: np.ndarray) -> np.ndarray:
-    """The full symmetric matrix from Pinocchio's upper triangle (CRBA fills only that), a new array."""
-    return np.triu(M) + np.triu(M, 1).T
+    """The full symmetric ``(5, 5)`` matrix from Pinocchio's upper triangle (CRBA fills only that), a new array."""
+    S = np.array(M)
+    S[_LOWER] = S[_UPPER_T]
+    return S
 
 
 class Biped:
@@ -431,6 +437,17 @@ class Biped:
         M = symmetric(pin.crba(self.model, d, q))
         return M, pin.nonLinearEffects(self.model, d, q, v).copy()
 
+    def terms_batch(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`terms` at ``N`` states, ``(N, 5, 5)`` and ``(N, 5)`` (no input checks)."""
+        m, d = self.model, self._ws.data
+        n = q.shape[0]
+        M, h = np.empty((n, NQ, NQ)), np.empty((n, NQ))
+        for i in range(n):
+            M[i] = pin.crba(m, d, q[i])
+            h[i] = pin.nonLinearEffects(m, d, q[i], v[i])
+        M[:, _LOWER[0], _LOWER[1]] = M[:, _UPPER_T[0], _UPPER_T[1]]
+        return M, h
+
     def rnea_derivatives(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(dtau_dq, dtau_dv, M)`` of RNEA at (q, v, a), new arrays (no input checks)."""
         d = self._ws.data
@@ -449,6 +466,17 @@ class Biped:
     def gravity_field(self) -> np.ndarray:
         """The uniform field the masses feel, (x, z) [m/s^2]: gravity and the COM push per unit mass."""
         return np.array([self.force / self.total_mass, -GRAVITY])
+
+    def event_coordinates(self, q: np.ndarray) -> np.ndarray:
+        """``(foot along the ground, foot height, hip height)`` [m] in ground axes, from one forward
+        kinematics pass (no input checks): what the simulation's event functions watch."""
+        m, d = self.model, self._ws.data
+        pin.forwardKinematics(m, d, q)
+        foot = pin.updateFramePlacement(m, d, self._foot).translation
+        hip = d.oMi[3].translation
+        fx, fz, hx, hz = foot[0], foot[2], hip[0], hip[2]
+        t, n = self.tangent, self.normal
+        return np.array([t[0] * fx + t[1] * fz, n[0] * fx + n[1] * fz, n[0] * hx + n[1] * hz])
 
     def unactuated_acceleration(self, q: np.ndarray, v: np.ndarray, qdd_a: np.ndarray) -> float:
         """qdd[0] such that row 0 of eq. (1) holds, ``M[0, :] qdd + h[0] = 0`` (B has a zero

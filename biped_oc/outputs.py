@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,12 +32,11 @@ from .model import NQ, NU
 H = np.hstack([np.zeros((NU, 1)), np.eye(NU)])
 
 
-@dataclass(frozen=True)
-class Reference:
+class Reference(NamedTuple):
     """Desired gait at one phase: rho [s], q_d, dq_d, ddq_d, dddq_d (each ``(5,)``).
 
     A *batch* of references (the orbit grid of the stability analysis) has ``rho`` of shape
-    ``(N,)`` and the others ``(N, 5)``.
+    ``(N,)`` and the others ``(N, 5)``. (A named tuple: it is built at every right-hand side.)
     """
 
     rho: float
@@ -66,6 +66,9 @@ class OutputFunction(ABC):
     """
 
     relative_degree: int = 2
+    #: True when :meth:`derivatives` also accepts a batch (``ref`` a batch, ``q, v, a`` ``(N, 5)``,
+    #: returning ``(N, 4)`` arrays): the integrator then evaluates its three stages in one call.
+    batched: bool = False
 
     @abstractmethod
     def derivatives(self, ref: Reference, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> list[np.ndarray]:
@@ -112,29 +115,38 @@ class Outputs(OutputFunction):
         self.relative_degree = 2 if self.case == 1 else 1
         self.Yp = H @ self.H_Tp
         self.Yv = H @ self.H_Tv
+        self._YpT, self._YvT = np.ascontiguousarray(self.Yp.T), np.ascontiguousarray(self.Yv.T)
         self.name = name
 
     def __repr__(self) -> str:
         return f"Outputs(case={self.case}{', ' + self.name if self.name else ''})"
 
     # ------------------------------------------------------------------ protocol
+    batched = True
+
     def derivatives(self, ref, q, v, a):
+        # x @ Y.T serves one state (5,) and a batch (N, 5) alike
         e, de, dde = q - ref.q, v - ref.v, a - ref.a
+        YpT, YvT = self._YpT, self._YvT
         if self.case == 1:
-            return [self.Yp @ e, self.Yp @ de, self.Yp @ dde]
-        return [self.Yp @ e + self.Yv @ de, self.Yp @ de + self.Yv @ dde]
+            return [e @ YpT, de @ YpT, dde @ YpT]
+        return [e @ YpT + de @ YvT, de @ YpT + dde @ YvT]
 
     def jacobians(self, ref, q, v, a):
-        batch = Reference(np.atleast_1d(ref.rho), *(np.atleast_2d(x) for x in (ref.q, ref.v, ref.a, ref.j)))
-        return [OutputJacobian(J.rho[0], J.q[0], J.v[0], J.a[0]) for J in self.jacobians_batch(batch, None, None, None)]
+        return self._jacobians(ref, None)
 
     def jacobians_batch(self, ref, q, v, a):
-        """Closed form: the partials in (q, v, a) are the constant rows of eq. (6)."""
-        n = ref.q.shape[0]
+        return self._jacobians(ref, ref.q.shape[0])
+
+    def _jacobians(self, ref, n):
+        """Closed form (one reference, or a batch of ``n``): the partials in (q, v, a) are the
+        constant rows of eq. (6); only the phase partial moves along the gait."""
         Z = np.zeros((NU, NQ))
         Yp, Yv = self.Yp, self.Yv
 
         def J(rho, Jq, Jv, Ja):
+            if n is None:
+                return OutputJacobian(rho, Jq, Jv, Ja)
             return OutputJacobian(rho, *(np.broadcast_to(M, (n, NU, NQ)) for M in (Jq, Jv, Ja)))
 
         if self.case == 1:

@@ -5,9 +5,10 @@ Each step integrates the single-support closed loop in the phase ``rho = t - T_k
 (eq. 2: height zero while descending, ahead of the stance foot), applies the reset
 map (impact + relabelling) and restarts the phase at 0.
 
-* Integrator: ``Radau`` (implicit, order 5, L-stable) with the controller's analytic
-  closed-loop Jacobian by default; K_p = 40000 makes the closed loop stiff, so
-  explicit methods need sub-millisecond steps (``biped-oc bench`` measures them).
+* Integrator: the project's Radau IIA (implicit, order 5, L-stable; :mod:`biped_oc.integrator`)
+  with the controller's analytic closed-loop Jacobian by default, events located to the
+  method's full order; K_p = 40000 makes the closed loop stiff, so explicit methods need
+  sub-millisecond steps (``biped-oc bench`` measures them against scipy's).
 * Events: swing-foot strike and scuff (solve_ivp root finding, so strike times are
   exact to the root tolerance), hip too low.
 * The world (:class:`World`): the paper's *ideal* world (stance foot glued to the ground,
@@ -244,37 +245,80 @@ class _StepIntegrator:
         self.same_force = plant.force == controller.robot.force
         self.limit = world.torque_limit
         self.last_rho = 0.0
+        self._last_event_x = self._last_event = None
+
+    def plant_acceleration(self, q, v, a, u):
+        """The plant's acceleration under the controller's torque ``u`` (whose model gave ``a``)."""
+        if self.limit is not None and np.max(np.abs(u)) > self.limit:
+            return self.plant.forward_dynamics(q, v, np.clip(u, -self.limit, self.limit))
+        return a if self.same_force else self.plant.forward_dynamics(q, v, u)
 
     def accel(self, rho, q, v, check: bool = False):
-        """The plant's acceleration, the applied torque and the controller's solution."""
+        """The plant's acceleration, the applied torque and the controller's solution (samples)."""
         self.last_rho = rho
         cl = self.ctrl._solve(float(rho), q, v, self.c, check)
-        u = cl.u
-        if self.limit is not None and np.max(np.abs(u)) > self.limit:
-            u = np.clip(u, -self.limit, self.limit)
-        elif self.same_force:
-            return cl.a, u, cl
-        return self.plant.forward_dynamics(q, v, u), u, cl
+        u = cl.u if self.limit is None else np.clip(cl.u, -self.limit, self.limit)
+        return self.plant_acceleration(q, v, cl.a, cl.u), u, cl
 
     def rhs(self, rho, x):
-        return np.r_[x[NQ:], self.accel(rho, x[:NQ], x[NQ:])[0]]
+        self.last_rho = rho
+        q, v = x[:NQ], x[NQ:]
+        a, u = self.ctrl._law(float(rho), q, v, self.c, False)[:2]
+        return np.concatenate((v, self.plant_acceleration(q, v, a, u)))
 
-    def jac(self, rho, x):
-        da, _ = self.ctrl.acceleration_jacobian(rho, x[:NQ], x[NQ:], c=self.c)
+    def reaction(self, q, v, a) -> np.ndarray:
+        """The plant's ground reaction (tangential, normal) [N] at acceleration ``a`` (no checks)."""
+        p = self.plant
+        Jc, gc = p.com_terms(q, v)
+        F = p.total_mass * (Jc @ a + gc - p.gravity_field())
+        return np.array([p.tangent @ F, p.normal @ F])
+
+    def rhs_batch(self, rho, X):
+        """:meth:`rhs` at the integrator's three stages at once, ``(3, 10)``."""
+        q, v = X[:, :NQ], X[:, NQ:]
+        a, u, _ = self.ctrl._law_batch(rho, q, v, self.c)
+        if self.limit is not None or not self.same_force:
+            a = np.array([self.plant_acceleration(q[i], v[i], a[i], u[i]) for i in range(rho.size)])
+        return np.concatenate((v, a), axis=1)
+
+    def jac(self, rho, x, fx=None):
+        """The closed loop's Jacobian: analytic for the IO law; by forward differences where the
+        constrained controller's QP is active (there the IO law's Jacobian is wrong, and a stiff
+        direction it claims would stall the Newton iterations)."""
+        q, v = x[:NQ], x[NQ:]
+        if fx is not None and self.same_force and self.limit is None and not hasattr(self.ctrl, "limits"):
+            a, status = fx[NQ:], "io"  # the IO law on its own model: fx holds its acceleration
+        else:
+            a, u, status = self.ctrl._law(float(rho), q, v, self.c, False)[:3]
+        if status != "io":
+            from .numdiff import forward_jacobian
+
+            f0 = np.concatenate((v, self.plant_acceleration(q, v, a, u))) if fx is None else fx
+            return forward_jacobian(lambda xx: self.rhs(rho, xx), x, 1e-7 * max(1.0, float(np.max(np.abs(x)))), f0=f0)
+        da, _ = self.ctrl.acceleration_jacobian(rho, q, v, a=a, c=self.c)
         J = np.zeros((2 * NQ, 2 * NQ))
         J[:NQ, NQ:] = np.eye(NQ)
         J[NQ:] = da[:, 1:11]
         return J
 
     # events -------------------------------------------------------------
-    def foot(self, x):
-        return self.plant.swing_foot_ground(x[:NQ], x[NQ:])
-
-    def hip_height(self, x):
-        return float(self.plant.normal @ self.plant.points(x[:NQ])["hip"])
+    def event_coordinates(self, x):
+        """(foot along the ground, foot height, hip height), remembered for the last state (the
+        three event functions are evaluated at the same states)."""
+        if self._last_event_x is None or not np.array_equal(x, self._last_event_x):
+            self._last_event_x, self._last_event = np.array(x), self.plant.event_coordinates(x[:NQ])
+        return self._last_event
 
     def run(self, x0, rho0, rho1, events):
-        kw = {"jac": self.jac} if self.o["method"] in ("Radau", "BDF", "LSODA") else {}
+        if self.o["method"] == "Radau5":  # the project's own (biped_oc.integrator)
+            from .integrator import Radau5
+
+            sol = Radau5(self.rhs, self.jac, self.o["rtol"], self.o["atol"], self.o["max_step"],
+                         fun_batch=self.rhs_batch).solve(rho0, x0, rho1, events)
+            if sol.status == -1:
+                raise _Fall(f"integrator failed: {sol.message}", rho0)
+            return sol
+        kw = {"jac": lambda r, x: self.jac(r, x)} if self.o["method"] in ("Radau", "BDF", "LSODA") else {}
         sol = solve_ivp(self.rhs, (rho0, rho1), x0, method=self.o["method"], rtol=self.o["rtol"], atol=self.o["atol"],
                         events=events, max_step=self.o["max_step"], **kw)
         if sol.status == -1:
@@ -283,7 +327,7 @@ class _StepIntegrator:
 
 
 def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | str = "ideal", force: Schedule = 0.0,
-             slope: Schedule = 0.0, method: str = "Radau", rtol: float = 1e-8, atol: float = 1e-9,
+             slope: Schedule = 0.0, method: str = "Radau5", rtol: float = 1e-7, atol: float = 1e-8,
              max_step: float = np.inf, hip_min: float | None = None, start_tolerance: float = 0.03,
              callback: Callable[[StepRecord], None] | None = None, t0: float = 0.0,
              stance_foot=(0.0, 0.0)) -> SimulationResult:
@@ -298,8 +342,12 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
             100 N m) or a ``World(...)``.
         force: COM push [N]: a number or a function of the step index.
         slope: ground slope [rad]: a number or a function of the step index.
-        method: ``solve_ivp`` method ("Radau", "BDF", "LSODA", "DOP853", "RK45").
-        rtol, atol: integrator tolerances.
+        method: ``"Radau5"`` (default: the project's Radau IIA, :mod:`biped_oc.integrator`, with
+            events located by full steps) or a ``solve_ivp`` method ("Radau", "BDF", "LSODA",
+            "DOP853", "RK45"); ``biped-oc bench`` compares them.
+        rtol, atol: integrator tolerances (the default 1e-7 / 1e-8 gives landing states within
+            1e-8 relative and landing times within 1e-8 s of a run at 1e-12, measured by
+            ``biped-oc bench``).
         max_step: largest integrator step [s].
         hip_min: fall when the hip's height over the ground drops below this [m]
             (default 0.55 leg length).
@@ -387,17 +435,17 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
     T_lim = integ.ctrl.gait.rho_max
 
     def scuff(r, x):
-        return integ.foot(x)[1]
+        return integ.event_coordinates(x)[1]
 
     scuff.terminal, scuff.direction = True, -1.0
 
     def passed(r, x):
-        return integ.foot(x)[0]
+        return integ.event_coordinates(x)[0]
 
     passed.terminal, passed.direction = True, 1.0
 
     def hip(r, x):
-        return integ.hip_height(x) - hip_min
+        return integ.event_coordinates(x)[2] - hip_min
 
     hip.terminal, hip.direction = True, -1.0
 
@@ -413,7 +461,7 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
         if not solA.t_events[1].size:
             raise _Fall(f"no landing within the time limit ({T_lim:.3f} s): the swing foot never passed the stance foot", T_lim)
         rA = float(solA.t_events[1][0])
-        if integ.foot(solA.y_events[1][0])[1] < 0:
+        if integ.event_coordinates(solA.y_events[1][0])[1] < 0:
             raise _Fall("swing foot below the ground when it passes the stance foot", rA)
         # phase B: swing foot ahead: the first downward crossing of the ground is the landing
         solB = integ.run(solA.y_events[1][0], rA, T_lim, [scuff, hip])
@@ -424,7 +472,7 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
             raise _Fall(f"no landing within the time limit ({T_lim:.3f} s)", T_lim)
         r_imp = float(solB.t_events[0][0])
         x_minus = solB.y_events[0][0]
-        if integ.foot(x_minus)[0] <= 0:
+        if integ.event_coordinates(x_minus)[0] <= 0:
             raise _Fall("swing foot came down behind the stance foot", r_imp)
     except _Fall as f:
         f.samples = _safe_samples(integ, chunks, cut=f.t)
@@ -456,7 +504,7 @@ def _samples(integ: _StepIntegrator, chunks, end=None, cut=None):
     """
     rho = np.concatenate([c.t for c in chunks])
     X = np.hstack([c.y for c in chunks]).T
-    if end is not None:
+    if end is not None:  # scipy's solutions end before the event; the project's include it (a duplicate)
         rho, X = np.r_[rho, end[0]], np.vstack([X, end[1]])
     if cut is not None:
         keep = rho <= cut
@@ -474,7 +522,7 @@ def _samples(integ: _StepIntegrator, chunks, end=None, cut=None):
             raise f from exc
         u.append(uu)
         y.append(cl.y)
-        F.append(integ.plant.ground_reaction(x[:NQ], x[NQ:], a))
+        F.append(integ.reaction(x[:NQ], x[NQ:], a))
         status.append(cl.status)
     return {"rho": rho, "q": X[:, :NQ], "v": X[:, NQ:], "u": np.array(u), "y": np.array(y), "F": np.array(F),
             "status": status}

@@ -241,7 +241,7 @@ class RampJob:
     kind: str
     rate: float
     steps: int
-    options: WalkOptions = field(default_factory=lambda: WalkOptions(rtol=1e-8, atol=1e-9, start_tolerance=0.03))
+    options: WalkOptions = field(default_factory=lambda: WalkOptions(rtol=1e-7, atol=1e-8, start_tolerance=0.03))
 
 
 @dataclass(frozen=True)
@@ -284,7 +284,7 @@ class RecordedWalkJob:
     scale: float
     steps: int
     npz: str
-    options: WalkOptions = field(default_factory=lambda: WalkOptions(rtol=1e-8, atol=1e-9))
+    options: WalkOptions = field(default_factory=lambda: WalkOptions(rtol=1e-7, atol=1e-8))
 
 
 def recorded_walk(job: RecordedWalkJob) -> dict:
