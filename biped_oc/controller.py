@@ -148,6 +148,7 @@ class Controller:
 
         design = case if isinstance(case, Design) else resolve(which, case, robot)
         design.check(robot, gait, allow_mismatch=allow_mismatch)
+        gait = gait.with_extension(design.extension)
         kw = dict(Kp=design.Kp, Kd=design.Kd, correction=design.correction)
         if design.controller == "qp":
             c = ConstrainedController(robot, gait, design.outputs(), limits=design.limits, **kw)

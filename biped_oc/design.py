@@ -100,6 +100,8 @@ class Design:
             are blended to zero by ``correction * T`` instead of being driven there at the
             rate K_p (:meth:`biped_oc.controller.Controller.correction_coefficients`).
         controller: ``"io"`` (the paper's law) or ``"qp"`` (constrained, with ``limits``).
+        extension: the reference beyond T (:data:`biped_oc.gait.EXTENSIONS`: ``"polynomial"``,
+            the Bezier polynomials continued, or ``"hold"``, a smooth stop).
         limits: the constrained controller's :class:`ControlLimits` (None for ``"io"``).
         robot_digest, gait_digest: what it was made for (None: not recorded, not checked).
         record: how it was made and what it measured (free-form, JSON-able).
@@ -114,6 +116,7 @@ class Design:
     correction: float = 0.0
     controller: str = "io"
     limits: ControlLimits | None = None
+    extension: str = "polynomial"
     robot_digest: str | None = None
     gait_digest: str | None = None
     record: dict = field(default_factory=dict)
@@ -140,6 +143,10 @@ class Design:
             object.__setattr__(self, "limits", ControlLimits())
         if self.controller == "io" and self.limits is not None:
             raise StateError("limits belong to the constrained controller (controller='qp')")
+        from .gait import EXTENSIONS
+
+        if self.extension not in EXTENSIONS:
+            raise StateError(f"extension must be one of {EXTENSIONS}, got {self.extension!r}")
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Design) and json.dumps(self.to_dict(), sort_keys=True, default=str) == json.dumps(
@@ -187,7 +194,7 @@ class Design:
             "name": self.name, "case": self.case, "H_Tp": self.H_Tp.tolist(),
             "H_Tv": None if self.H_Tv is None else self.H_Tv.tolist(),
             "Kp": self.Kp.tolist(), "Kd": None if self.Kd is None else self.Kd.tolist(),
-            "correction": self.correction, "controller": self.controller,
+            "correction": self.correction, "controller": self.controller, "extension": self.extension,
             "limits": None if self.limits is None else self.limits.to_dict(),
             "robot_digest": self.robot_digest, "gait_digest": self.gait_digest, "record": self.record,
         }
@@ -198,8 +205,8 @@ class Design:
         if not isinstance(d, dict) or "H_Tp" not in d:
             raise FileFormatError(f"a design entry must be an object with H_Tp, got {type(d).__name__}")
         H_Tv = d.get("H_Tv")
-        known = {"name", "case", "H_Tp", "H_Tv", "Kp", "Kd", "correction", "controller", "limits", "robot_digest",
-                 "gait_digest", "record"}
+        known = {"name", "case", "H_Tp", "H_Tv", "Kp", "Kd", "correction", "controller", "limits", "extension",
+                 "robot_digest", "gait_digest", "record"}
         record = dict(d.get("record") or {}, **{k: v for k, v in d.items() if k not in known})
         H_Tv_arr = None if H_Tv is None else np.array(H_Tv, dtype=float)
         case = d.get("case", 2 if H_Tv_arr is not None and np.any(H_Tv_arr) else 1)
@@ -208,7 +215,8 @@ class Design:
         return cls(
             name=name or d.get("name", ""), case=int(case), H_Tp=np.array(d["H_Tp"], dtype=float), H_Tv=H_Tv_arr,
             Kp=d.get("Kp", DEFAULT_KP), Kd=d.get("Kd"), correction=d.get("correction", 0.0),
-            controller=d.get("controller", "io"), limits=d.get("limits"), robot_digest=d.get("robot_digest") or robot_digest,
+            controller=d.get("controller", "io"), limits=d.get("limits"), extension=d.get("extension", "polynomial"),
+            robot_digest=d.get("robot_digest") or robot_digest,
             gait_digest=d.get("gait_digest") or gait_digest, record=record,
         )
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 import warnings
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -46,6 +47,37 @@ Q0_BOUND = 10.0
 """Bound on |q0| and |dq0/dt| [rad, rad/s] while integrating the zero dynamics: beyond it the
 gait is diverging (the robot falls over), and the integration stops with a GaitError."""
 FORMAT = "biped_oc.gait/2"
+EXTENSIONS = ("polynomial", "hold")
+"""What the desired trajectory is when a step runs past T (a late landing):
+
+* ``"polynomial"``: the Bezier polynomials continued (the paper says nothing; they grow fast:
+  the ankle reaches 0.73 rad at 1.25 T on the paper's gait);
+* ``"hold"``: the actuated joints come to rest in ``HOLD_STOP * T`` with a smooth stop (a
+  quartic matching position, rate and acceleration at T, zero rate and acceleration at the
+  end: C^2) and hold that posture; the robot then falls forward over its stance leg until
+  the swing foot lands, as the unactuated angle's zero dynamics say (q_d[0] beyond T is
+  their solution with the held joints).
+
+A landing before T needs nothing: the next step starts at phase 0 from the post-impact state.
+The nominal orbit never uses the extension (it lands at T), so the monodromy is the same."""
+HOLD_STOP = 0.1
+"""Length of the smooth stop of the ``"hold"`` extension, as a fraction of T."""
+
+
+def hold_stop(T: float, margin: float = DEFAULT_MARGIN) -> float:
+    """The smooth stop's length [s]: ``HOLD_STOP * T`` rounded to the gait's node spacing."""
+    h = (1.0 + margin) * T / int(NODES_PER_STEP * (1 + margin))
+    return max(1, round(HOLD_STOP * T / h)) * h
+
+
+def hold_polynomial(q, v, a, stop: float) -> np.ndarray:
+    """Power series in ``tau = rho - T`` (rows: tau^0..tau^4) of the smooth stop that starts at
+    position ``q``, rate ``v`` and acceleration ``a`` (arrays of any common shape) and ends at
+    rest (zero rate and acceleration) at ``tau = stop``: C^2 at both ends."""
+    A = np.array([[3 * stop**2, 4 * stop**3], [6 * stop, 12 * stop**2]])
+    v, a = np.asarray(v, dtype=float), np.asarray(a, dtype=float)
+    c3, c4 = np.tensordot(np.linalg.inv(A), -np.stack([v + a * stop, a]), axes=1)
+    return np.stack([np.asarray(q, dtype=float), v, a / 2, c3, c4])
 
 
 # --------------------------------------------------------------------------- Bezier polynomials
@@ -91,11 +123,12 @@ def zero_dynamics(robot: Biped, y, qa, dqa, ddqa) -> np.ndarray:
     return np.array([y[1], robot.unactuated_acceleration(q, v, ddqa)])
 
 
-def _septic_hermite(d: np.ndarray, h: float) -> list[np.ndarray]:
+def _septic_hermite(d, h: float) -> list[np.ndarray]:
     """Local coefficients of the septic Hermite interpolant on a uniform grid.
 
     Args:
-        d: ``(N, 4)`` values and first three derivatives at the nodes.
+        d: ``(N, 4)`` values and first three derivatives at the nodes, or a pair ``(left,
+            right)`` of them: the derivatives seen from the interval left and right of each node.
         h: node spacing.
 
     Returns:
@@ -110,7 +143,8 @@ def _septic_hermite(d: np.ndarray, h: float) -> list[np.ndarray]:
             A[j, k] = fall if k == j else 0.0
             A[4 + j, k] = fall
     scale = h ** np.arange(4)
-    rhs = np.hstack([d[:-1] * scale, d[1:] * scale])  # (N-1, 8)
+    left, right = d if isinstance(d, tuple) else (d, d)
+    rhs = np.hstack([right[:-1] * scale, left[1:] * scale])  # (N-1, 8): each interval's own limits
     c = np.linalg.solve(A, rhs.T).T
     out = [c]
     for _ in range(3):
@@ -133,6 +167,15 @@ def _monomial_derivatives(alpha: np.ndarray, T: float, order: int) -> list[np.nd
     out = [c]
     for _ in range(order):
         c = c[1:] * np.arange(1, c.shape[0])[:, None]
+        out.append(c)
+    return out
+
+
+def _derivative_coefficients(c: np.ndarray, order: int) -> list:
+    """The power-series coefficients ``(m - k, n)`` of the derivatives 1..order of ``c`` ``(m, n)``."""
+    out = []
+    for _ in range(order):
+        c = c[1:] * np.arange(1, c.shape[0])[:, None] if c.shape[0] > 1 else np.zeros((0, c.shape[1]))
         out.append(c)
     return out
 
@@ -201,16 +244,23 @@ class Gait:
         info: free-form metadata (how the gait was made), stored in the gait file.
     """
 
-    def __init__(self, robot: Biped, params: GaitParameters, info: dict | None = None):
+    def __init__(self, robot: Biped, params: GaitParameters, info: dict | None = None, extension: str = "polynomial",
+                 _base: "Gait | None" = None):
         params.validate()
+        if extension not in EXTENSIONS:
+            raise GaitError(f"extension must be one of {EXTENSIONS}, got {extension!r}")
         self.robot = robot
         self.params = params
         self.info = dict(info or {})
+        self.extension = extension
         self.T = params.T
         self.degree = params.alpha.shape[1] - 1
         self.rho_max = (1.0 + params.margin) * params.T
         self._act = _monomial_derivatives(params.alpha, params.T, max(3, self.degree))
-        self._knots, node_derivs = self._integrate_unactuated()
+        self._stop = hold_stop(self.T, params.margin)  # the smooth stop ends on a node
+        self._hold = None
+        self._hold = self._hold_coefficients() if extension == "hold" else None
+        self._knots, node_derivs = self._integrate_unactuated(_base)
         self._h = self._knots[1] - self._knots[0]
         self._q0c = _septic_hermite(node_derivs, self._h)
         self._table = self._local_table()
@@ -229,7 +279,8 @@ class Gait:
         for k in range(4):  # q0: the Hermite pieces, already in t (times h^k)
             table[:, k, : 8 - k, 0] = self._q0c[k] / h**k
         # the actuated polynomials re-expanded about each knot: b_j = h^j p^(j)(rho_i) / j!
-        derivs = self.actuated(self._knots[:-1], self.degree)  # degree + 1 arrays (n, 4)
+        # (the extension beyond T is a polynomial of degree <= 4 between knots, T and the stop)
+        derivs = self.actuated(self._knots[:-1], self.degree, right=True)  # degree + 1 arrays (n, 4)
         fact = np.cumprod(np.r_[1.0, np.arange(1.0, self.degree + 1)])
         b = np.stack([derivs[j] * h**j / fact[j] for j in range(self.degree + 1)], axis=1)  # (n, M+1, 4)
         for k in range(4):
@@ -251,13 +302,44 @@ class Gait:
         i = min(int(rho / self._h), self._table.shape[0] - 1)
         return (rho / self._h - i) ** self._powers @ self._table[i]
 
-    def actuated(self, rho, order: int = 3) -> list[np.ndarray]:
-        """Actuated joints q[1:] and their rho-derivatives (Bezier), each ``(4,)`` or ``(N, 4)``."""
+    def actuated(self, rho, order: int = 3, right: bool = False) -> list[np.ndarray]:
+        """Actuated joints q[1:] and their rho-derivatives, each ``(4,)`` or ``(N, 4)``: the Bezier
+        polynomials on [0, T], then the extension (:data:`EXTENSIONS`). Where a derivative jumps
+        (the jerk at T and at the end of the smooth stop) the left limit is returned, or the
+        right one with ``right=True``."""
         r = np.asarray(rho, dtype=float)
-        powers = np.atleast_1d(r)[:, None] ** np.arange(self.degree + 1)
+        r1 = np.atleast_1d(r)
+        powers = r1[:, None] ** np.arange(self.degree + 1)
         out = [powers[:, : c.shape[0]] @ c if c.shape[0] else np.zeros((powers.shape[0], NU))
                for c in _monomial_derivatives_upto(self._act, order)]
+        if self._hold is not None:
+            eps = 1e-9 * self.T  # nodes meant to sit on T and on the stop
+            late = (r1 >= self.T - eps) if right else (r1 > self.T + eps)
+            if np.any(late):
+                tau = np.clip(r1[late] - self.T, 0.0, self._stop)
+                at_rest = (r1[late] - self.T >= self._stop - eps) if right else (r1[late] - self.T > self._stop + eps)
+                for k in range(order + 1):
+                    D = _monomial_derivatives_upto([self._hold] + _derivative_coefficients(self._hold, order), order)[k]
+                    val = (tau[:, None] ** np.arange(D.shape[0])) @ D if D.shape[0] else np.zeros((tau.size, NU))
+                    if k > 0:
+                        val[at_rest] = 0.0  # at rest after the stop
+                    out[k][late] = val
         return out if r.ndim else [o[0] for o in out]
+
+    def _hold_coefficients(self) -> np.ndarray:
+        """``(5, 4)``: power series in tau = rho - T of the smooth stop of each actuated joint."""
+        q, v, a = (x[0] for x in self.actuated(np.array([self.T]), 2))
+        return hold_polynomial(q, v, a, self._stop)
+
+    def with_extension(self, extension: str) -> "Gait":
+        """The same gait with another reference beyond T (:data:`EXTENSIONS`); the phases up to T
+        are shared (not integrated again), the variants are cached."""
+        if extension == self.extension:
+            return self
+        cache = self.__dict__.setdefault("_variants", {})
+        if extension not in cache:
+            cache[extension] = Gait(self.robot, self.params, self.info, extension, _base=self)
+        return cache[extension]
 
     def _unactuated(self, r: np.ndarray, k: int) -> np.ndarray:
         """k-th derivative of q0 at phases r (1-D array) from the piecewise septic Hermite."""
@@ -272,15 +354,21 @@ class Gait:
     def _rhs(self, rho, y):
         return zero_dynamics(self.robot, y, *self.actuated(rho, 2))
 
-    def _integrate_unactuated(self):
-        """Integrate the zero dynamics; return the nodes and (q0, dq0, ddq0, dddq0) there, ``(N, 4)``."""
+    def _integrate_unactuated(self, base: "Gait | None" = None):
+        """Integrate the zero dynamics; return the nodes and (q0, dq0, ddq0, dddq0) there, ``(N, 4)``.
+
+        ``base``: a variant of this gait with another extension; its nodes up to T are reused."""
         # node-to-node integration so that the node values are as accurate as the
         # integrator's steps (dense output would put ~1e-10 inconsistencies between
         # q0 and dq0, which the Hermite derivatives amplify by 1/h^k)
         nodes = np.linspace(0.0, self.rho_max, int(NODES_PER_STEP * (1 + self.params.margin)) + 1)
         y = np.empty((2, nodes.size))
         y[:, 0] = (self.params.q0, self.params.dq0)
-        for i in range(nodes.size - 1):
+        start = 0
+        if base is not None:
+            start = int(np.searchsorted(nodes, self.T - 1e-12 * self.T))  # the node at T
+            y[:, : start + 1] = base._node_states[:, : start + 1]
+        for i in range(start, nodes.size - 1):
             sol = solve_ivp(self._rhs, (nodes[i], nodes[i + 1]), y[:, i], method="DOP853", rtol=1e-13, atol=1e-14)
             if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
                 raise GaitError(f"integration of the zero dynamics failed at rho = {nodes[i]:.4g} s: {sol.message}")
@@ -288,15 +376,21 @@ class Gait:
                 raise GaitError(f"the zero dynamics diverge: |q0| or |dq0/dt| exceeds {Q0_BOUND:g} at rho = "
                                 f"{nodes[i + 1]:.4g} s (these gait parameters make the robot fall)")
             y[:, i + 1] = sol.y[:, -1]
-        qa, dqa, ddqa, dddqa = self.actuated(nodes, 3)
-        derivs = np.empty((nodes.size, 4))
-        for i in range(nodes.size):
-            q = np.r_[y[0, i], qa[i]]
-            v = np.r_[y[1, i], dqa[i]]
-            a0 = self.robot.unactuated_acceleration(q, v, ddqa[i])
-            j0 = self.robot.unactuated_jerk(q, v, np.r_[a0, ddqa[i]], dddqa[i])
-            derivs[i] = (y[0, i], y[1, i], a0, j0)
-        return nodes, derivs
+        self._node_states = y
+        # node derivatives as seen from the interval on the left and on the right (they differ
+        # only where the actuated jerk jumps: at T and at the end of a smooth stop)
+        sides = []
+        for right in (False, True):
+            qa, dqa, ddqa, dddqa = self.actuated(nodes, 3, right=right)
+            derivs = np.empty((nodes.size, 4))
+            for i in range(nodes.size):
+                q = np.r_[y[0, i], qa[i]]
+                v = np.r_[y[1, i], dqa[i]]
+                a0 = self.robot.unactuated_acceleration(q, v, ddqa[i])
+                j0 = self.robot.unactuated_jerk(q, v, np.r_[a0, ddqa[i]], dddqa[i])
+                derivs[i] = (y[0, i], y[1, i], a0, j0)
+            sides.append(derivs)
+        return nodes, tuple(sides)
 
     # ------------------------------------------------------------------ evaluation
     def check_phase(self, rho) -> float:
@@ -437,7 +531,7 @@ class Gait:
     def __reduce__(self):
         # process pools and dask pickle gaits with every task: a worker rebuilds each gait
         # once (its zero dynamics take ~1 s to integrate) and then takes it from a cache
-        return (_cached_gait, (self.robot, _parameters_dict(self.params), self.info))
+        return (_cached_gait, (self.robot, _parameters_dict(self.params), self.info, self.extension))
 
     @classmethod
     def from_dict(cls, d: dict, robot: Biped | None = None, *, source: str = "gait record",
@@ -539,11 +633,13 @@ _GAIT_CACHE: OrderedDict = OrderedDict()
 _GAIT_CACHE_SIZE = 8
 
 
-def _cached_gait(robot: Biped, params: dict, info: dict) -> "Gait":
+def _cached_gait(robot: Biped, params: dict, info: dict, extension: str = "polynomial") -> "Gait":
     p = GaitParameters(np.array(params["alpha"], dtype=float), params["T"], params["q0"], params["dq0"], params["margin"])
-    key = (robot.digest(), robot.slope, robot.force, robot.mu, p.digest(), p.margin)
+    key = (robot.digest(), robot.slope, robot.force, robot.mu, p.digest(), p.margin, threading.get_ident())
     if key not in _GAIT_CACHE:
         _GAIT_CACHE[key] = Gait(robot, p, info)
+    if extension != "polynomial":
+        return _GAIT_CACHE[key].with_extension(extension)
         while len(_GAIT_CACHE) > _GAIT_CACHE_SIZE:
             _GAIT_CACHE.popitem(last=False)
     _GAIT_CACHE.move_to_end(key)

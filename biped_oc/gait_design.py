@@ -9,10 +9,14 @@ finite-difference gradients are clean).
 minimize   (1/T) * integral_0^T |u(rho)|^2 d rho
 subject to impact(x(T)) = x(0)                       (periodicity through eq. 1, 10 eqs)
            swing foot on the ground at T, at the requested step length (2 eqs)
-           swing-foot height > 0 in (0, T), >= clearance at T/2
+           swing-foot height > 0 in (0, T), >= clearance over the clearance window
            dh/dt(T) <= -v_min (transversality A1), trailing foot lifts off (A2)
            impulse and single-support ground force in the friction cone, F_n >= F_min
            |u| <= torque_limit, knees not hyperextended
+           impact margins over a band of landing times (the ``band`` of the spec): were the
+           ground to meet the swing foot at rho = f T (a slope through it), the landing
+           would still be admissible with margins (A1 speed, normal impulse, trailing-foot
+           lift-off, friction); beyond T the reference is the ``"hold"`` extension
 
 After SLSQP a Newton polish on the exact (DOP853, rtol 1e-13) shooting drives the
 periodicity residual to ~1e-11, and the final gait is checked densely (2000 phases).
@@ -28,7 +32,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 
 from .exceptions import GaitError
-from .gait import DEFAULT_MARGIN, Gait, GaitParameters, bezier, zero_dynamics
+from .gait import DEFAULT_MARGIN, Gait, GaitParameters, bezier, hold_polynomial, hold_stop, zero_dynamics
 from .model import GRAVITY, NQ, R, Biped
 from .numdiff import forward_jacobian
 
@@ -74,6 +78,16 @@ class GaitSpec:
         min_normal_force: lower bound of the normal ground force in single support [N].
         min_foot_speed: lower bound of the swing foot's normal speed at landing and of
             the trailing foot's lift-off speed [m/s] (A1, A2 with a margin).
+        clearance_window: fractions of the step over which the clearance is required
+            (outside it the foot only has to stay above a sine profile of 25 % of it).
+        friction_path: the single-support friction ratio stays below this fraction of mu.
+        band: landing times (fractions of T) at which the impact margins below are required,
+            as if the ground met the swing foot there (early landings before 1, late ones on
+            the ``"hold"`` extension after it). Empty: only the nominal landing.
+        impulse_margin: least normal impact impulse in the band [N s].
+        liftoff_margin: least lift-off speed of the trailing foot in the band [m/s].
+        landing_speed: least normal speed of the swing foot toward the ground in the band [m/s].
+        friction_impact: the impact impulse stays below this fraction of mu in the band.
         nodes: RK4 steps of the shooting.
         path_every: path constraints every this many RK4 nodes.
         max_iter: SLSQP iterations.
@@ -87,6 +101,13 @@ class GaitSpec:
     clearance: float = 0.03
     min_normal_force: float = 30.0
     min_foot_speed: float = 0.05
+    clearance_window: tuple = (0.5, 0.5)
+    friction_path: float = 0.9
+    band: tuple = ()
+    impulse_margin: float = 2.0
+    liftoff_margin: float = 0.1
+    landing_speed: float = 0.2
+    friction_impact: float = 0.7
     nodes: int = 200
     path_every: int = 4
     max_iter: int = 300
@@ -116,6 +137,21 @@ class GaitSpec:
             )
         if self.clearance >= 0.5 * robot.leg_length:
             raise GaitError(f"clearance {self.clearance} m is too large for {robot.leg_length} m legs")
+        lo, hi = self.clearance_window
+        if not 0.0 < lo <= hi < 1.0:
+            raise GaitError(f"clearance window must satisfy 0 < start <= end < 1 (fractions of T), got {self.clearance_window}")
+        if any(not 0.5 < f < 1.0 + DEFAULT_MARGIN for f in self.band):
+            raise GaitError(f"band fractions must lie in (0.5, {1 + DEFAULT_MARGIN}) (the gait's domain), got {self.band}")
+        if not 0.0 < self.friction_path <= 1.0 or not 0.0 < self.friction_impact <= 1.0:
+            raise GaitError("friction_path and friction_impact are fractions of mu in (0, 1]")
+
+    @classmethod
+    def robust(cls, **kwargs) -> "GaitSpec":
+        """The request of the shipped gaits: clearance over the middle 40 % of the step, a
+        single-support friction ratio within half of mu, and impact margins for landings
+        from 10 % early to 10 % late (the timing-robustness issue)."""
+        return cls(**{"clearance_window": (0.3, 0.7), "friction_path": 0.5, "band": (0.9, 0.95, 1.05, 1.1),
+                      "torque_limit": 60.0, **kwargs})
 
 
 def initial_guess(robot: Biped, spec: GaitSpec) -> GaitParameters:
@@ -141,9 +177,13 @@ class _Problem:
     def __init__(self, robot: Biped, spec: GaitSpec):
         self.robot, self.spec = robot, spec
         self.T = spec.T
-        self.rho = np.linspace(0.0, self.T, spec.nodes + 1)
+        N = spec.nodes
+        # the shooting runs past T, on the "hold" extension, to the band's latest landing
+        self.band_idx = np.array([int(round(f * N)) for f in spec.band], dtype=int)
+        self.n_ext = max([N] + list(self.band_idx))
+        self.rho = np.arange(self.n_ext + 1) * (self.T / N)
         # path constraints every `path_every` nodes, and always at mid-step (the clearance row)
-        self.path_idx = np.union1d(np.arange(0, spec.nodes + 1, spec.path_every), [spec.nodes // 2])
+        self.path_idx = np.union1d(np.arange(0, N + 1, spec.path_every), [N // 2])
         self._cache_z = self._jac_z = None
         self._cache = self._jac = None
 
@@ -151,9 +191,26 @@ class _Problem:
         return GaitParameters.from_vector(z, self.spec.degree, self.T)
 
     def _basis(self, s):
-        """Bezier basis matrices at parameters s for derivative orders 0, 1, 2 (scaled to rho)."""
+        """Basis matrices at parameters s (= rho / T) for derivative orders 0, 1, 2 (scaled to
+        rho): the Bezier basis up to s = 1, the "hold" extension's (linear in alpha) after it."""
+        s = np.asarray(s, dtype=float)
         eye = np.eye(self.spec.degree + 1)
-        return [b.T / self.T**k for k, b in enumerate(bezier(eye, s, 2))]  # each (M+1, N)
+        out = [b.T / self.T**k for k, b in enumerate(bezier(eye, np.minimum(s, 1.0), 2))]  # each (M+1, N)
+        late = s > 1.0
+        if np.any(late):
+            end = [b / self.T**k for k, b in enumerate(bezier(eye, 1.0, 2))]  # (M+1,) each: q, v, a at T
+            stop = hold_stop(self.T)
+            C = hold_polynomial(end[0], end[1], end[2], stop)  # (5, M+1)
+            tau = np.minimum((s[late] - 1.0) * self.T, stop)
+            for k in range(3):
+                D = C
+                for _ in range(k):
+                    D = D[1:] * np.arange(1, D.shape[0])[:, None]
+                val = (tau[:, None] ** np.arange(D.shape[0])) @ D  # (n_late, M+1)
+                if k:
+                    val[(s[late] - 1.0) * self.T >= stop] = 0.0
+                out[k][:, late] = val.T
+        return out
 
     def shoot(self, p: GaitParameters):
         """RK4 of the zero dynamics: arrays q, v, a of shape (N + 1, 5) at the nodes."""
@@ -171,7 +228,7 @@ class _Problem:
 
         y = np.array([p.q0, p.dq0])
         ys = [y]
-        for i in range(self.spec.nodes):
+        for i in range(self.n_ext):
             k1 = f(y, An, i)
             k2 = f(y + h / 2 * k1, Am, i)
             k3 = f(y + h / 2 * k2, Am, i)
@@ -215,7 +272,11 @@ class _Problem:
     def _evaluate(self, p, q, v, a):
         robot, spec = self.robot, self.spec
         mu = MU_SAFETY * spec.mu
+        mu_path = min(MU_SAFETY, spec.friction_path) * spec.mu
         idx = self.path_idx
+        N = spec.nodes
+        q_band, v_band = q[self.band_idx], v[self.band_idx]
+        q, v = q[: N + 1], v[: N + 1]
         u, F, hsw = [], [], []
         for i in idx:
             u.append(robot.inverse_dynamics(q[i], v[i], a[i])[1:])
@@ -234,22 +295,43 @@ class _Problem:
         ]
         s = self.rho[idx] / self.T
         inner = (s > 0) & (s < 1)
-        mid = int(np.argmin(np.abs(s - 0.5)))
+        lo, hi = spec.clearance_window
+        window = (s >= lo - 1e-12) & (s <= hi + 1e-12)
+        if not np.any(window):  # the window between two path nodes: the nearest one
+            window = np.abs(s - 0.5 * (lo + hi)) == np.min(np.abs(s - 0.5 * (lo + hi)))
         profile = CLEARANCE_PROFILE * spec.clearance * np.sin(np.pi * s[inner])
+        band = np.array([landing_margins(robot, qb, vb) for qb, vb in zip(q_band, v_band)]).reshape(-1, 4)
         ineq = np.r_[
             (hsw[inner] - profile) * SCALE_LENGTH,
-            (hsw[mid] - spec.clearance) * SCALE_LENGTH,
+            (hsw[window] - spec.clearance) * SCALE_LENGTH,
+            (-band[:, 0] - spec.landing_speed),  # A1 in the band: the foot comes down
+            (band[:, 1] - spec.impulse_margin) / IMPULSE_UNIT,  # A2: a positive normal impulse
+            (band[:, 3] - spec.liftoff_margin),  # A2: the trailing foot lifts off
+            (spec.friction_impact * spec.mu * band[:, 1] - np.abs(band[:, 2])) / IMPULSE_UNIT,
             (-foot[3] - spec.min_foot_speed),  # A1 with margin: swing foot descends at T
             (imp.trailing_velocity[1] - spec.min_foot_speed),  # A2: trailing foot lifts off
             (mu * imp.impulse[1] - abs(imp.impulse[0])) / IMPULSE_UNIT,
             (F[:, 1] - spec.min_normal_force) / FORCE_UNIT,
-            (mu * F[:, 1] - F[:, 0]) / FORCE_UNIT,
-            (mu * F[:, 1] + F[:, 0]) / FORCE_UNIT,
+            (mu_path * F[:, 1] - F[:, 0]) / FORCE_UNIT,
+            (mu_path * F[:, 1] + F[:, 0]) / FORCE_UNIT,
             (1.0 - np.abs(u.ravel()) / spec.torque_limit),
             -p.alpha[0],  # stance knee never hyperextends: q1 <= 0 (Bezier convex hull)
             p.alpha[3],  # swing knee never hyperextends: q4 >= 0
         ]
         return {"cost": cost, "eq": eq, "ineq": ineq}
+
+
+def landing_margins(robot: Biped, q, v) -> tuple[float, float, float, float]:
+    """The impact at (q, v) were the ground to pass through both feet there (a slope through
+    the stance foot and the swing foot): ``(swing-foot normal speed, normal impulse,
+    tangential impulse, trailing-foot lift-off speed)`` in that ground's axes [m/s, N s]."""
+    p, J = robot.swing_foot(q)
+    gamma = np.arctan2(p[1], p[0])
+    t, n = np.array([np.cos(gamma), np.sin(gamma)]), np.array([-np.sin(gamma), np.cos(gamma)])
+    imp = robot.impact(q, v)  # components in the robot's own (level) ground axes: world x, z
+    world = np.array([robot.tangent, robot.normal]).T  # level axes -> world
+    lam, trail = world @ imp.impulse, world @ imp.trailing_velocity
+    return float(n @ (J @ v)), float(n @ lam), float(t @ lam), float(n @ trail)
 
 
 def _exact_residual(robot: Biped, spec: GaitSpec, z) -> np.ndarray:
@@ -295,7 +377,15 @@ def check_gait(gait: Gait, spec: GaitSpec, n: int = 2000) -> dict:
     rho, q, F, foot = smp.rho, smp.q, smp.F, smp.foot
     imp = gait.impact()
     inner = slice(1, n)
+    lo, hi = spec.clearance_window
+    win = (rho >= lo * gait.T) & (rho <= hi * gait.T)
+    late = gait.with_extension("hold")
+    band = {f: landing_margins(gait.robot, *late.evaluate(f * gait.T)[:2]) for f in spec.band}
     rep = {
+        "clearance_window": [lo, hi],
+        "min_window_clearance": float(np.min(foot[win, 1])) if np.any(win) else float(foot[n // 2, 1]),
+        "band": {f"{f:g}": {"foot_normal_speed": m[0], "normal_impulse": m[1], "impulse_friction_ratio": abs(m[2] / m[1]) if m[1] > 0 else float("inf"),
+                            "liftoff_speed": m[3]} for f, m in band.items()},
         "speed": gait.speed(),
         "step_length": gait.step_length(),
         "T": gait.T,
@@ -321,12 +411,22 @@ def check_gait(gait: Gait, spec: GaitSpec, n: int = 2000) -> dict:
         viol.append(f"periodicity residual {rep['periodicity_residual']:.2e} > 1e-9")
     if rep["min_inner_foot_height"] <= 0:
         viol.append(f"swing foot touches the ground inside the step (min height {rep['min_inner_foot_height']:.3g} m)")
-    if rep["mid_step_clearance"] < spec.clearance - 1e-6:
-        viol.append(f"mid-step clearance {rep['mid_step_clearance']:.4f} m < {spec.clearance} m")
+    if rep["min_window_clearance"] < spec.clearance - 1e-4:
+        viol.append(f"clearance {rep['min_window_clearance']:.4f} m < {spec.clearance} m over {lo:g}-{hi:g} of the step")
     if rep["min_normal_force"] <= 0:
         viol.append(f"normal ground force {rep['min_normal_force']:.3g} N <= 0 (the stance foot lifts)")
-    if rep["max_friction_ratio"] > spec.mu:
-        viol.append(f"friction ratio {rep['max_friction_ratio']:.3f} > mu = {spec.mu}")
+    if rep["max_friction_ratio"] > spec.friction_path * spec.mu + 1e-3:
+        viol.append(f"friction ratio {rep['max_friction_ratio']:.3f} > {spec.friction_path:g} mu = {spec.friction_path * spec.mu:.3g}")
+    for f, m in rep["band"].items():
+        tol = 1e-3
+        if m["foot_normal_speed"] > -spec.landing_speed + tol:
+            viol.append(f"landing at {f} T: the swing foot comes down at {-m['foot_normal_speed']:.3g} m/s < {spec.landing_speed} m/s")
+        if m["normal_impulse"] < spec.impulse_margin - tol:
+            viol.append(f"landing at {f} T: normal impulse {m['normal_impulse']:.3g} N s < {spec.impulse_margin} N s")
+        if m["liftoff_speed"] < spec.liftoff_margin - tol:
+            viol.append(f"landing at {f} T: trailing foot lifts off at {m['liftoff_speed']:.3g} m/s < {spec.liftoff_margin} m/s")
+        if m["impulse_friction_ratio"] > spec.friction_impact * spec.mu + tol:
+            viol.append(f"landing at {f} T: impulse friction ratio {m['impulse_friction_ratio']:.3g} > {spec.friction_impact:g} mu")
     if rep["peak_torque"] > spec.torque_limit * (1 + 1e-3):
         viol.append(f"peak torque {rep['peak_torque']:.1f} N m > {spec.torque_limit} N m")
     if rep["landing_normal_speed"] >= 0:

@@ -375,3 +375,73 @@ def test_import_does_not_load_matplotlib():
         "assert not bad, bad\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# --------------------------------------------------------------------------- the reference beyond T
+@pytest.fixture(scope="module")
+def held(gait):
+    return gait.with_extension("hold")
+
+
+def test_hold_extension_is_c2_at_T_and_at_the_stop(held):
+    T, stop = held.T, held._stop
+    for rho in (T, T + stop):
+        for k, (a, b) in enumerate(zip(held.evaluate(rho - 1e-8, 3), held.evaluate(rho + 1e-8, 3))):
+            if k < 3:  # value, rate and acceleration continuous; the jerk jumps
+                assert np.max(np.abs(a - b)) < 1e-8 * 10 ** (2 * k) * 50
+    # after the stop the actuated joints are at rest
+    q, v, a = held.evaluate(T + stop + 0.01)
+    assert np.max(np.abs(v[1:])) == 0.0 and np.max(np.abs(a[1:])) == 0.0
+
+
+def test_hold_extension_shares_the_step_and_satisfies_the_zero_dynamics(gait, held):
+    rho = np.linspace(0.0, gait.T, 301)[:-1]  # at T itself the jerk has two values
+    for a, b in zip(gait.evaluate(rho, 3), held.evaluate(rho, 3)):
+        np.testing.assert_array_equal(a, b)
+    beyond = np.linspace(gait.T, held.rho_max, 60)[1:]
+    assert np.max(held.dynamics_residual(0.5 * (beyond[1:] + beyond[:-1]))) < 1e-9
+
+
+def test_hold_extension_stays_in_the_joint_ranges(gait, held):
+    """The polynomial continuation reaches 2.6 rad at 1.25 T; the smooth stop moves < 0.3 rad."""
+    late = np.linspace(gait.T, held.rho_max, 200)
+    q_hold, q_poly = held.evaluate(late)[0], gait.evaluate(late)[0]
+    qT = gait.evaluate(gait.T)[0]
+    assert np.max(np.abs(q_hold[:, 1:] - qT[1:])) < 0.3
+    assert np.max(np.abs(q_poly[:, 1:] - qT[1:])) > 1.0
+    assert np.all(q_hold[:, 1] <= 1e-3) and np.all(q_hold[:, 4] >= -1e-3)  # no hyperextended knee
+
+
+def test_hold_extension_leaves_the_monodromy_unchanged(ctx):
+    from biped_oc.stability import monodromy
+
+    a, b = ctx.controller(2), ctx.controller(2, extension="hold")
+    assert b.gait.extension == "hold" and b.gait.digest() == a.gait.digest()
+    assert monodromy(b).lambda_s == pytest.approx(monodromy(a).lambda_s, rel=0, abs=1e-12)
+
+
+def test_unknown_extension_is_refused(gait):
+    with pytest.raises(GaitError, match="extension must be one of"):
+        gait.with_extension("teleport")
+
+
+# --------------------------------------------------------------------------- margins
+def test_landing_margins_on_level_ground_are_the_impact(robot, gait):
+    from biped_oc.gait_design import landing_margins
+
+    qT, vT, _ = gait.evaluate(gait.T)
+    m = landing_margins(robot, qT, vT)
+    imp = gait.impact()
+    foot = robot.swing_foot_ground(qT, vT)
+    assert m == pytest.approx((foot[3], imp.impulse[1], imp.impulse[0], imp.trailing_velocity[1]), abs=1e-9)
+
+
+def test_check_gait_reports_band_margins_and_flags_a_thin_clearance(gait):
+    from biped_oc.gait_design import GaitSpec, check_gait
+
+    rep = check_gait(gait, GaitSpec.robust())
+    assert set(rep["band"]) == {"0.9", "0.95", "1.05", "1.1"}
+    assert all(m["normal_impulse"] > 2.0 for m in rep["band"].values())
+    # the shipped gait of session 1 dips to 1.5 cm at 62 % of the step: over 0.3-0.7 that is flagged
+    assert rep["min_window_clearance"] < 0.02
+    assert any("clearance" in v and "0.3-0.7" in v for v in rep["violations"])
