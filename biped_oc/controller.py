@@ -56,6 +56,9 @@ from .gait import Gait
 from .model import B, NQ, NU, Biped
 from .outputs import OutputFunction, Outputs, Reference
 
+STATE_STEP_LIMIT = 3.0
+"""With the state phase a slow step (a backward push, uphill) simply takes longer: a step that
+has not landed after this many nominal step times is a fall (the robot has stalled)."""
 _DIAG = (np.arange(NU), np.arange(NU))
 _ZERO = np.zeros(NQ)
 _ZERO.flags.writeable = False
@@ -115,7 +118,14 @@ class Controller:
     """
 
     def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None, *,
-                 correction: float = 0.0):
+                 correction: float = 0.0, phase: str = "time"):
+        from .phase import PHASES, state_phase
+
+        if phase not in PHASES:
+            raise StateError(f"phase must be one of {PHASES}, got {phase!r}")
+        if phase == "state" and not hasattr(outputs, "error_weights"):
+            raise StateError("the state phase needs outputs linear in the tracking errors (Outputs, eq. 6); "
+                             f"{type(outputs).__name__} supports the time phase only")
         if not isinstance(outputs, OutputFunction):
             raise StateError(f"outputs must be an OutputFunction (e.g. Outputs(H_Tp, H_Tv)), got {type(outputs).__name__}")
         if outputs.relative_degree not in (1, 2):
@@ -132,6 +142,13 @@ class Controller:
         self.n_c = NU * self.relative_degree if self.correction > 0 else 0
         #: (4, r + 1): the coefficients of w, ..., w^(r) in the imposed dynamics, per output
         self._blend_gains = np.column_stack(self._gain_list() + [np.ones(NU)])
+        self.phase = phase
+        self._state = state_phase(gait) if phase == "state" else None
+        if self._state is not None:
+            # Phi = sum_m C_m e^(m) and y^(k) = sum_m W_k[m] e^(m) in the tracking errors
+            self._W = outputs.error_weights()
+            self._C = [self._W[-1][m] + sum(K[:, None] * W[m] for K, W in zip(self._gain_list(), self._W[:-1]))
+                       for m in range(3)]
         self.design: Design | None = None
 
     @classmethod
@@ -149,7 +166,7 @@ class Controller:
         design = case if isinstance(case, Design) else resolve(which, case, robot)
         design.check(robot, gait, allow_mismatch=allow_mismatch)
         gait = gait.with_extension(design.extension)
-        kw = dict(Kp=design.Kp, Kd=design.Kd, correction=design.correction)
+        kw = dict(Kp=design.Kp, Kd=design.Kd, correction=design.correction, phase=design.phase)
         if design.controller == "qp":
             c = ConstrainedController(robot, gait, design.outputs(), limits=design.limits, **kw)
         else:
@@ -160,7 +177,14 @@ class Controller:
     def __repr__(self) -> str:
         kd = f", Kd={self.Kd[0]:g}" if self.relative_degree == 2 else ""
         cor = f", correction={self.correction:g} T" if self.n_c else ""
-        return f"{type(self).__name__}({self.outputs!r}, Kp={self.Kp[0]:g}{kd}{cor})"
+        ph = ", state phase" if self._state is not None else ""
+        return f"{type(self).__name__}({self.outputs!r}, Kp={self.Kp[0]:g}{kd}{cor}{ph})"
+
+    @property
+    def step_time_limit(self) -> float:
+        """Longest step the reference allows [s]: the gait's domain for the time phase; for the
+        state phase (whose reference does not depend on time) ``STATE_STEP_LIMIT * T``."""
+        return self.gait.rho_max if self._state is None else STATE_STEP_LIMIT * self.gait.T
 
     # ------------------------------------------------------------------ post-impact correction
     def correction_coefficients(self, q, v) -> np.ndarray:
@@ -168,14 +192,20 @@ class Controller:
         outputs' values (and rates, Case 1) at phase 0; empty without correction."""
         if not self.n_c:
             return np.zeros(0)
-        ders = self.outputs.derivatives(self.reference(0.0), np.asarray(q, float), np.asarray(v, float), np.zeros(NQ))
+        q, v = np.asarray(q, float), np.asarray(v, float)
+        ders = self.outputs.derivatives(self._reference_at(0.0, q, v, _ZERO), q, v, _ZERO)
         return np.concatenate(ders[: self.relative_degree])
 
     def correction_jacobian(self, q, v) -> np.ndarray:
         """``dc/d(q, v)`` at (q, v), shape ``(n_c, 10)``, through the output protocol."""
         if not self.n_c:
             return np.zeros((0, 2 * NQ))
-        jac = self.outputs.jacobians(self.reference(0.0), np.asarray(q, float), np.asarray(v, float), np.zeros(NQ))
+        q, v = np.asarray(q, float), np.asarray(v, float)
+        if self._state is not None:
+            E = self._state.error_jacobians(q, v, _ZERO)
+            return np.vstack([np.hstack([sum(W[m] @ E[m][0] for m in range(3)), sum(W[m] @ E[m][1] for m in range(3))])
+                              for W in self._W[: self.relative_degree]])
+        jac = self.outputs.jacobians(self.reference(0.0), q, v, _ZERO)
         return np.vstack([np.hstack([J.q, J.v]) for J in jac[: self.relative_degree]])
 
     def _blend_rows(self, rho: float, shift: int = 0) -> np.ndarray:
@@ -209,6 +239,28 @@ class Controller:
         """:meth:`reference` without checks (the right-hand side's hot path)."""
         return Reference(rho, *self.gait.reference_table(rho))
 
+    def _reference_at(self, rho: float, q, v, a) -> Reference:
+        """The desired trajectory's time derivatives seen from the state (q, v) with acceleration
+        a: the gait at rho for the time phase; for the state phase ``q_d(tau)``, ``q_d' dtau``,
+        ``q_d'' dtau^2 + q_d' ddtau`` (then y of eq. 6 is the outputs' ``derivatives`` of it)."""
+        if self._state is None:
+            return self._reference(rho)
+        e, de, P, c, R, dtau, tq, t11 = self._state.errors(q, v)
+        return Reference(rho, R[0], v - de, a - (P @ a - c), np.zeros(NQ))
+
+    def _io_terms(self, rho: float, q, v, c):
+        """``(M, h, Y, phi0, ref)``: the imposed output dynamics are ``Y a + phi0 = 0``."""
+        M, h = self.robot.terms(q, v)
+        if self._state is None:
+            ref = self._reference(rho)
+            return M, h, self.outputs.acceleration_matrix(ref, q, v), self.output_residual(ref, q, v, _ZERO, c), ref
+        e, de, P, cc, R, dtau, tq, t11 = self._state.errors(q, v)
+        C0, C1, C2 = self._C
+        phi0 = C0 @ e + C1 @ de - C2 @ cc
+        if self.n_c and c is not None and rho < self.rho_c:
+            phi0 = phi0 - self.correction_matrix(rho) @ c
+        return M, h, C2 @ P, phi0, None
+
     def _gain_list(self):
         """Coefficients of y, dy (lowest first) in the imposed output dynamics."""
         return [self.Kp] if self.relative_degree == 1 else [self.Kp, self.Kd]
@@ -231,8 +283,20 @@ class Controller:
     def output_residual_jacobian_batch(self, ref: Reference, q, v, a):
         """:meth:`output_residual_jacobian` at ``N`` points (``ref`` a batch, ``q, v, a`` ``(N, 5)``):
         ``Phi_rho (N, 4)``, ``Phi_q, Phi_v, Phi_a (N, 4, 5)``, through the output protocol's
-        :meth:`~biped_oc.outputs.OutputFunction.jacobians_batch`."""
+        :meth:`~biped_oc.outputs.OutputFunction.jacobians_batch` (time phase) or the state
+        phase's error Jacobians."""
+        if self._state is not None:
+            parts = [self._residual_jacobian_at(float(r), qi, vi, ai) for r, qi, vi, ai in zip(ref.rho, q, v, a)]
+            return tuple(np.array([p[k] for p in parts]) for k in range(4))
         return self._residual_partials(self.outputs.jacobians_batch(ref, q, v, a))
+
+    def _residual_jacobian_at(self, rho: float, q, v, a):
+        """Phi's partials ``(Phi_rho, Phi_q, Phi_v, Phi_a)`` at one state (no correction terms)."""
+        if self._state is None:
+            return self.output_residual_jacobian(self._reference(rho), q, v, a)
+        E = self._state.error_jacobians(q, v, a)  # (e, de, dde) x (q, v, a)
+        P_q, P_v, P_a = (sum(self._C[m] @ E[m][k] for m in range(3)) for k in range(3))
+        return np.zeros(NU), P_q, P_v, P_a
 
     def _residual_partials(self, jac):
         """Phi's partials from the outputs' (one point or a batch: the gains broadcast)."""
@@ -264,14 +328,14 @@ class Controller:
     def _solve(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool) -> ClosedLoop:
         """:meth:`solve` without input checks (the simulation's samples)."""
         a, u, status, cond, ref = self._law(rho, q, v, c, check)
-        ders = self.outputs.derivatives(ref, q, v, a)
+        ders = self.outputs.derivatives(self._reference_at(rho, q, v, a) if ref is None else ref, q, v, a)
         return ClosedLoop(a, u, ders[0], ders[1], cond, status)
 
     def _law_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
         """:meth:`_law` at ``N`` states at once (``rho (N,)``, ``q, v (N, 5)``), unchecked:
         ``(a (N, 5), u (N, 4), statuses)``. The numpy work is done once for all; outputs that
         are not batched fall back to one :meth:`_law` per state."""
-        if not self.outputs.batched:
+        if not self.outputs.batched or self._state is not None:
             out = [self._law(float(r), qi, vi, c, False) for r, qi, vi in zip(rho, q, v)]
             return np.array([o[0] for o in out]), np.array([o[1] for o in out]), [o[2] for o in out]
         n = rho.size
@@ -294,9 +358,11 @@ class Controller:
         sol = np.array([dgesv(K[i], rhs[i])[2] for i in range(n)])
         return sol[:, :NQ], sol[:, NQ:], ["io"] * n
 
-    def decoupling_condition(self, ref, q, v, M) -> float:
-        """Condition number of the decoupling matrix ``Y M^-1 B`` at a state (M its mass matrix)."""
-        sv = np.linalg.svd(self.outputs.acceleration_matrix(ref, q, v) @ dgesv(M, B)[2], compute_uv=False)
+    @staticmethod
+    def decoupling_condition(Y, M) -> float:
+        """Condition number of the decoupling matrix ``Y M^-1 B`` (``Y`` the acceleration matrix of
+        the imposed output dynamics, ``M`` the mass matrix)."""
+        sv = np.linalg.svd(Y @ dgesv(M, B)[2], compute_uv=False)
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
 
     def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
@@ -305,15 +371,12 @@ class Controller:
         The right-hand side of the simulation calls this (not :meth:`solve`): one CRBA, one
         RNEA, the reference from its precomputed table and one 9 x 9 LAPACK solve.
         """
-        ref = self._reference(rho)
-        M, h = self.robot.terms(q, v)
-        Y = self.outputs.acceleration_matrix(ref, q, v)
-        phi0 = self.output_residual(ref, q, v, _ZERO, c)
+        M, h, Y, phi0, ref = self._io_terms(rho, q, v, c)
         K = np.zeros((NQ + NU, NQ + NU))
         K[:NQ, :NQ] = M
         K[:NQ, NQ:] = -B
         K[NQ:, :NQ] = Y
-        cond = self.decoupling_condition(ref, q, v, M) if check else float("nan")
+        cond = self.decoupling_condition(Y, M) if check else float("nan")
         sol = dgesv(K, np.concatenate((-h, -phi0)))[2]
         if (check and not cond < COND_MAX) or not math.isfinite(sol.sum()):
             raise SingularMatrixError(
@@ -373,10 +436,9 @@ class Controller:
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
         if a is None:
             a = self._law(float(rho), q, v, c, False)[0]
-        ref = self._reference(float(rho))
         dtau_dq, dtau_dv, M = self.robot.rnea_derivatives(q, v, a)
         tau_x = np.hstack([np.zeros((NQ, 1)), dtau_dq, dtau_dv, np.zeros((NQ, self.n_c))])
-        P_rho, P_q, P_v, P_a = self.output_residual_jacobian(ref, q, v, a)
+        P_rho, P_q, P_v, P_a = self._residual_jacobian_at(float(rho), q, v, a)
         if self.n_c:
             c = np.zeros(self.n_c) if c is None else np.asarray(c, dtype=float)
             P_rho = P_rho - self.correction_matrix(float(rho), shift=1) @ c
@@ -427,8 +489,8 @@ class ConstrainedController(Controller):
     """
 
     def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None, *,
-                 correction: float = 0.0, limits: ControlLimits | None = None):
-        super().__init__(robot, gait, outputs, Kp, Kd, correction=correction)
+                 correction: float = 0.0, phase: str = "time", limits: ControlLimits | None = None):
+        super().__init__(robot, gait, outputs, Kp, Kd, correction=correction, phase=phase)
         self.limits = limits or ControlLimits()
 
     def __repr__(self) -> str:
@@ -445,33 +507,6 @@ class ConstrainedController(Controller):
         T = np.vstack([robot.tangent, robot.normal])
         return T @ Fu, T @ F0
 
-    def _law_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
-        """:meth:`_law` at ``N`` states at once (``rho (N,)``, ``q, v (N, 5)``), unchecked:
-        ``(a (N, 5), u (N, 4), statuses)``. The numpy work is done once for all; outputs that
-        are not batched fall back to one :meth:`_law` per state."""
-        if not self.outputs.batched:
-            out = [self._law(float(r), qi, vi, c, False) for r, qi, vi in zip(rho, q, v)]
-            return np.array([o[0] for o in out]), np.array([o[1] for o in out]), [o[2] for o in out]
-        n = rho.size
-        R = self.gait.reference_tables(rho)
-        ref = Reference(rho, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
-        M, h = self.robot.terms_batch(q, v)
-        K = np.zeros((n, NQ + NU, NQ + NU))
-        rhs = np.empty((n, NQ + NU))
-        K[:, :NQ, :NQ] = M
-        rhs[:, :NQ] = -h
-        K[:, :NQ, NQ:] = -B
-        K[:, NQ:, :NQ] = self.outputs.acceleration_matrix(ref, q, v)
-        ders = self.outputs.derivatives(ref, q, v, 0.0 * q)
-        phi0 = ders[1] + self.Kp * ders[0] if self.relative_degree == 1 else ders[2] + self.Kd * ders[1] + self.Kp * ders[0]
-        if self.n_c and c is not None:
-            for i in range(n):
-                if rho[i] < self.rho_c:
-                    phi0[i] -= self.correction_matrix(float(rho[i])) @ c
-        rhs[:, NQ:] = -phi0
-        sol = np.array([dgesv(K[i], rhs[i])[2] for i in range(n)])
-        return sol[:, :NQ], sol[:, NQ:], ["io"] * n
-
     def _feasible(self, q, v, a, u) -> bool:
         """Whether the IO law's torque and the reaction it implies are within the limits."""
         lim = self.limits
@@ -486,26 +521,25 @@ class ConstrainedController(Controller):
         a, u, status, cond, ref = super()._law(rho, q, v, c, check)
         if self._feasible(q, v, a, u):
             return a, u, status, cond, ref
-        a, u, status = self._qp(ref, q, v, c, u)
+        a, u, status = self._qp(rho, q, v, c, u)
         return a, u, status, cond, ref
 
     def _law_batch(self, rho, q, v, c):
         a, u, status = super()._law_batch(rho, q, v, c)
         for i in range(rho.size):
             if not self._feasible(q[i], v[i], a[i], u[i]):
-                a[i], u[i], status[i] = self._qp(self._reference(float(rho[i])), q[i], v[i], c, u[i])
+                a[i], u[i], status[i] = self._qp(float(rho[i]), q[i], v[i], c, u[i])
         return a, u, status
 
-    def _qp(self, ref, q, v, c, u_io):
+    def _qp(self, rho, q, v, c, u_io):
         from .qp import solve_box_qp
 
         lim = self.limits
-        M, h = self.robot.terms(q, v)
+        M, h, Y, phi0, _ = self._io_terms(rho, q, v, c)
         X = np.linalg.solve(M, np.column_stack([B, h]))
         MinvB, Minvh = X[:, :NU], X[:, NU]
-        Y = self.outputs.acceleration_matrix(ref, q, v)
         D = Y @ MinvB
-        b = self.output_residual(ref, q, v, np.zeros(NQ), c) - Y @ Minvh
+        b = phi0 - Y @ Minvh
         Fu, F0 = self._contact_rows(q, v, MinvB, Minvh)
         # rows: F_n >= F_min;  F_t - mu F_n <= 0;  -F_t - mu F_n <= 0
         A = np.vstack([Fu[1], Fu[0] - lim.mu * Fu[1], -Fu[0] - lim.mu * Fu[1]])

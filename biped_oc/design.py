@@ -102,6 +102,8 @@ class Design:
         controller: ``"io"`` (the paper's law) or ``"qp"`` (constrained, with ``limits``).
         extension: the reference beyond T (:data:`biped_oc.gait.EXTENSIONS`: ``"polynomial"``,
             the Bezier polynomials continued, or ``"hold"``, a smooth stop).
+        phase: the phase variable of the reference (:data:`biped_oc.phase.PHASES`): ``"time"``,
+            the paper's rho (eq. 16), or ``"state"``, the hip angle tau(q).
         limits: the constrained controller's :class:`ControlLimits` (None for ``"io"``).
         robot_digest, gait_digest: what it was made for (None: not recorded, not checked).
         record: how it was made and what it measured (free-form, JSON-able).
@@ -117,6 +119,7 @@ class Design:
     controller: str = "io"
     limits: ControlLimits | None = None
     extension: str = "polynomial"
+    phase: str = "time"
     robot_digest: str | None = None
     gait_digest: str | None = None
     record: dict = field(default_factory=dict)
@@ -147,6 +150,10 @@ class Design:
 
         if self.extension not in EXTENSIONS:
             raise StateError(f"extension must be one of {EXTENSIONS}, got {self.extension!r}")
+        from .phase import PHASES
+
+        if self.phase not in PHASES:
+            raise StateError(f"phase must be one of {PHASES}, got {self.phase!r}")
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Design) and json.dumps(self.to_dict(), sort_keys=True, default=str) == json.dumps(
@@ -195,6 +202,7 @@ class Design:
             "H_Tv": None if self.H_Tv is None else self.H_Tv.tolist(),
             "Kp": self.Kp.tolist(), "Kd": None if self.Kd is None else self.Kd.tolist(),
             "correction": self.correction, "controller": self.controller, "extension": self.extension,
+            "phase": self.phase,
             "limits": None if self.limits is None else self.limits.to_dict(),
             "robot_digest": self.robot_digest, "gait_digest": self.gait_digest, "record": self.record,
         }
@@ -206,7 +214,7 @@ class Design:
             raise FileFormatError(f"a design entry must be an object with H_Tp, got {type(d).__name__}")
         H_Tv = d.get("H_Tv")
         known = {"name", "case", "H_Tp", "H_Tv", "Kp", "Kd", "correction", "controller", "limits", "extension",
-                 "robot_digest", "gait_digest", "record"}
+                 "phase", "robot_digest", "gait_digest", "record"}
         record = dict(d.get("record") or {}, **{k: v for k, v in d.items() if k not in known})
         H_Tv_arr = None if H_Tv is None else np.array(H_Tv, dtype=float)
         case = d.get("case", 2 if H_Tv_arr is not None and np.any(H_Tv_arr) else 1)
@@ -216,6 +224,7 @@ class Design:
             name=name or d.get("name", ""), case=int(case), H_Tp=np.array(d["H_Tp"], dtype=float), H_Tv=H_Tv_arr,
             Kp=d.get("Kp", DEFAULT_KP), Kd=d.get("Kd"), correction=d.get("correction", 0.0),
             controller=d.get("controller", "io"), limits=d.get("limits"), extension=d.get("extension", "polynomial"),
+            phase=d.get("phase", "time"),
             robot_digest=d.get("robot_digest") or robot_digest,
             gait_digest=d.get("gait_digest") or gait_digest, record=record,
         )

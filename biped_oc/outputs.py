@@ -132,6 +132,14 @@ class Outputs(OutputFunction):
             return [e @ YpT, de @ YpT, dde @ YpT]
         return [e @ YpT + de @ YvT, de @ YpT + dde @ YvT]
 
+    def error_weights(self) -> list[list[np.ndarray]]:
+        """``W[k][m]`` (4, 5): ``y^(k) = sum_m W[k][m] e^(m)`` in the tracking errors ``e, de, dde``
+        (eq. 6 and its derivatives; what any phase variable needs of the outputs)."""
+        Z = np.zeros((NU, NQ))
+        if self.case == 1:
+            return [[self.Yp, Z, Z], [Z, self.Yp, Z], [Z, Z, self.Yp]]
+        return [[self.Yp, self.Yv, Z], [Z, self.Yp, self.Yv]]
+
     def jacobians(self, ref, q, v, a):
         return self._jacobians(ref, None)
 

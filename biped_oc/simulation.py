@@ -432,7 +432,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
 
 def _one_step(integ: _StepIntegrator, x0, hip_min):
     """Integrate one SSP. Returns (pre-impact state, impact phase, dense samples)."""
-    T_lim = integ.ctrl.gait.rho_max
+    T_lim = integ.ctrl.step_time_limit
 
     def scuff(r, x):
         return integ.event_coordinates(x)[1]

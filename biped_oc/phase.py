@@ -1,0 +1,217 @@
+"""Phase variables: the paper's time phase and a state phase tau(q).
+
+The paper parameterizes the desired gait by time, ``rho = t - T_k`` (eq. 16): the reference
+``q_d(rho)`` is a function of the time since the last landing, and the closed loop is the
+augmented autonomous system (17). The classical HZD alternative parameterizes the same gait
+by a monotonic function of the configuration. Here it is the angle of the hip about the
+stance foot,
+
+    theta(q) = q0 + atan2(l2 sin q1, l1 + l2 cos q1)      (shin l1, thigh l2),
+
+normalized to ``tau = (theta - theta+) / (theta- - theta+)``: 0 at the gait's post-impact
+state, 1 at its landing. The reference becomes ``q_d(tau(q))``, the same set in state space
+(the gait re-expressed: ``q_d(tau(q_gait(rho))) = q_gait(rho)``), and its time derivatives
+follow the actual motion of the hip:
+
+    e = q - q_d(tau),   de = v - q_d'(tau) dtau,   dde = P a - c,
+    dtau = tau_q v,     ddtau = tau_q a + v' tau_qq v,
+    P = I - q_d' tau_q,  c = q_d'' dtau^2 + q_d' v' tau_qq v.
+
+A slow or fast step then moves along the same path, and a landing-time shift does not take
+the reference outside its design range. For the outputs of eq. (6) the relative degrees are
+unchanged (1 in Case 2, 2 in Case 1) and the decoupling matrix becomes ``Y P M^-1 B`` with
+``Y = H H_Tv`` (Case 2) or ``H H_Tp`` (Case 1): the controller checks its conditioning like
+the time phase's. The closed loop no longer depends on rho (its Jacobian's rho column is zero);
+the monodromy is computed by the same machinery and has one more structural zero.
+
+Beyond the step (tau > 1: a late landing) the reference is the gait's extension re-expressed
+by tau (the design's ``extension``); before it (tau < 0: a perturbed post-impact state) the
+cubic Taylor polynomial of ``q_d`` at ``tau = 0``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .exceptions import GaitError
+from .gait import Gait, _septic_hermite
+from .model import NQ
+
+PHASES = ("time", "state")
+"""Phase variables: ``"time"`` (the paper's rho) and ``"state"`` (tau(q), the hip angle)."""
+TAU_NODES = 400
+"""Hermite nodes of the reference per unit of tau."""
+
+
+class StatePhase:
+    """The gait re-expressed by the hip-angle phase tau(q) (see the module docstring).
+
+    Args:
+        gait: the desired gait (its extension beyond T is re-expressed too).
+
+    Raises:
+        GaitError: the hip angle is not increasing along the gait (no phase variable).
+    """
+
+    def __init__(self, gait: Gait):
+        self.gait = gait
+        robot = gait.robot
+        self.l1, self.l2 = robot.l_shin, robot.l_thigh
+        q0 = gait.evaluate(0.0)[0]
+        qT = gait.evaluate(gait.T)[0]
+        self.theta_plus, self.theta_minus = self.theta(q0), self.theta(qT)
+        self.dtheta = self.theta_minus - self.theta_plus
+        rho = np.linspace(0.0, gait.rho_max, 2001)
+        q, v = gait.evaluate(rho)[:2]
+        rate = np.array([self.theta_q(qi) @ vi for qi, vi in zip(q, v)])
+        if not (self.dtheta > 0 and np.all(rate > 0)):
+            raise GaitError(f"the hip angle about the stance foot does not increase along the gait (its least rate "
+                            f"{rate.min():.3g} rad/s, range {self.dtheta:.3g} rad): it cannot be the phase variable")
+        self._rho_of = (np.array([self.tau(qi) for qi in q]), rho)  # tau -> rho, a monotone table
+        self.tau_max = float(self._rho_of[0][-1])
+        self._build()
+
+    # ------------------------------------------------------------------ theta(q) and its derivatives
+    def _phi(self, q1: float) -> tuple[float, float, float, float]:
+        """phi(q1) = atan2(l2 s, l1 + l2 c) and its first three derivatives."""
+        l1, l2 = self.l1, self.l2
+        s, c = np.sin(q1), np.cos(q1)
+        D = l1 * l1 + l2 * l2 + 2 * l1 * l2 * c
+        k = l1 * l2 * (l2 * l2 - l1 * l1)
+        return (float(np.arctan2(l2 * s, l1 + l2 * c)), (l2 * l2 + l1 * l2 * c) / D, k * s / D**2,
+                k * (c * D + 4 * l1 * l2 * s * s) / D**3)
+
+    def theta(self, q) -> float:
+        """Angle of the hip about the stance foot from the vertical [rad], positive forward."""
+        return float(q[0]) + self._phi(float(q[1]))[0]
+
+    def theta_q(self, q) -> np.ndarray:
+        g = np.zeros(NQ)
+        g[0], g[1] = 1.0, self._phi(float(q[1]))[1]
+        return g
+
+    def tau(self, q) -> float:
+        """The phase tau(q) (0 at the gait's post-impact state, 1 at its landing)."""
+        return (self.theta(q) - self.theta_plus) / self.dtheta
+
+    def tau_derivatives(self, q) -> tuple[float, np.ndarray, float, float]:
+        """``(tau, tau_q (5,), tau_11, tau_111)``: tau depends on q0 linearly and on q1 through phi,
+        so its Hessian has the single entry tau_11 = d^2 tau / dq1^2 (and likewise the third)."""
+        phi, d1, d2, d3 = self._phi(float(q[1]))
+        g = np.zeros(NQ)
+        g[0], g[1] = 1.0 / self.dtheta, d1 / self.dtheta
+        return (float(q[0]) + phi - self.theta_plus) / self.dtheta, g, d2 / self.dtheta, d3 / self.dtheta
+
+    # ------------------------------------------------------------------ the reference in tau
+    def _rho(self, tau: float) -> float:
+        """The gait's phase rho at which tau(q_gait(rho)) = tau (Newton from the table's guess)."""
+        g = self.gait
+        r = float(np.interp(tau, *self._rho_of))
+        for _ in range(30):
+            q, v = g.evaluate(r)[:2]
+            t, tq, _, _ = self.tau_derivatives(q)
+            step = (t - tau) / (tq @ v)
+            r = min(max(r - step, 0.0), g.rho_max)
+            if abs(step) < 1e-15 * max(1.0, r):
+                break
+        return r
+
+    def gait_tau_derivatives(self, rho: float) -> tuple[np.ndarray, np.ndarray]:
+        """Along the gait at rho: ``(q, v, a, j)`` ``(4, 5)`` and ``(tau, dtau, ddtau, dddtau)`` ``(4,)``."""
+        q, v, a, j = self.gait.evaluate(rho, order=3)
+        t, tq, t11, t111 = self.tau_derivatives(q)
+        v1, a1 = v[1], a[1]
+        dtau = tq @ v
+        ddtau = tq @ a + t11 * v1 * v1
+        dddtau = tq @ j + 3 * t11 * v1 * a1 + t111 * v1**3
+        return np.array([q, v, a, j]), np.array([t, dtau, ddtau, dddtau])
+
+    def derivatives_at_rho(self, rho: float) -> np.ndarray:
+        """``(4, 5)``: q_d and its first three tau-derivatives at the gait's phase rho."""
+        X, t = self.gait_tau_derivatives(rho)
+        q, v, a, j = X
+        _, d1, d2, d3 = t
+        q1 = v / d1
+        q2 = (a - q1 * d2) / d1**2
+        q3 = (j - 3 * q2 * d1 * d2 - q1 * d3) / d1**3
+        return np.array([q, q1, q2, q3])
+
+    def _build(self):
+        n = int(np.ceil(self.tau_max * TAU_NODES))
+        self._h = 1.0 / TAU_NODES
+        taus = np.arange(n + 1) * self._h
+        taus[-1] = min(taus[-1], self.tau_max)
+        D = np.array([self.derivatives_at_rho(self._rho(t)) for t in taus])  # (n+1, 4, 5)
+        tables = [_septic_hermite(D[:, :, k], self._h) for k in range(NQ)]  # per coordinate: 4 x (n, 8 - m)
+        self._table = np.zeros((n, 4, 8, NQ))
+        for k in range(NQ):
+            for m in range(4):
+                self._table[:, m, : 8 - m, k] = tables[k][m] / self._h**m
+        self._powers = np.arange(8.0)
+        self._taylor0 = D[0]  # for tau < 0
+        self._n = n
+
+    def reference(self, tau: float) -> np.ndarray:
+        """``(4, 5)``: q_d, q_d', q_d'', q_d''' (derivatives in tau) at ``tau`` (no checks; tau is
+        clamped to the table's end beyond it, and continued by the Taylor cubic below 0)."""
+        if tau < 0.0:
+            d = self._taylor0
+            return np.array([d[0] + tau * (d[1] + tau * (d[2] / 2 + tau * d[3] / 6)),
+                             d[1] + tau * (d[2] + tau * d[3] / 2), d[2] + tau * d[3], d[3]])
+        s = min(tau, self.tau_max) / self._h
+        i = min(int(s), self._n - 1)
+        return (s - i) ** self._powers @ self._table[i]
+
+    def periodicity_residual(self) -> np.ndarray:
+        """impact(x_d(tau = 1)) - x_d(tau = 0), ``(10,)``: the gait's orbit in its tau form."""
+        robot = self.gait.robot
+        out = []
+        for tau in (0.0, 1.0):
+            rho = self._rho(tau)
+            _, t = self.gait_tau_derivatives(rho)
+            R = self.reference(tau)
+            out.append((R[0], R[1] * t[1]))
+        (q0, v0), (q1, v1) = out
+        imp = robot.impact(q1, v1)
+        return np.r_[imp.q - q0, imp.v - v0]
+
+    # ------------------------------------------------------------------ tracking errors
+    def errors(self, q, v):
+        """``(e, de, P, c, R, dtau, tq, t11)`` at (q, v): the position and velocity errors, the
+        acceleration error ``dde = P a - c``, the reference R (4, 5) and phase terms."""
+        tau, tq, t11, _ = self.tau_derivatives(q)
+        R = self.reference(tau)
+        dtau = tq @ v
+        e = q - R[0]
+        de = v - R[1] * dtau
+        P = np.eye(NQ) - np.outer(R[1], tq)
+        c = R[2] * dtau * dtau + R[1] * (t11 * v[1] * v[1])
+        return e, de, P, c, R, dtau, tq, t11
+
+    def error_jacobians(self, q, v, a):
+        """Partials of (e, de, dde) w.r.t. (q, v, a): three tuples ``(d/dq, d/dv, d/da)``, each (5, 5)."""
+        tau, tq, t11, t111 = self.tau_derivatives(q)
+        R = self.reference(tau)
+        d1, d2, d3 = R[1], R[2], R[3]
+        dtau = tq @ v
+        ddtau = tq @ a + t11 * v[1] * v[1]
+        e1 = np.zeros(NQ)
+        e1[1] = 1.0
+        dtau_q = t11 * v[1] * e1  # d(tau_q v)/dq
+        ddtau_q = t11 * a[1] * e1 + t111 * v[1] ** 2 * e1  # d(tau_q a + tau_11 v1^2)/dq
+        P = np.eye(NQ) - np.outer(d1, tq)
+        Z = np.zeros((NQ, NQ))
+        e_x = (P, Z, Z)
+        de_x = (-np.outer(d2 * dtau, tq) - np.outer(d1, dtau_q), P, Z)
+        dde_q = (-np.outer(d3 * dtau**2, tq) - 2 * dtau * np.outer(d2, dtau_q) - np.outer(d2 * ddtau, tq)
+                 - np.outer(d1, ddtau_q))
+        dde_v = -2 * dtau * np.outer(d2, tq) - np.outer(d1, 2 * t11 * v[1] * e1)
+        return e_x, de_x, (dde_q, dde_v, P)
+
+
+def state_phase(gait: Gait) -> StatePhase:
+    """The (cached) state phase of ``gait``."""
+    cache = gait.__dict__.setdefault("_state_phase", {})
+    if "phase" not in cache:
+        cache["phase"] = StatePhase(gait)
+    return cache["phase"]
