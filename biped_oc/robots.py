@@ -3,9 +3,24 @@
 Shipped robots (:func:`load_robot`, the ``--robot`` option of every command):
 
 * ``"paper"``: the paper's five-link biped, Table I (``urdf/five_link_biped.urdf``);
+* ``"rabbit"``: RABBIT (``urdf/rabbit.urdf``), with its motors' reflected inertia;
+* ``"rabbit-no-armature"``: the same links without it;
 
 any other value is read as the path of a URDF of the same topology
 (:meth:`biped_oc.model.Biped.from_urdf` checks it).
+
+RABBIT is the five-link point-foot biped of Chevallereau et al., "RABBIT: a testbed for
+advanced control theory" (IEEE Control Systems Magazine, 2003) and Westervelt, Grizzle,
+Chevallereau, Choi, Morris, *Feedback Control of Dynamic Bipedal Robot Locomotion* (2007),
+with their published parameters: torso 12 kg, 0.625 m, centre of mass 0.24 m above the
+hip, 1.33 kg m^2; femur 6.8 kg, 0.4 m, 0.11 m below the hip, 0.47 kg m^2; tibia 3.2 kg,
+0.4 m, 0.24 m below the knee, 0.20 kg m^2 (inertias about the link's centre of mass).
+Its four motors (rotor 3.32e-4 kg m^2, gear ratio 50) add a reflected inertia of
+:data:`RABBIT_ARMATURE` ``= 3.32e-4 * 50**2 = 0.83`` kg m^2 on each actuated joint (Pinocchio's
+armature). ``"rabbit"`` includes it, as the real robot has it; ``"rabbit-no-armature"`` (or
+``load_robot("rabbit", armature=0.0)``, which gets that name) leaves it out. The armature
+is part of the robot's digest, so gaits and designs of the two are not interchangeable.
+RABBIT studies bound the motor torques to 100 N m (:data:`RABBIT_TORQUE_BOUND`).
 
 The rest of this module locates robot descriptions shipped by ``example-robot-data``.
 
@@ -35,11 +50,24 @@ from __future__ import annotations
 import importlib.metadata as md
 from pathlib import Path, PurePosixPath
 
+import numpy as np
+
 from .exceptions import ModelError
+
+RABBIT_ROTOR_INERTIA = 3.32e-4
+"""RABBIT's rotor inertia [kg m^2]."""
+RABBIT_GEAR_RATIO = 50.0
+"""RABBIT's gear ratio (every actuated joint)."""
+RABBIT_ARMATURE = RABBIT_ROTOR_INERTIA * RABBIT_GEAR_RATIO**2
+"""RABBIT's reflected rotor inertia on each actuated joint [kg m^2]: ``3.32e-4 * 50**2 = 0.83``."""
+RABBIT_TORQUE_BOUND = 100.0
+"""Motor torque bound [N m] used in RABBIT studies."""
 
 #: Shipped robots: name -> (URDF file in ``urdf/``, keyword arguments of :class:`~biped_oc.model.Biped`).
 SHIPPED = {
     "paper": ("five_link_biped.urdf", {}),
+    "rabbit": ("rabbit.urdf", {"armature": RABBIT_ARMATURE}),
+    "rabbit-no-armature": ("rabbit.urdf", {"armature": 0.0}),
 }
 DEFAULT_ROBOT = "paper"
 
@@ -55,7 +83,9 @@ def load_robot(spec=DEFAULT_ROBOT, **kwargs):
     Args:
         spec: a name of :data:`SHIPPED`, a path to a ``.urdf`` file, or a ``Biped`` (returned as is).
         **kwargs: environment and options of :class:`~biped_oc.model.Biped` (slope, force, mu,
-            armature), overriding the shipped robot's.
+            armature), overriding the shipped robot's. A shipped robot given another armature is
+            named after the shipped robot that has it (``load_robot("rabbit", armature=0.0).name ==
+            "rabbit-no-armature"``), or ``"<robot>-armature-<value>"``, unless ``name`` is given.
 
     Raises:
         ModelError: an unknown name, a missing file or a URDF of the wrong topology.
@@ -67,11 +97,42 @@ def load_robot(spec=DEFAULT_ROBOT, **kwargs):
     name = str(spec)
     if name in SHIPPED:
         fname, opts = SHIPPED[name]
-        return Biped(urdf_dir() / fname, **{"name": name, **opts, **kwargs})
+        merged = {**opts, **kwargs}
+        merged.setdefault("name", _shipped_name(name, merged.get("armature", 0.0)))
+        return Biped(urdf_dir() / fname, **merged)
     path = Path(name)
     if path.suffix.lower() != ".urdf" and not path.exists():
         raise ModelError(f"unknown robot {name!r}: give a shipped robot ({', '.join(SHIPPED)}) or the path of a .urdf file")
     return Biped.from_urdf(path, **kwargs)
+
+
+def _same_armature(a, b) -> bool:
+    try:
+        return bool(np.array_equal(np.broadcast_to(np.asarray(a, dtype=float), (4,)),
+                                   np.broadcast_to(np.asarray(b, dtype=float), (4,))))
+    except (TypeError, ValueError):  # a malformed armature: Biped reports it
+        return False
+
+
+def _shipped_name(name: str, armature) -> str:
+    """Name of shipped robot ``name`` loaded with ``armature``: its own if the armature is the shipped
+    one, else that of the shipped robot with the same URDF and this armature (``"rabbit"`` with
+    ``armature=0`` is ``"rabbit-no-armature"``), else ``"<robot>-armature-<value>"``. Gait and design files
+    record the name, and a shipped name is reloaded with its shipped armature."""
+    fname, opts = SHIPPED[name]
+    if _same_armature(opts.get("armature", 0.0), armature):
+        return name
+    for other, (f, o) in SHIPPED.items():
+        if f == fname and _same_armature(o.get("armature", 0.0), armature):
+            return other
+    base = next(other for other, (f, _) in SHIPPED.items() if f == fname)
+    try:
+        a = np.asarray(armature, dtype=float).ravel()
+        tag = f"{a[0]:g}" if a.size and np.all(a == a[0]) else "custom"
+    except (TypeError, ValueError):
+        tag = "custom"
+    return f"{base}-armature-{tag}"
+
 
 DISTRIBUTION = "example-robot-data"
 """Name of the distribution on PyPI."""
