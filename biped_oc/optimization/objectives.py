@@ -8,6 +8,15 @@
   with velocities scaled by the step time (a dimensionless transient gain) and
   ``cond_max`` the worst decoupling-matrix conditioning along the orbit; the search then
   ranks its best candidates by their basin measure ``s*`` (walks of the full simulation).
+* ``physical``: the robust value for a design that may also search its gain ``K_p`` and
+  post-impact correction (the design's other options, e.g. the constrained controller, are
+  fixed); a constraint of the constrained controller active on the orbit counts as a failed
+  A2 (the monodromy would not describe it); the best candidates are ranked by ``s*`` in the
+  physical world (contact checks, torque bound).
+
+A candidate is a :class:`~biped_oc.design.Design` built by :class:`Parameterization` from the
+parameter vector: the output parameters, and with ``gains`` also ``log10 K_p`` and the
+correction (each clipped to its range), on top of a template of fixed options.
 """
 
 from __future__ import annotations
@@ -22,7 +31,7 @@ from ..exceptions import BipedOCError, StateError
 from ..model import NQ, NU
 from .parameterization import case1_outputs, case2_outputs
 
-OBJECTIVES = ("paper", "robust")
+OBJECTIVES = ("paper", "robust", "physical")
 PENALTY_INVALID = 100.0
 """Objective of a candidate that is not a controller (singular matrices, non-finite monodromy)."""
 PENALTY_UNSTABLE = 10.0
@@ -31,15 +40,24 @@ LAMBDA_CAP = 1e3
 """Cap of lambda_s inside the unstable penalty (keeps CMA-ES's ranking finite)."""
 COND_REF = 100.0
 """Decoupling-matrix conditioning below which the robust objective adds no penalty."""
+LOG_KP_RANGE = (1.0, 5.0)
+"""Searched K_p between 10 and 1e5 [1/s or 1/s^2] (log10): beyond, the output dynamics are either
+slower than a step or stiffer than the integrators need."""
+CORRECTION_RANGE = (0.0, 0.8)
+"""Searched post-impact correction length, as a fraction of T."""
 
 
 @dataclass(frozen=True)
 class Parameterization:
-    """How a parameter vector becomes outputs: Case 1 (a null direction, 5 numbers) or
-    Case 2 with ``H_Tp`` fixed (the 20 entries of ``H H_Tv``)."""
+    """How a parameter vector becomes a design: Case 1 (a null direction, 5 numbers) or
+    Case 2 with ``H_Tp`` fixed (the 20 entries of ``H H_Tv``), and with ``gains`` two more
+    numbers, ``log10 K_p`` and the correction. ``template``: the design's fixed fields
+    (``Kp``, ``correction``, ``controller``, ``extension``, ``phase``)."""
 
     case: int
     H_Tp: tuple | None = None
+    gains: bool = False
+    template: tuple = ()
 
     def __post_init__(self):
         if self.case not in (1, 2):
@@ -48,15 +66,34 @@ class Parameterization:
             raise StateError("Case 2 needs the fixed H_Tp (the Case 1 result): the paper's two-step procedure")
         if self.H_Tp is not None:
             object.__setattr__(self, "H_Tp", tuple(map(tuple, np.asarray(self.H_Tp, dtype=float))))
+        object.__setattr__(self, "template", tuple(sorted(dict(self.template).items())))
+
+    @property
+    def n_outputs(self) -> int:
+        return NQ if self.case == 1 else NU * NQ
 
     @property
     def size(self) -> int:
-        return NQ if self.case == 1 else NU * NQ
+        return self.n_outputs + 2 * self.gains
 
     def outputs(self, x, name: str = ""):
+        x = np.asarray(x, dtype=float)[: self.n_outputs]
         if self.case == 1:
             return case1_outputs(x, name)
         return case2_outputs(np.array(self.H_Tp), x, name)
+
+    def design(self, x, name: str = "candidate"):
+        """The :class:`~biped_oc.design.Design` of the parameter vector ``x``."""
+        from ..design import Design
+
+        out = self.outputs(x)
+        fields = dict(self.template)
+        if self.gains:
+            x = np.asarray(x, dtype=float)
+            fields["Kp"] = 10.0 ** float(np.clip(x[self.n_outputs], *LOG_KP_RANGE))
+            fields["correction"] = float(np.clip(x[self.n_outputs + 1], *CORRECTION_RANGE))
+            fields.pop("Kd", None)
+        return Design(name, self.case, out.H_Tp, out.H_Tv if self.case == 2 else None, **fields)
 
 
 @dataclass(frozen=True)
@@ -64,7 +101,6 @@ class Objective:
     """Which objective, with its constants (see the module docstring)."""
 
     kind: str = "paper"
-    Kp: float = 40000.0
     intervals: int = 80
     lambda_floor: float = 0.3
     w_gain: float = 0.1
@@ -79,6 +115,7 @@ class Objective:
             return PENALTY_UNSTABLE + min(lam, LAMBDA_CAP)
         if self.kind == "paper":
             return lam
+        # robust and physical
         return (max(lam, self.lambda_floor) + self.w_gain * np.log10(max(gain, 1.0))
                 + self.w_cond * max(0.0, np.log10(cond / COND_REF)))
 
@@ -118,7 +155,7 @@ def evaluate(context: Context, param: Parameterization, objective: Objective, x,
 
     x = np.asarray(x, dtype=float)
     try:
-        c = Controller(context.robot, context.gait, param.outputs(x), Kp=objective.Kp)
+        c = Controller.from_design(context.robot, context.gait, param.design(x))
         m = monodromy(c, intervals or objective.intervals)
     except (BipedOCError, np.linalg.LinAlgError) as exc:
         return Candidate(x.tolist(), PENALTY_INVALID, error=str(exc))

@@ -21,7 +21,7 @@ from ..design import Design
 from ..exceptions import OptimizationError, StateError
 from ..model import NQ
 from ..outputs import Outputs
-from .objectives import OBJECTIVES, Candidate, Objective, Parameterization, evaluate
+from .objectives import CORRECTION_RANGE, LOG_KP_RANGE, OBJECTIVES, Candidate, Objective, Parameterization, evaluate
 from .parameterization import case2_start
 
 FINAL_INTERVALS = 160
@@ -32,6 +32,8 @@ CASE1_START = (0.3931394725234767, -0.49291114130766517, -0.3112679142998585, 0.
 """The fixed Case 1 start: the null direction of H H_Tp of the shipped "hand_picked" design
 (a short search on the paper's robot). It is only a start: the seeded restarts cover other
 robots; ``Settings.x0`` overrides it."""
+GAIN_STD = (0.5, 0.1)
+"""CMA-ES's initial steps of log10 K_p and of the correction (fraction of T)."""
 DISTINCT = 1e-2
 """Two candidates are distinct when their unit parameter vectors differ by more than this."""
 
@@ -57,6 +59,10 @@ class Settings:
         lambda_floor, w_gain, w_cond: robust-objective constants.
         top_k: robust: number of best distinct candidates whose basin s* is measured.
         basin_steps, basin_max, basin_tol: s* settings (walk length, largest s tried, bisection tolerance).
+        world: where s* is measured: "ideal" (the paper's) or "physical" (contact checks, |u| <= 100 N m).
+        controller, correction, extension, phase: the design's fixed options (see
+            :class:`~biped_oc.design.Design`); with ``search_gains`` K_p and the correction are
+            searched too (``Kp`` and ``correction`` are then the start).
     """
 
     case: int = 1
@@ -77,6 +83,12 @@ class Settings:
     basin_steps: int = 15
     basin_max: float = 6.0
     basin_tol: float = 0.1
+    world: str = "ideal"
+    controller: str = "io"
+    correction: float = 0.0
+    extension: str = "polynomial"
+    phase: str = "time"
+    search_gains: bool = False
 
     def validate(self) -> None:
         if self.case not in (1, 2):
@@ -95,28 +107,54 @@ class Settings:
             raise StateError(f"sigma0 must be positive, got {self.sigma0}")
         if not (np.isfinite(self.Kp) and self.Kp > 0):
             raise StateError(f"Kp must be positive, got {self.Kp}")
+        if self.world not in ("ideal", "physical"):
+            raise StateError(f"world must be 'ideal' or 'physical', got {self.world!r}")
+        self.parameterization().design(self.start(0))  # the fixed options are valid (a named error if not)
 
     def parameterization(self) -> Parameterization:
-        return Parameterization(self.case, self.H_Tp)
+        template = {"Kp": self.Kp, "correction": self.correction, "controller": self.controller,
+                    "extension": self.extension, "phase": self.phase}
+        return Parameterization(self.case, self.H_Tp, self.search_gains, tuple(template.items()))
 
     def objective_spec(self) -> Objective:
-        return Objective(self.objective, self.Kp, self.intervals, self.lambda_floor, self.w_gain, self.w_cond)
+        return Objective(self.objective, self.intervals, self.lambda_floor, self.w_gain, self.w_cond)
+
+    def walk_world(self):
+        from ..simulation import World
+
+        return World.physical() if self.world == "physical" else World.ideal()
 
     def outputs(self, x) -> Outputs:
         return self.parameterization().outputs(x)
 
     def start(self, restart: int = 0) -> np.ndarray:
+        if self.x0 is not None and restart == 0:
+            return np.asarray(self.x0, dtype=float)
+        gains = np.array([np.log10(self.Kp), self.correction]) if self.search_gains else np.zeros(0)
         if restart > 0:
             rng = np.random.default_rng([self.seed, restart])
             if self.case == 1:
-                return rng.normal(size=NQ)
-            base = case2_start(self.H_Tp)
-            return base * (1.0 + RESTART_SPREAD * rng.normal(size=base.size))
-        if self.x0 is not None:
-            return np.asarray(self.x0, dtype=float)
+                x = rng.normal(size=NQ)
+            else:
+                base = case2_start(self.H_Tp)
+                x = base * (1.0 + RESTART_SPREAD * rng.normal(size=base.size))
+            if self.search_gains:
+                gains = np.array([rng.uniform(*LOG_KP_RANGE), rng.uniform(*CORRECTION_RANGE)])
+            return np.r_[x, gains]
         if self.case == 1:  # a fixed start, independent of what the package ships as default
-            return np.array(CASE1_START)
-        return case2_start(self.H_Tp)
+            return np.r_[CASE1_START, gains]
+        return np.r_[case2_start(self.H_Tp), gains]
+
+    def stds(self, x_start: np.ndarray) -> np.ndarray:
+        """CMA-ES's per-coordinate step multipliers: outputs as ``sigma0`` says; log10 K_p and the
+        correction on their own scales."""
+        n = self.parameterization().n_outputs
+        out = np.ones(x_start.size)
+        if self.case == 2:  # H H_Tv entries ~ 1/k: relative to their size
+            out[:n] = float(np.sqrt(np.mean(x_start[:n] ** 2)))
+        if self.search_gains:
+            out[n:] = [GAIN_STD[0] / self.sigma0, GAIN_STD[1] / self.sigma0]
+        return out
 
 
 @dataclass
@@ -136,9 +174,9 @@ class OptimizationResult:
         """The result as a :class:`~biped_oc.design.Design` tied to its robot and gait."""
         rec = {k: v for k, v in self.best.items() if k not in ("x", "basin")}
         rec["settings"] = self.settings
-        return Design(name or self.settings["objective"], self.outputs.case, self.outputs.H_Tp,
-                      self.outputs.H_Tv if self.outputs.case == 2 else None, Kp=self.settings["Kp"],
-                      robot_digest=self.robot.get("digest"), gait_digest=self.gait_digest, record=rec)
+        rec["world"] = self.settings.get("world", "ideal")
+        d = Settings(**self.settings).parameterization().design(self.best["x"], name or self.settings["objective"])
+        return d.with_(robot_digest=self.robot.get("digest"), gait_digest=self.gait_digest, record=rec)
 
     def to_dict(self) -> dict:
         from ..io import versions
@@ -233,9 +271,8 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
                 if settings.popsize:
                     opts["popsize"] = settings.popsize
                 x_start = settings.start(restart)
-                # Case 2 parameters are H H_Tv entries ~ 1/k: the step is relative to their size
-                sigma = settings.sigma0 * (1.0 if settings.case == 1 else float(np.sqrt(np.mean(x_start**2))))
-                es = cma.CMAEvolutionStrategy(x_start, sigma, opts)
+                opts["CMA_stds"] = settings.stds(x_start)
+                es = cma.CMAEvolutionStrategy(x_start, settings.sigma0, opts)
                 while not es.stop():
                     X = es.ask()
                     todo = [x for x in X if _key(x) not in cache]
@@ -258,11 +295,11 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
             # the final re-evaluations at FINAL_INTERVALS run here (a few, and never from the checkpoint)
             best = evaluate(context, param, objective, ranked[0].x, FINAL_INTERVALS).to_dict()
             result_basin, candidates = None, []
-            if settings.objective == "robust":
+            if settings.objective in ("robust", "physical"):
                 for c in _distinct(ranked, settings.top_k):
                     ctrl = _controller(context, settings, c.x)
                     b = s_star(ctrl, ex, s_max=settings.basin_max, tol=settings.basin_tol, steps=settings.basin_steps,
-                               options=WalkOptions(), workers=workers)
+                               options=WalkOptions(world=settings.walk_world()), workers=workers)
                     candidates.append({**evaluate(context, param, objective, c.x, FINAL_INTERVALS).to_dict(),
                                        "s_star": b.s_star, "basin": b.to_dict()})
                 candidates.sort(key=lambda c: (-c["s_star"], c["f"]))
@@ -281,7 +318,7 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
 def _controller(context: Context, settings: Settings, x):
     from ..controller import Controller
 
-    return Controller(context.robot, context.gait, settings.outputs(x), Kp=settings.Kp)
+    return Controller.from_design(context.robot, context.gait, settings.parameterization().design(x))
 
 
 def _distinct(ranked: list, k: int, min_dist: float = DISTINCT) -> list:
