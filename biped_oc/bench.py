@@ -1,7 +1,7 @@
-"""Benchmarks: the monodromy matrix against finite differences of the simulation, and
-the simulation's integrators (``biped-oc bench``).
+"""Benchmarks: the monodromy matrix against finite differences of the simulation, the
+simulation's integrators, walks and one s* evaluation (``biped-oc bench``).
 
-Two measurements, each on one core:
+Four measurements, each on one core, each against a baseline measured in the same run:
 
 1. **Stability analysis.** One evaluation of :func:`biped_oc.stability.monodromy` for
    the shipped outputs (after a warm-up that builds the gait's cached orbit grid; the
@@ -11,21 +11,34 @@ Two measurements, each on one core:
    eigenvalues to about the same accuracy. The accuracy of both is measured against a
    reference monodromy at 640 intervals (eigenvalues of modulus > 1e-3).
 2. **Integrators of the simulation.** One walking step from a small initial error
-   (:data:`DQ0`, :data:`DV0`; ground-force checks off) with each ``solve_ivp`` method at
-   the simulation's default tolerances, and BDF/LSODA also at rtol 1e-12 (about Radau's
-   accuracy at the default): wall time, right-hand-side and Jacobian evaluations,
-   integrator steps, and the error of the landing state and time against a Radau run
-   at rtol 1e-12. An explicit method that diverges (DOP853 in Case 2: K_p = 40000 makes
-   the closed loop stiff) is run again with a bounded step. This is what justifies Radau
-   with the analytic Jacobian as :func:`biped_oc.simulation.simulate`'s default: at the
-   default tolerance it is ~1000x more accurate than BDF and LSODA, and at equal accuracy
-   BDF costs about the same, LSODA and the explicit method several times more (Case 2).
+   (:data:`DQ0`, :data:`DV0`; ground-force checks off) with simulate's default (the
+   project's Radau5 at its default tolerances) and each ``solve_ivp`` method at the former
+   default tolerances (:data:`SIM_RTOL`), and BDF/LSODA also at rtol 1e-12: wall time,
+   right-hand-side and Jacobian evaluations, integrator steps, and the error of the landing
+   state and time against a Radau run at rtol 1e-12. An explicit method that diverges
+   (DOP853 in Case 2: K_p = 40000 makes the closed loop stiff) is run again with a bounded
+   step.
+3. **Walks** (:func:`bench_walks`). The real-time factor (simulated / wall time) of a
+   15-step walk, for the paper's IO controller in the ideal world from the gait's own
+   post-impact state and for its constrained variant (QP, post-impact correction 0.3 T)
+   in the physical world from the Fig. 2 errors, Cases 1 and 2, with simulate's default
+   integrator and with the :data:`BASELINE` (scipy's Radau at rtol 1e-8, the former
+   default): the speed-up is the ratio of their times. Accuracy of both against the
+   :data:`REFERENCE` (scipy's Radau at rtol 1e-12, the same walk): the largest relative
+   error of the post-impact states and the largest landing-time error.
+4. **One s* evaluation** (:func:`bench_s_star`): the basin measure of the physical QP
+   controller (Case 2; s_max 4, tol 0.25, 15-step walks) through an in-process
+   :class:`SerialExecutor`, with the default integrator, against its N walks simulated
+   with scipy's Radau at the study's tolerances ("one s* = N walks x the baseline walk").
 
-Timings are medians over ``repeats`` (:func:`time.perf_counter`); the finite-difference
-Jacobian (tens of seconds) runs once. The process is pinned to one CPU
-(``os.sched_setaffinity``) and BLAS/OpenMP are limited to one thread: ``main`` re-runs
-itself in a child process with ``OMP_NUM_THREADS=1`` (and the OpenBLAS/MKL variables)
-unless they are already set, because they are read when numpy is imported.
+Timings are medians over ``repeats`` (:func:`time.perf_counter`; the integrators and the
+walks use at most 3, alternating the default and the baseline; s* runs once, as do the
+finite-difference Jacobian and each walk's reference). ``--quick`` uses cheaper finite
+differences, one run each, 1-step walks and a coarse s* (2-step walks, tol 1). The process
+is pinned to one CPU (``os.sched_setaffinity``) and BLAS/OpenMP are limited to one thread:
+``main`` re-runs itself in a child process with ``OMP_NUM_THREADS=1`` (and the
+OpenBLAS/MKL variables) unless they are already set, because they are read when numpy is
+imported.
 
 The command line is :mod:`biped_oc.cli.bench`; this module does the measurements.
 """
@@ -35,6 +48,8 @@ from __future__ import annotations
 import os
 import sys
 import time
+from concurrent.futures import Executor, Future
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -55,7 +70,7 @@ FD_SETTINGS = {
 #: output transient (time constant 1/K_p = 25 us) leave the friction cone.
 DQ0 = np.array([2e-3, -2e-3, 2e-3, 2e-3, -2e-3])  # [rad]
 DV0 = np.array([-1e-2, 1e-2, 1e-2, -1e-2, 1e-2])  # [rad/s]
-SIM_RTOL, SIM_ATOL = 1e-8, 1e-9  # the simulation's defaults
+SIM_RTOL, SIM_ATOL = 1e-8, 1e-9  # the simulation's former defaults (with scipy's Radau): the baseline
 REF_RTOL, REF_ATOL = 1e-12, 1e-13
 
 
@@ -119,33 +134,50 @@ def bench_stability(controller, repeats: int, fd: tuple[float, float, str], inte
 
 
 def counting_controller(base):
-    """A copy of the :class:`~biped_oc.controller.Controller` ``base`` that counts
-    right-hand-side solves (``n_rhs``) and Jacobian evaluations (``n_jac``).
+    """A copy of the controller ``base`` (its class, design, correction and phase kept) that
+    counts right-hand-side evaluations (``n_rhs``) and analytic Jacobians (``n_jac``).
 
-    ``n_rhs`` counts :meth:`solve` calls without the condition-number check: the
-    integrator's right-hand side, including scipy's finite-difference Jacobians (the
-    simulation's per-step samples use ``check=True`` and are not counted).
+    ``n_rhs`` counts the control law at the integrator's states (:meth:`_law` without the
+    condition-number check, and each state of a batched :meth:`_law_batch` call): the
+    right-hand side, including finite-difference Jacobians and the law evaluation that
+    precedes an analytic Jacobian when the integrator does not pass ``f(x)`` (scipy). The
+    simulation's per-step samples use ``check=True`` and are not counted.
     """
-    from .controller import Controller
+    import copy
 
-    class CountingController(Controller):
-        def solve(self, rho, q, v, *, check: bool = True):
-            if not check:
+    cls = type(base)
+
+    class Counting(cls):
+        def _law(self, rho, q, v, c, check):
+            if not check and not self._in_batch:
                 self.n_rhs += 1
-            return super().solve(rho, q, v, check=check)
+            return super()._law(rho, q, v, c, check)
 
-        def acceleration_jacobian(self, rho, q, v, a=None):
+        def _law_batch(self, rho, q, v, c):
+            self.n_rhs += len(rho)
+            self._in_batch = True  # a fallback to one _law per state is not counted twice
+            try:
+                return super()._law_batch(rho, q, v, c)
+            finally:
+                self._in_batch = False
+
+        def acceleration_jacobian(self, rho, q, v, a=None, c=None):
             self.n_jac += 1
-            return super().acceleration_jacobian(rho, q, v, a)
+            return super().acceleration_jacobian(rho, q, v, a=a, c=c)
 
-    c = CountingController(base.robot, base.gait, base.outputs, Kp=base.Kp, Kd=base.Kd)
+    Counting.__name__ = Counting.__qualname__ = "Counting" + cls.__name__
+    c = copy.copy(base)
+    c.__class__ = Counting
     c.n_rhs = c.n_jac = 0
+    c._in_batch = False
     return c
 
 
 def integrator_methods() -> list[tuple[str, object, dict]]:
     """(label, ``method`` argument of :func:`~biped_oc.simulation.simulate`, other options).
 
+    First simulate's default (the project's Radau5 at its default tolerances), then the
+    ``solve_ivp`` methods at :data:`SIM_RTOL` / :data:`SIM_ATOL` unless the options say otherwise.
     ``simulate`` passes its analytic Jacobian for the method names "Radau", "BDF" and
     "LSODA"; the ``Radau`` solver class (which ``solve_ivp`` also accepts) gets none, so
     scipy approximates the Jacobian by finite differences of the right-hand side.
@@ -153,7 +185,9 @@ def integrator_methods() -> list[tuple[str, object, dict]]:
     from scipy.integrate import Radau
 
     tight = {"rtol": 1e-12, "atol": 1e-13}  # about Radau's accuracy at the default tolerances
-    return [("Radau + analytic jac", "Radau", {}), ("Radau, no jac", Radau, {}), ("BDF + analytic jac", "BDF", {}),
+    d = simulate_defaults()
+    return [(f"{d['method']} (default), rtol {d['rtol']:g}", d["method"], {"rtol": d["rtol"], "atol": d["atol"]}),
+            ("Radau + analytic jac", "Radau", {}), ("Radau, no jac", Radau, {}), ("BDF + analytic jac", "BDF", {}),
             ("LSODA + analytic jac", "LSODA", {}), ("DOP853 (explicit)", "DOP853", {}),
             ("BDF + jac, rtol 1e-12", "BDF", tight), ("LSODA + jac, rtol 1e-12", "LSODA", tight)]
 
@@ -213,6 +247,216 @@ def bench_integrators(controller, repeats: int) -> list[dict]:
     return rows
 
 
+# --------------------------------------------------------------------------- walks: speed and accuracy
+#: Steps of the walks of :func:`bench_walks` and :func:`bench_s_star` (the studies' walks).
+WALK_STEPS = 15
+#: The baseline integrator: scipy's Radau with the analytic Jacobian at the former default tolerances.
+BASELINE = {"method": "Radau", "rtol": SIM_RTOL, "atol": SIM_ATOL}
+#: The reference of the accuracy figures (the same walk).
+REFERENCE = {"method": "Radau", "rtol": REF_RTOL, "atol": REF_ATOL}
+#: The design of the walks, and the fields that make its constrained (physical) variant.
+WALK_DESIGN = "paper"
+QP_OVERRIDES = {"controller": "qp", "correction": 0.3}
+#: The Fig. 2 multiple of the physical walks' initial error.
+QP_SCALE = 1.0
+#: s*: largest multiple, bracket tolerance, and the case (the physical QP controller).
+S_STAR_MAX, S_STAR_TOL, S_STAR_CASE = 4.0, 0.25, 2
+
+
+def simulate_defaults() -> dict:
+    """``method``, ``rtol`` and ``atol`` of :func:`~biped_oc.simulation.simulate` (read from its signature)."""
+    import inspect
+
+    from .simulation import simulate
+
+    p = inspect.signature(simulate).parameters
+    return {k: p[k].default for k in ("method", "rtol", "atol")}
+
+
+def _integrator_label(m: dict) -> str:
+    name = "Radau5" if m["method"] == "Radau5" else f"scipy {m['method']}"
+    return f"{name}, rtol {m['rtol']:g}"
+
+
+class SerialExecutor(Executor):
+    """A ``concurrent.futures`` executor that runs every task in the calling process, in
+    order: a walking study on one core, without a pool's start-up and pickling costs."""
+
+    def submit(self, fn, /, *args, **kwargs):
+        f = Future()
+        try:
+            f.set_result(fn(*args, **kwargs))
+        except BaseException as exc:  # as a pool would: the error is the future's
+            f.set_exception(exc)
+        return f
+
+
+@dataclass(frozen=True)
+class WalkSetup:
+    """One benchmarked walk: the controller, its initial state and the world."""
+
+    label: str
+    case: int
+    controller: object
+    q0: np.ndarray
+    v0: np.ndarray
+    world: str
+    start_tolerance: float
+
+    def simulate(self, steps: int, method: str, rtol: float, atol: float):
+        from .simulation import simulate
+
+        return simulate(self.controller, self.q0, self.v0, steps, world=self.world, method=method, rtol=rtol,
+                        atol=atol, start_tolerance=self.start_tolerance)
+
+
+def walk_setups(ctx, cases=(1, 2)) -> list[WalkSetup]:
+    """The walks of :func:`bench_walks`, per case: (a) the paper's IO controller in the ideal
+    world from the gait's own post-impact state; (b) its constrained variant (QP, post-impact
+    correction 0.3 T) in the physical world from the Fig. 2 errors times :data:`QP_SCALE`."""
+    from .studies import BASIN_START_TOLERANCE, initial_state
+
+    q0, v0, _ = ctx.gait.evaluate(0.0)
+    out = []
+    for case in cases:
+        out.append(WalkSetup(f"Case {case}, paper IO, ideal world, from the gait", case,
+                             ctx.controller(case, WALK_DESIGN), q0, v0, "ideal", 0.03))
+        qs, vs = initial_state(ctx.gait, QP_SCALE)
+        out.append(WalkSetup(f"Case {case}, QP + correction {QP_OVERRIDES['correction']:g} T, physical world, "
+                             f"Fig. 2 x {QP_SCALE:g}", case, ctx.controller(case, WALK_DESIGN, **QP_OVERRIDES),
+                             qs, vs, "physical", BASIN_START_TOLERANCE))
+    return out
+
+
+def simulated_time(res) -> float:
+    """Simulated time of a walk [s]: to its last landing, or to its fall."""
+    if res.fell and res.fall_time is not None:
+        return float(res.fall_time)
+    return float(res.steps[-1].t_impact) if res.steps else 0.0
+
+
+def walk_errors(res, ref) -> dict:
+    """Accuracy of the walk ``res`` against ``ref`` over their common steps: the largest
+    relative error of the post-impact states, ``|x - x_ref| / max(1, |x_ref|)`` per
+    component, and the largest landing-time error [s] (None when no step is common);
+    ``same_outcome``: the same number of steps and the same fall (or none)."""
+    n = min(len(res.steps), len(ref.steps))
+    same = len(res.steps) == len(ref.steps) and res.fell == ref.fell
+    if n == 0:
+        return {"state_error": None, "time_error": None, "steps_compared": 0, "same_outcome": same}
+    X, Xr = res.post_impact_states()[:n], ref.post_impact_states()[:n]
+    t = np.array([s.t_impact for s in res.steps[:n]])
+    tr = np.array([s.t_impact for s in ref.steps[:n]])
+    return {"state_error": float(np.max(np.abs(X - Xr) / np.maximum(1.0, np.abs(Xr)))),
+            "time_error": float(np.max(np.abs(t - tr))), "steps_compared": n, "same_outcome": same}
+
+
+def bench_walks(ctx, repeats: int, steps: int = WALK_STEPS, cases=(1, 2), log=None) -> list[dict]:
+    """Real-time factor and accuracy of :func:`walk_setups`' walks with simulate's default
+    integrator against the :data:`BASELINE`, both measured here.
+
+    Per walk: one :data:`REFERENCE` run first (timed once; it also warms the controller's
+    caches), then ``repeats`` rounds that run the default and the baseline in turn (so a
+    slow spell of the machine hits both), medians. ``speedup`` is the baseline's median
+    time over the method's; ``rtf`` is simulated time over wall time.
+    """
+    log = log or (lambda m: None)
+    methods = [("default", simulate_defaults()), ("baseline", dict(BASELINE))]
+    rows = []
+    setups = walk_setups(ctx, cases)
+    for i, w in enumerate(setups):
+        pair = " and ".join(_integrator_label(m) for _, m in methods)
+        log(f"  walk {i + 1}/{len(setups)}: {w.label}, {steps} steps: reference ({_integrator_label(REFERENCE)}), "
+            f"then {repeats} x ({pair})")
+        t = time.perf_counter()
+        ref = w.simulate(steps, **REFERENCE)
+        t_ref = time.perf_counter() - t
+        sim_t = simulated_time(ref)
+        times = {role: [] for role, _ in methods}
+        first = {}
+        for _ in range(repeats):
+            for role, m in methods:
+                t = time.perf_counter()
+                res = w.simulate(steps, **m)
+                times[role].append(time.perf_counter() - t)
+                first.setdefault(role, res)
+        base_s = float(np.median(times["baseline"]))
+        entries = []
+        for role, m in methods:
+            res, med = first[role], float(np.median(times[role]))
+            entries.append({"role": role, **m, "label": _integrator_label(m), "s": med, "times_s": times[role],
+                            "simulated_s": simulated_time(res), "rtf": simulated_time(res) / med,
+                            "speedup": base_s / med, "steps": len(res.steps), "fell": res.fell,
+                            "fall_reason": res.fall_reason, **walk_errors(res, ref)})
+        rows.append({"label": w.label, "case": w.case, "world": w.world, "controller": repr(w.controller),
+                     "steps_requested": steps, "steps": len(ref.steps), "fell": ref.fell,
+                     "fall_reason": ref.fall_reason, "simulated_s": sim_t, "repeats": repeats,
+                     "reference": {**REFERENCE, "label": _integrator_label(REFERENCE), "s": t_ref,
+                                   "rtf": sim_t / t_ref, "speedup": base_s / t_ref},
+                     "methods": entries})
+    return rows
+
+
+def bench_s_star(ctx, repeats: int = 1, steps: int = WALK_STEPS, s_max: float = S_STAR_MAX, tol: float = S_STAR_TOL,
+                 case: int = S_STAR_CASE, log=None) -> dict:
+    """Wall time of one s* evaluation (:func:`biped_oc.studies.s_star`) of the physical QP
+    controller through a :class:`SerialExecutor` (one core), with the walks' default
+    integrator (the one :class:`~biped_oc.studies.WalkOptions` does not choose).
+
+    The baseline is measured here too: the same N walks (the s* trials' scales) simulated
+    one by one with scipy's Radau at the study's own tolerances (those of ``WalkOptions``,
+    with which s* ran before Radau5 became the default), their times summed: "one s* = N
+    walks x the baseline walk time". ``outcomes_agree``: the baseline walks succeed and
+    fail as the trials did. Rounds alternate s* and the baseline; medians of ``repeats``.
+    """
+    from .exceptions import BipedOCError
+    from .simulation import World, simulate
+    from .studies import CONVERGED, E_Q, E_V, WalkOptions, s_star, step_distances
+
+    log = log or (lambda m: None)
+    c = ctx.controller(case, WALK_DESIGN, **QP_OVERRIDES)
+    options = WalkOptions(world=World.physical())
+    base_method = {"method": BASELINE["method"], "rtol": options.rtol, "atol": options.atol}
+    q0, v0, _ = c.gait.evaluate(0.0)
+
+    def baseline_walk(scale):
+        try:
+            res = simulate(c, q0 + scale * E_Q, v0 + scale * E_V, steps, method=base_method["method"],
+                           **options.kwargs())
+        except BipedOCError:
+            return False
+        d = step_distances(c.gait, res)
+        return bool(not res.fell and d.size and d[-1] < CONVERGED)
+
+    log(f"  s* of Case {case} (QP, physical world; s_max {s_max:g}, tol {tol:g}, {steps}-step walks), "
+        f"then its walks with {_integrator_label(base_method)}: {repeats} round(s)")
+    t_star, t_base, walk_times = [], [], None
+    basin = agree = None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        basin = s_star(c, SerialExecutor(), s_max=s_max, tol=tol, steps=steps, options=options, workers=1)
+        t_star.append(time.perf_counter() - t)
+        wt, ok = [], []
+        for trial in basin.trials:
+            t = time.perf_counter()
+            ok.append(baseline_walk(trial.scale))
+            wt.append(time.perf_counter() - t)
+        t_base.append(float(np.sum(wt)))
+        walk_times = wt if walk_times is None else walk_times
+        agree = ok == [trial.ok for trial in basin.trials]
+    n = len(basin.trials)
+    star_s, base_s = float(np.median(t_star)), float(np.median(t_base))
+    return {"case": case, "controller": repr(c), "world": options.world.to_dict(), "s_max": s_max, "tol": tol,
+            "steps": steps, "executor": "serial (in-process, one core)", "repeats": repeats,
+            "method": {**simulate_defaults(), "rtol": options.rtol, "atol": options.atol},
+            "s_star": basin.s_star, "capped": basin.capped, "walks": n,
+            "trials": [{"scale": tr.scale, "ok": tr.ok, "steps": tr.steps, "reason": tr.reason} for tr in basin.trials],
+            "s": star_s, "times_s": t_star, "per_walk_s": star_s / n,
+            "baseline": {**base_method, "label": _integrator_label(base_method), "s": base_s, "times_s": t_base,
+                         "per_walk_s": base_s / n, "walk_times_s": walk_times},
+            "speedup": base_s / star_s, "outcomes_agree": agree}
+
+
 def _pin_one_core() -> str:
     if not hasattr(os, "sched_setaffinity"):
         return "not pinned (no sched_setaffinity on this platform)"
@@ -221,10 +465,16 @@ def _pin_one_core() -> str:
     return f"pinned to CPU {cpu}"
 
 
-def run(controller, repeats: int = 5, quick: bool = False, log=None) -> dict:
-    """All measurements on ``controller``, as one dict (see the module docstring).
+#: The cheap settings of ``--quick``: walks of 1 step, one round; s* of 2-step walks to tol 1.
+QUICK = {"walk_steps": 1, "s_star_steps": 2, "s_star_tol": 1.0}
 
-    ``log`` (e.g. ``print`` to stderr) receives a line before each part (progress).
+
+def run(controller, repeats: int = 5, quick: bool = False, log=None, ctx=None) -> dict:
+    """All measurements, as one dict (see the module docstring).
+
+    The stability analysis and the one-step integrator comparison use ``controller``;
+    the walks and s* use the designs of ``ctx`` (a :class:`~biped_oc.context.Context`;
+    skipped when None). ``log`` (e.g. ``print`` to stderr) receives progress lines.
     """
     from scipy import __version__ as scipy_version
 
@@ -232,14 +482,24 @@ def run(controller, repeats: int = 5, quick: bool = False, log=None) -> dict:
     pinned = _pin_one_core()
     case = getattr(controller.outputs, "case", 0)
     t0 = time.perf_counter()
+    few = 1 if quick else max(1, min(repeats, 3))
+    parts = 4 if ctx is not None else 2
     out = {"case": case, "design": controller.design.label if controller.design else repr(controller.outputs),
            "robot": controller.robot.name, "repeats": repeats, "quick": quick, "cpu": pinned,
            "threads": {k: os.environ.get(k) for k in THREAD_VARIABLES},
-           "numpy": np.__version__, "scipy": scipy_version}
-    log(f"[1/2] monodromy ({repeats} repeats) and the finite-difference step map (20 one-step simulations) ...")
+           "numpy": np.__version__, "scipy": scipy_version, "simulate_defaults": simulate_defaults()}
+    log(f"[1/{parts}] monodromy ({repeats} repeats) and the finite-difference step map (20 one-step simulations) ...")
     out.update(bench_stability(controller, repeats, FD_SETTINGS[case, quick], 160))
-    log(f"[2/2] integrators: one step with each of {len(integrator_methods())} methods ...")
-    out["integrators"] = bench_integrators(controller, 1 if quick else max(1, min(repeats, 3)))
+    log(f"[2/{parts}] integrators: one step with each of {len(integrator_methods())} methods ...")
+    out["integrators"] = bench_integrators(controller, few)
+    if ctx is not None:
+        steps = QUICK["walk_steps"] if quick else WALK_STEPS
+        log(f"[3/{parts}] walks of {steps} steps, Cases 1 and 2, ideal and physical, default integrator vs "
+            f"baseline (medians of {few}) and the reference ...")
+        out["walks"] = bench_walks(ctx, few, steps, log=log)
+        log(f"[4/{parts}] one s* evaluation, serial executor ...")
+        out["s_star"] = bench_s_star(ctx, 1, QUICK["s_star_steps"] if quick else WALK_STEPS,
+                                     tol=QUICK["s_star_tol"] if quick else S_STAR_TOL, log=log)
     out["total_s"] = time.perf_counter() - t0
     return out
 
@@ -274,8 +534,63 @@ def format_table(r: dict) -> str:
             lines.append(head + f" failed: {row['failed'][:70]}")
         else:
             lines.append(head + f"{row['state_error']:14.1e} {row['time_error']:11.1e} s")
+    if "walks" in r:
+        lines += ["", *format_walks(r["walks"])]
+    if "s_star" in r:
+        lines += ["", *format_s_star(r["s_star"])]
     lines.append(f"\ntotal {r['total_s']:.0f} s")
     return "\n".join(lines)
+
+
+def _error(x, unit: str = "") -> str:
+    return "-" if x is None else f"{x:.1e}{unit}"
+
+
+def _steps(n: int) -> str:
+    return f"{n} step" + ("" if n == 1 else "s")
+
+
+def format_walks(rows: list[dict]) -> list[str]:
+    """The walk table: what, time, real-time factor, speed-up over the baseline, accuracy."""
+    if not rows:
+        return []
+    r0 = rows[0]
+    runs = "one run each" if r0["repeats"] == 1 else f"medians of {r0['repeats']} alternating runs"
+    lines = [f"walks of {_steps(r0['steps_requested'])} ({runs}; real-time factor = "
+             "simulated / wall time; speed-up = baseline time / time; errors vs the reference, the same walk, over its "
+             "steps: post-impact state max |x - x_ref| / max(1, |x_ref|), landing time max |t - t_ref|)",
+             f"  {'what':<48s} {'time':>9s} {'RT factor':>10s} {'speed-up':>9s} {'post-impact':>12s}"
+             f" {'landing t':>11s}"]
+    for row in rows:
+        end = (f"fell after {_steps(row['steps'])}, at {row['simulated_s']:.3f} s: {row['fall_reason']}" if row["fell"]
+               else f"{_steps(row['steps'])}, {row['simulated_s']:.3f} s simulated")
+        lines.append(f"  {row['label']} ({end})")
+        for m in row["methods"]:
+            what = m["label"] + (" (default)" if m["role"] == "default" else " (baseline)")
+            note = "" if m["same_outcome"] else f"  other outcome: {_steps(m['steps'])}" + (
+                f", fell: {m['fall_reason']}" if m["fell"] else "")
+            lines.append(f"    {what:<46s} {m['s']:7.2f} s {m['rtf']:10.2f} {m['speedup']:8.2f}x "
+                         f"{_error(m['state_error']):>12s} {_error(m['time_error'], ' s'):>11s}{note}")
+        ref = row["reference"]
+        what = f"reference: {ref['label']} (one run)"
+        lines.append(f"    {what:<46s} {ref['s']:7.2f} s {ref['rtf']:10.2f} {ref['speedup']:8.2f}x")
+    return lines
+
+
+def format_s_star(r: dict) -> list[str]:
+    """The s* lines: one evaluation's wall time against the same walks with the baseline integrator."""
+    m, b = r["method"], r["baseline"]
+    result = f"s* = {r['s_star']:g}" + (" (capped)" if r["capped"] else "")
+    agree = "same outcomes" if r["outcomes_agree"] else "OTHER OUTCOMES"
+    scales = ", ".join(f"{t['scale']:g}" for t in r["trials"])
+    star = f"s*, {_integrator_label(m)} (default)"
+    base = f"baseline: the {r['walks']} walks, {b['label']}"
+    return [f"one s* evaluation: Case {r['case']}, {r['controller']}, {r['world']['label']}; s_max {r['s_max']:g}, "
+            f"tol {r['tol']:g}, {r['steps']}-step walks, {r['executor']}: {result}, {r['walks']} walks "
+            f"(scales {scales}); median of {r['repeats']}",
+            f"  {'what':<52s} {'time':>9s} {'per walk':>10s} {'speed-up':>9s}  result",
+            f"  {star:<52s} {r['s']:7.2f} s {r['per_walk_s']:8.2f} s {r['speedup']:8.2f}x  {result}",
+            f"  {base:<52s} {b['s']:7.2f} s {b['per_walk_s']:8.2f} s {1.0:8.2f}x  {agree}"]
 
 
 def single_threaded_env() -> dict | None:

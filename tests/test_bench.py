@@ -1,0 +1,94 @@
+"""Smoke tests of the bench's walk and s* measurements (``biped-oc bench``) on tiny settings.
+
+Structure only: keys present, ratios positive, accuracy figures finite. No timing is
+asserted (speed is measured by the bench, not by tests).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from biped_oc import bench
+from biped_oc.controller import ConstrainedController
+from biped_oc.simulation import simulate
+
+WALK_KEYS = {"label", "case", "world", "controller", "steps_requested", "steps", "fell", "fall_reason",
+             "simulated_s", "repeats", "reference", "methods"}
+METHOD_KEYS = {"role", "method", "rtol", "atol", "label", "s", "times_s", "simulated_s", "rtf", "speedup",
+               "steps", "fell", "fall_reason", "state_error", "time_error", "steps_compared", "same_outcome"}
+S_STAR_KEYS = {"case", "controller", "world", "s_max", "tol", "steps", "executor", "repeats", "method", "s_star",
+               "capped", "walks", "trials", "s", "times_s", "per_walk_s", "baseline", "speedup", "outcomes_agree"}
+
+
+def positive(x) -> bool:
+    return isinstance(x, float) and math.isfinite(x) and x > 0
+
+
+@pytest.fixture(scope="module")
+def walks(ctx):
+    return bench.bench_walks(ctx, repeats=1, steps=1, cases=(1, 2))
+
+
+@pytest.fixture(scope="module")
+def star(ctx):
+    return bench.bench_s_star(ctx, repeats=1, steps=1, tol=2.0)
+
+
+def test_walks_structure(walks):
+    assert [(r["case"], r["world"]) for r in walks] == [(1, "ideal"), (1, "physical"), (2, "ideal"), (2, "physical")]
+    defaults = bench.simulate_defaults()
+    for row in walks:
+        assert WALK_KEYS <= row.keys()
+        assert row["steps_requested"] == 1 and row["steps"] == 1 and not row["fell"]
+        assert positive(row["simulated_s"])
+        ref = row["reference"]
+        assert (ref["method"], ref["rtol"], ref["atol"]) == ("Radau", bench.REF_RTOL, bench.REF_ATOL)
+        assert positive(ref["s"]) and positive(ref["rtf"]) and positive(ref["speedup"])
+        roles = {m["role"]: m for m in row["methods"]}
+        assert roles.keys() == {"default", "baseline"}
+        assert roles["default"]["method"] == defaults["method"] and roles["default"]["rtol"] == defaults["rtol"]
+        assert (roles["baseline"]["method"], roles["baseline"]["rtol"]) == ("Radau", 1e-8)
+        assert roles["baseline"]["speedup"] == 1.0
+        for m in row["methods"]:
+            assert METHOD_KEYS <= m.keys()
+            assert len(m["times_s"]) == 1
+            assert positive(m["s"]) and positive(m["rtf"]) and positive(m["speedup"])
+            assert m["same_outcome"] and m["steps_compared"] == 1
+            assert math.isfinite(m["state_error"]) and m["state_error"] >= 0
+            assert math.isfinite(m["time_error"]) and m["time_error"] >= 0
+
+
+def test_s_star_structure(star):
+    assert S_STAR_KEYS <= star.keys()
+    assert star["case"] == 2 and star["steps"] == 1 and star["world"]["name"] == "physical"
+    assert star["walks"] == len(star["trials"]) >= 1
+    assert star["trials"][0]["scale"] == bench.S_STAR_MAX
+    assert 0.0 <= star["s_star"] <= bench.S_STAR_MAX
+    assert positive(star["s"]) and positive(star["per_walk_s"]) and positive(star["speedup"])
+    b = star["baseline"]
+    assert b["method"] == "Radau" and positive(b["s"]) and positive(b["per_walk_s"])
+    assert len(b["walk_times_s"]) == star["walks"]
+    assert isinstance(star["outcomes_agree"], bool)
+
+
+def test_tables_and_json(walks, star):
+    text = "\n".join(bench.format_walks(walks) + bench.format_s_star(star))
+    for row in walks:
+        assert row["label"] in text
+    assert "RT factor" in text and "speed-up" in text and "s* =" in text
+    data = json.loads(bench.format_json({"walks": walks, "s_star": star}))
+    assert len(data["walks"]) == 4 and data["s_star"]["walks"] == star["walks"]
+
+
+@pytest.mark.parametrize("overrides", [{}, bench.QP_OVERRIDES])
+def test_counting_controller_keeps_the_design(ctx, overrides):
+    base = ctx.controller(2, "paper", **overrides)
+    c = bench.counting_controller(base)
+    assert isinstance(c, type(base)) and c.design == base.design and c.correction == base.correction
+    assert isinstance(c, ConstrainedController) == isinstance(base, ConstrainedController)
+    q0, v0, _ = ctx.gait.evaluate(0.0)
+    res = simulate(c, q0, v0, steps=1)
+    assert not res.fell and c.n_rhs > 0 and c.n_jac > 0
