@@ -12,8 +12,14 @@ decoupling matrix Y M^-1 B): beyond it a solve loses more than half of the 16 di
 double precision, so the control law and its Jacobians are no longer trustworthy."""
 
 
+def _no_bools(x, name: str) -> None:
+    if np.asarray(x).dtype == bool or isinstance(x, (bool, np.bool_)):
+        raise StateError(f"{name} must be numbers, got booleans: {x!r}")
+
+
 def vector(x, n: int, name: str) -> np.ndarray:
     """Return ``x`` as a finite float array of shape ``(n,)`` or raise :class:`StateError`."""
+    _no_bools(x, name)
     try:
         a = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -27,6 +33,7 @@ def vector(x, n: int, name: str) -> np.ndarray:
 
 def matrix(x, shape: tuple[int, int], name: str) -> np.ndarray:
     """Return ``x`` as a finite float array of the given 2-D shape or raise :class:`StateError`."""
+    _no_bools(x, name)
     try:
         a = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -40,7 +47,7 @@ def matrix(x, shape: tuple[int, int], name: str) -> np.ndarray:
 
 def scalar(x, name: str, lo: float = -np.inf, hi: float = np.inf) -> float:
     """Return ``x`` as a finite float inside the open interval (lo, hi) or raise :class:`StateError`."""
-    if isinstance(x, (bool, np.bool_)):
+    if isinstance(x, (bool, np.bool_, str, bytes)):
         raise StateError(f"{name} must be a number, got {x!r}")
     try:
         v = float(x)

@@ -41,7 +41,11 @@ DEFAULT_KP = 40000.0
 
 def gains(K, name: str) -> np.ndarray:
     """A positive diagonal gain as its ``(4,)`` diagonal (from a scalar, a vector or a diagonal matrix)."""
-    k = np.asarray(K, dtype=float) if not isinstance(K, str) else K
+    val._no_bools(K, name)
+    try:
+        k = np.asarray(K, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise StateError(f"{name} must be a positive number, a (4,) vector or a diagonal matrix, got {K!r}") from exc
     if isinstance(k, np.ndarray) and k.ndim == 0:
         k = np.full(NU, float(k))
     if isinstance(k, np.ndarray) and k.ndim == 2:
@@ -141,6 +145,10 @@ class Design:
         if self.controller not in CONTROLLERS:
             raise StateError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
         if isinstance(self.limits, dict):
+            unknown = set(self.limits) - set(ControlLimits.__dataclass_fields__)
+            if unknown:
+                raise StateError(f"unknown controller limits {sorted(unknown)}; the limits are "
+                                 f"{list(ControlLimits.__dataclass_fields__)}")
             object.__setattr__(self, "limits", ControlLimits(**self.limits))
         if self.controller == "qp" and self.limits is None:
             object.__setattr__(self, "limits", ControlLimits())

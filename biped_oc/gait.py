@@ -47,6 +47,8 @@ Q0_BOUND = 10.0
 """Bound on |q0| and |dq0/dt| [rad, rad/s] while integrating the zero dynamics: beyond it the
 gait is diverging (the robot falls over), and the integration stops with a GaitError."""
 FORMAT = "biped_oc.gait/2"
+MAX_STEP_TIME = 10.0
+"""Longest step time accepted [s]: a walking step of a legged robot lasts well under a second."""
 EXTENSIONS = ("polynomial", "hold")
 """What the desired trajectory is when a step runs past T (a late landing):
 
@@ -212,8 +214,8 @@ class GaitParameters:
         for name in ("T", "q0", "dq0", "margin"):
             if not np.isfinite(getattr(self, name)):
                 raise GaitError(f"gait parameter {name} must be finite, got {getattr(self, name)}")
-        if not self.T > 0:
-            raise GaitError(f"step time T must be positive, got {self.T}")
+        if not 0 < self.T <= MAX_STEP_TIME:
+            raise GaitError(f"step time T must be in (0, {MAX_STEP_TIME:g}] s (a walking step), got {self.T}")
         if not 0.0 <= self.margin <= 1.0:
             raise GaitError(f"validity margin must be in [0, 1] (a fraction of T), got {self.margin}")
 
@@ -368,8 +370,16 @@ class Gait:
         if base is not None:
             start = int(np.searchsorted(nodes, self.T - 1e-12 * self.T))  # the node at T
             y[:, : start + 1] = base._node_states[:, : start + 1]
+        def escape(r, yy):  # stop at once when the robot falls over (a diverging gait)
+            return Q0_BOUND - max(abs(yy[0]), abs(yy[1]))
+
+        escape.terminal = True
         for i in range(start, nodes.size - 1):
-            sol = solve_ivp(self._rhs, (nodes[i], nodes[i + 1]), y[:, i], method="DOP853", rtol=1e-13, atol=1e-14)
+            sol = solve_ivp(self._rhs, (nodes[i], nodes[i + 1]), y[:, i], method="DOP853", rtol=1e-13, atol=1e-14,
+                            events=escape)
+            if sol.status == 1:
+                raise GaitError(f"the zero dynamics diverge: |q0| or |dq0/dt| exceeds {Q0_BOUND:g} at rho = "
+                                f"{sol.t_events[0][0]:.4g} s (these gait parameters make the robot fall)")
             if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
                 raise GaitError(f"integration of the zero dynamics failed at rho = {nodes[i]:.4g} s: {sol.message}")
             if np.max(np.abs(sol.y[:, -1])) > Q0_BOUND:
@@ -395,10 +405,19 @@ class Gait:
     # ------------------------------------------------------------------ evaluation
     def check_phase(self, rho) -> float:
         """``rho`` as a float inside the gait's domain, or :class:`GaitError`."""
-        return float(self._check_phase(float(rho)))
+        if isinstance(rho, (bool, np.bool_)):
+            raise GaitError(f"phase rho must be a number [s], got {rho!r}")
+        try:
+            r = float(rho)
+        except (TypeError, ValueError) as exc:
+            raise GaitError(f"phase rho must be a number [s], got {rho!r}") from exc
+        return float(self._check_phase(r))
 
     def _check_phase(self, rho) -> np.ndarray:
-        r = np.asarray(rho, dtype=float)
+        try:
+            r = np.asarray(rho, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise GaitError(f"phase rho must be a number or an array of numbers [s], got {rho!r}") from exc
         if r.ndim == 0 and 0.0 <= r <= self.rho_max:
             return r
         if not np.all(np.isfinite(r)):
@@ -537,6 +556,8 @@ class Gait:
     def from_dict(cls, d: dict, robot: Biped | None = None, *, source: str = "gait record",
                   allow_mismatch: bool = False, allow_nonperiodic: bool = False) -> "Gait":
         """Build a gait from :meth:`to_dict`'s record (see :meth:`load`)."""
+        if not isinstance(d, dict):
+            raise FileFormatError(f"{source} must be a JSON object, got a {type(d).__name__}")
         fmt = d.get("format")
         if fmt not in (FORMAT, "biped_oc.gait/1"):
             raise FileFormatError(f"{source} is not a biped_oc gait file (format {fmt!r}, expected {FORMAT!r})")

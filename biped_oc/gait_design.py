@@ -35,6 +35,7 @@ from .exceptions import GaitError
 from .gait import DEFAULT_MARGIN, Gait, GaitParameters, bezier, hold_polynomial, hold_stop, zero_dynamics
 from .model import GRAVITY, NQ, R, Biped
 from .numdiff import forward_jacobian
+from . import _validation as val
 
 # -- the initial guess: a straight-legged symmetric step, knees flexed mid-step [rad]
 GUESS_TORSO = 0.05
@@ -118,10 +119,23 @@ class GaitSpec:
 
     def validate(self, robot: Biped) -> None:
         """Raise :class:`GaitError` for requests that cannot be a walking gait of this robot."""
-        if not np.isfinite(self.speed) or self.speed <= 0:
-            raise GaitError(f"speed must be positive, got {self.speed} m/s")
-        if not np.isfinite(self.step_length) or self.step_length <= 0:
-            raise GaitError(f"step length must be positive, got {self.step_length} m")
+        from .exceptions import StateError
+
+        try:
+            values = {name: val.scalar(getattr(self, name), name.replace("_", " "))
+                      for name in ("speed", "step_length", "mu", "torque_limit", "clearance", "min_normal_force",
+                                   "min_foot_speed", "impulse_margin", "liftoff_margin", "landing_speed")}
+            for name in ("degree", "nodes", "path_every", "max_iter"):
+                val.integer(getattr(self, name), name, 1)
+        except StateError as exc:
+            raise GaitError(f"gait request: {exc}") from exc
+        units = {"speed": "m/s", "step_length": "m", "torque_limit": "N m"}
+        for name, v in values.items():
+            label = name.replace("_", " ")
+            if name in units and v <= 0:
+                raise GaitError(f"{label} must be positive, got {v} {units[name]}")
+            if v < 0:
+                raise GaitError(f"{label} must be >= 0, got {v}")
         if self.degree < 5:
             raise GaitError(f"Bezier degree must be >= 5, got {self.degree}")
         vmax = np.sqrt(GRAVITY * robot.leg_length)

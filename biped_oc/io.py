@@ -117,9 +117,10 @@ def read_npz(path, what: str = "NPZ file") -> dict:
 
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as f:
-            if not hasattr(f, "files"):
-                raise FileFormatError(f"{what} {path} holds a single array, not an NPZ archive")
+        f = np.load(path, allow_pickle=False)
+        if not hasattr(f, "files"):  # an .npy file: a single array
+            raise FileFormatError(f"{what} {path} holds a single array, not an NPZ archive")
+        with f:
             return {k: f[k] for k in f.files}
     except FileNotFoundError as exc:
         raise FileFormatError(f"{what} {path} does not exist") from exc

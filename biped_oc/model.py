@@ -26,9 +26,13 @@ all RNEA/ABA derivatives include it exactly.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
+import os
+import sys
+import tempfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -256,12 +260,34 @@ def _free_model(pinned: pin.Model) -> pin.Model:
     return pin.appendModel(base, pinned, fz, pin.SE3.Identity())
 
 
+@contextlib.contextmanager
+def _captured_fd2(out: list[str]):
+    """Capture what C++ code writes to file descriptor 2 (urdfdom prints its parse errors
+    there, outside Python's ``sys.stderr``) into ``out``; restore fd 2 afterwards."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            out.append(tmp.read().decode(errors="replace").strip())
+
+
 @functools.lru_cache(maxsize=8)
 def _load(path: str) -> pin.Model:
+    parser: list[str] = []
     try:
-        model = pin.buildModelFromUrdf(path)
+        with _captured_fd2(parser):
+            model = pin.buildModelFromUrdf(path)
     except Exception as exc:  # Pinocchio raises plain RuntimeError/ValueError on parse errors
-        raise ModelError(f"Pinocchio cannot load {path}: {exc}") from exc
+        said = " ".join(" ".join(parser).split())
+        raise ModelError(f"Pinocchio cannot load {path}: {exc}" + (f" (URDF parser: {said})" if said else "")) from exc
+    if parser and parser[0]:
+        print(parser[0], file=sys.stderr)  # warnings of a URDF that did load are the user's to see
     _check_topology(model)
     return model
 

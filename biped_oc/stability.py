@@ -248,6 +248,8 @@ def monodromy(controller: Controller, intervals: int = DEFAULT_INTERVALS) -> Mon
         controller: a :class:`~biped_oc.controller.Controller` (any output function).
         intervals: Radau IIA steps over one step (the Jacobian is evaluated at 3 points each).
     """
+    if not isinstance(controller, Controller):
+        raise StateError(f"monodromy needs a Controller, got {type(controller).__name__}")
     intervals = val.integer(intervals, "intervals (Radau IIA steps per step)", 1, MAX_INTERVALS)
     grid = orbit_grid(controller, intervals)
     J, cond = vector_field_jacobians(controller, grid)

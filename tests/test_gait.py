@@ -306,7 +306,7 @@ def test_design_reaches_a_valid_gait(robot):
         ({"step_length": -0.1}, "step length must be positive"),
         ({"degree": 3}, "degree must be >= 5"),
         ({"speed": 0.0}, "speed must be positive"),
-        ({"speed": float("nan")}, "speed must be positive"),
+        ({"speed": float("nan")}, "speed must be finite"),
         ({"step_length": 2.0}, "not reachable"),
     ],
 )

@@ -62,7 +62,7 @@ def test_settings_are_validated():
         Settings(case=2).validate()
     with pytest.raises(ValueError, match="objective"):
         Settings(objective="fastest").validate()
-    with pytest.raises(ValueError, match="seed must be a positive integer"):
+    with pytest.raises(ValueError, match=r"seed .* outside the allowed range \[1, inf\]"):
         Settings(seed=0).validate()
 
 

@@ -36,6 +36,7 @@ def _float_at_least(lo: float, strict: bool):
 
 
 positive_float = _float_at_least(0.0, strict=True)
+finite_float = _float_at_least(float("-inf"), strict=True)
 nonnegative_float = _float_at_least(0.0, strict=False)
 
 

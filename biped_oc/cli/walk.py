@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import add_cases, add_context, context, controller, positive_float, positive_int
+from .common import add_cases, add_context, context, controller, finite_float, positive_float, positive_int
 
 
 def run(args) -> int:
@@ -31,8 +31,11 @@ def run(args) -> int:
         label = f"Case {case}"
         lambdas[label] = mono.lambda_s
         bar = tqdm(total=args.steps, desc=f"{label} walk (x{args.scale:g} Fig. 2 errors)", unit="step", file=sys.stderr)
-        res, walk = fig2_walk(c, args.scale, args.steps, world=world, rtol=args.rtol, callback=lambda rec: bar.update(1))
-        bar.close()
+        try:
+            res, walk = fig2_walk(c, args.scale, args.steps, world=world, rtol=args.rtol,
+                                  callback=lambda rec: bar.update(1))
+        finally:
+            bar.close()
         res.save(out / f"walk_case{case}.npz")
         results[label] = res
         summary["walks"][label] = {**walk.to_dict(), "lambda_s": mono.lambda_s, "design": c.design.to_dict(),
@@ -62,7 +65,7 @@ def add_parser(sub) -> None:
     p.add_argument("--kp", type=positive_float, default=None,
                    help="override the design's K_p [1/s (Case 2), 1/s^2 (Case 1)] (Kd then 2 sqrt(Kp))")
     p.add_argument("--steps", type=positive_int, default=15, help="steps to walk (default 15)")
-    p.add_argument("--scale", type=float, default=1.0, help="multiple s of the Fig. 2 initial errors (default 1)")
+    p.add_argument("--scale", type=finite_float, default=1.0, help="multiple s of the Fig. 2 initial errors (default 1)")
     p.add_argument("--world", choices=("ideal", "physical"), default="ideal",
                    help="the plant: ideal (the paper's: stance foot glued, unlimited torque; default) or physical "
                         "(unilateral contact with friction, torque bound)")

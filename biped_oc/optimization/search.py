@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import _validation as val
 from ..context import Context
 from ..design import Design
 from ..exceptions import OptimizationError, StateError
@@ -97,16 +98,22 @@ class Settings:
             raise StateError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
         if self.case == 2 and self.H_Tp is None:
             raise StateError("Case 2 needs the fixed H_Tp (the Case 1 result): the paper's two-step procedure")
-        if not isinstance(self.budget, (int, np.integer)) or self.budget < 1:
-            raise StateError(f"budget must be a positive number of evaluations, got {self.budget!r}")
-        if not isinstance(self.seed, (int, np.integer)) or self.seed < 1:
-            raise StateError(f"seed must be a positive integer (cma treats 0 as 'seed from the clock'), got {self.seed!r}")
-        if not isinstance(self.restarts, (int, np.integer)) or self.restarts < 1:
-            raise StateError(f"restarts must be a positive integer, got {self.restarts!r}")
-        if not (np.isfinite(self.sigma0) and self.sigma0 > 0):
-            raise StateError(f"sigma0 must be positive, got {self.sigma0}")
-        if not (np.isfinite(self.Kp) and self.Kp > 0):
-            raise StateError(f"Kp must be positive, got {self.Kp}")
+        val.integer(self.budget, "budget (objective evaluations)", 1)
+        val.integer(self.seed, "seed (cma treats 0 as 'seed from the clock')", 1)
+        val.integer(self.restarts, "restarts", 1)
+        val.integer(self.intervals, "intervals (Radau steps of the search's monodromy)", 1, 20000)
+        val.integer(self.top_k, "top_k", 1)
+        val.integer(self.basin_steps, "basin_steps", 1)
+        if self.popsize is not None:
+            val.integer(self.popsize, "popsize", 2)
+        val.scalar(self.sigma0, "sigma0", 0.0)
+        val.scalar(self.Kp, "Kp", 0.0)
+        val.scalar(self.basin_max, "basin_max", 0.0)
+        val.scalar(self.basin_tol, "basin_tol", 0.0)
+        for name in ("lambda_floor", "w_gain", "w_cond"):
+            val.scalar(getattr(self, name), name, -1e-300)
+        if self.H_Tp is not None:
+            val.matrix(self.H_Tp, (NQ, NQ), "H_Tp (the fixed Case 1 matrix)")
         if self.world not in ("ideal", "physical"):
             raise StateError(f"world must be 'ideal' or 'physical', got {self.world!r}")
         self.parameterization().design(self.start(0))  # the fixed options are valid (a named error if not)
