@@ -152,7 +152,11 @@ class Radau5:
         return x_new, Z, math.sqrt(float(err @ err) / err.size), its, F[2]
 
     # ------------------------------------------------------------------ the integration
-    def solve(self, t0: float, x0, t_end: float, events=()) -> Solution:
+    def solve(self, t0: float, x0, t_end: float, events=(), stop=None) -> Solution:
+        """Integrate from (t0, x0) to t_end or the first terminal event (``events``: functions
+        ``g(t, x)`` with a ``direction`` attribute, as solve_ivp's). ``stop(t, x, f)``, if given,
+        is asked after every accepted step whether to end there (status 2: a condition the caller
+        checks on its own, e.g. the robot leaving the ground)."""
         x = np.asarray(x0, dtype=float).copy()
         t = float(t0)
         ts, xs = [t], [x.copy()]
@@ -222,6 +226,9 @@ class Radau5:
             g_old = g_new
             fx = f_new
             fs.append(fx)
+            if stop is not None and stop(t, x, fx):
+                status, message = 2, "stopped by the caller's condition"
+                break
             if its > JAC_REFRESH:  # slow convergence: a fresh Jacobian (else the last one serves)
                 J = self.jac(t, x, fx)
                 self.njev += 1

@@ -38,6 +38,7 @@ from .exceptions import BipedOCError, StateError
 from .model import NQ, Biped
 
 Schedule = float | Callable[[int], float]
+_DENSE = ("t", "rho", "step", "q", "v", "u", "y", "stance_foot", "slope", "F")
 
 
 @dataclass(frozen=True)
@@ -150,7 +151,8 @@ class SimulationResult:
 
     Dense arrays (one row per integrator step): ``t`` (N,) [s], ``rho`` (N,) [s],
     ``step`` (N,) step index, ``q``, ``v`` (N, 5), ``u`` (N, 4) [N m], ``y`` (N, 4),
-    ``stance_foot`` (N, 2) world position of the stance foot [m], ``slope`` (N,) [rad].
+    ``stance_foot`` (N, 2) world position of the stance foot [m], ``slope`` (N,) [rad],
+    ``F`` (N, 2) the plant's ground reaction on the stance foot (tangential, normal) [N].
     """
 
     fell: bool
@@ -167,6 +169,7 @@ class SimulationResult:
     stance_foot: np.ndarray
     slope: np.ndarray
     settings: dict = field(default_factory=dict)
+    F: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def peak_torque(self) -> float:
@@ -177,7 +180,7 @@ class SimulationResult:
 
     def select(self, mask) -> "SimulationResult":
         """The same result with only the dense samples where ``mask`` ``(N,)`` is true (all step records kept)."""
-        dense = {k: getattr(self, k)[mask] for k in ("t", "rho", "step", "q", "v", "u", "y", "stance_foot", "slope")}
+        dense = {k: getattr(self, k)[mask] for k in _DENSE}
         return SimulationResult(self.fell, self.fall_reason, self.fall_time, self.steps, settings=self.settings, **dense)
 
     def post_impact_states(self) -> np.ndarray:
@@ -193,8 +196,7 @@ class SimulationResult:
         meta = {"fell": self.fell, "fall_reason": self.fall_reason, "fall_time": self.fall_time,
                 "settings": self.settings, "versions": versions()}
         write_npz_atomic(
-            path, t=self.t, rho=self.rho, step=self.step, q=self.q, v=self.v, u=self.u, y=self.y,
-            stance_foot=self.stance_foot, slope=self.slope,
+            path, **{k: getattr(self, k) for k in _DENSE},
             meta=np.array(json.dumps(meta, default=str)),
             **{f"step_{k}": v for k, v in rec.items()},
         )
@@ -211,6 +213,8 @@ def load_result(path) -> SimulationResult:
     d = read_npz(path, "simulation result")
     try:
         meta = json.loads(str(d["meta"]))
+        if not isinstance(meta, dict):
+            raise TypeError(f"its meta record is a JSON {type(meta).__name__}, not an object")
         n = d["step_index"].size
         fields = [k for k in StepRecord.__dataclass_fields__ if f"step_{k}" in d]  # older files lack the newer fields
         steps = [StepRecord(**{k: (d[f"step_{k}"][i] if d[f"step_{k}"].ndim > 1 else d[f"step_{k}"][i].item())
@@ -219,16 +223,22 @@ def load_result(path) -> SimulationResult:
         raise FileFormatError(f"{path} is not a biped_oc simulation result ({type(exc).__name__}: {exc})") from exc
     try:
         return SimulationResult(meta["fell"], meta["fall_reason"], meta["fall_time"], steps, d["t"], d["rho"], d["step"],
-                                d["q"], d["v"], d["u"], d["y"], d["stance_foot"], d["slope"], meta.get("settings", {}))
+                                d["q"], d["v"], d["u"], d["y"], d["stance_foot"], d["slope"], meta.get("settings", {}),
+                                d.get("F", np.full((d["t"].size, 2), np.nan)))
     except KeyError as exc:
         raise FileFormatError(f"{path} is not a biped_oc simulation result (no {exc})") from exc
 
 
-def _schedule(s: Schedule, name: str) -> Callable[[int], float]:
+def _schedule(s: Schedule, name: str, lo: float, hi: float) -> Callable[[int], float]:
+    """A schedule from a number (checked against the open interval (lo, hi) now) or a function
+    of the step index (a value out of range at some step is then a reported fall)."""
     if callable(s):
         return s
-    v = val.scalar(s, name)
+    v = val.scalar(s, name, lo, hi)
     return lambda k: v
+
+
+METHODS = ("Radau5", "Radau", "BDF", "LSODA", "DOP853", "RK45", "RK23")
 
 
 class _Fall(Exception):
@@ -266,6 +276,12 @@ class _StepIntegrator:
         a, u = self.ctrl._law(float(rho), q, v, self.c, False)[:2]
         return np.concatenate((v, self.plant_acceleration(q, v, a, u)))
 
+    def contact_lost(self, rho, x, fx) -> bool:
+        """Whether the stance foot has left the ground or slips at (x, fx): the step ends there
+        (the path check then reports the fall at its first sample)."""
+        Ft, Fn = self.reaction(x[:NQ], x[NQ:], fx[NQ:])
+        return not (Fn > 0 and abs(Ft) <= self.world.mu * Fn)
+
     def reaction(self, q, v, a) -> np.ndarray:
         """The plant's ground reaction (tangential, normal) [N] at acceleration ``a`` (no checks)."""
         p = self.plant
@@ -290,6 +306,8 @@ class _StepIntegrator:
             a, status = fx[NQ:], "io"  # the IO law on its own model: fx holds its acceleration
         else:
             a, u, status = self.ctrl._law(float(rho), q, v, self.c, False)[:3]
+            if self.limit is not None and np.max(np.abs(u)) > self.limit:
+                status = "saturated"  # the plant clips the torque: the IO law's Jacobian is wrong
         if status != "io":
             from .numdiff import forward_jacobian
 
@@ -313,8 +331,9 @@ class _StepIntegrator:
         if self.o["method"] == "Radau5":  # the project's own (biped_oc.integrator)
             from .integrator import Radau5
 
+            stop = self.contact_lost if self.world.contact else None
             sol = Radau5(self.rhs, self.jac, self.o["rtol"], self.o["atol"], self.o["max_step"],
-                         fun_batch=self.rhs_batch).solve(rho0, x0, rho1, events)
+                         fun_batch=self.rhs_batch).solve(rho0, x0, rho1, events, stop=stop)
             if sol.status == -1:
                 raise _Fall(f"integrator failed: {sol.message}", rho0)
             return sol
@@ -365,8 +384,18 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
     q = val.vector(q0, NQ, "q0")
     v = val.vector(v0, NQ, "v0")
     steps = val.integer(steps, "steps", 1)
-    force_of, slope_of = _schedule(force, "force [N]"), _schedule(slope, "slope [rad]")
-    hip_min = 0.55 * base.leg_length if hip_min is None else float(hip_min)
+    from .model import MAX_FORCE, MAX_SLOPE
+
+    force_of = _schedule(force, "force [N]", -MAX_FORCE, MAX_FORCE)
+    slope_of = _schedule(slope, "slope [rad]", -MAX_SLOPE, MAX_SLOPE)
+    hip_min = 0.55 * base.leg_length if hip_min is None else val.scalar(hip_min, "hip_min [m]", -base.leg_length,
+                                                                          2 * base.leg_length)
+    if method not in METHODS and not isinstance(method, type):
+        raise StateError(f"method must be one of {METHODS} (or a scipy OdeSolver class), got {method!r}")
+    if max_step != np.inf:
+        max_step = val.scalar(max_step, "max_step [s]", 0.0)
+    if callback is not None and not callable(callback):
+        raise StateError(f"callback must be callable (it gets each StepRecord), got {callback!r}")
     opts = {"method": method, "rtol": val.scalar(rtol, "rtol", 0.0), "atol": val.scalar(atol, "atol", 0.0),
             "max_step": max_step}
     settings = dict(opts, world=world.to_dict(), steps=steps, hip_min=hip_min, q0=q.tolist(), v0=v.tolist(),
@@ -375,7 +404,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
                     Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest(),
                     robot=base.identity())
     plants: dict = {}
-    rec, dense = [], {k: [] for k in ("t", "rho", "step", "q", "v", "u", "y", "stance_foot", "slope")}
+    rec, dense = [], {k: [] for k in _DENSE}
     t, foot_w = float(t0), np.asarray(stance_foot, dtype=float)
     fall = None
     for k in range(steps):
@@ -419,7 +448,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         foot_w = foot_w + p_sw
         q, v = imp.q, imp.v
     arrays = {}
-    for key, width in (("q", NQ), ("v", NQ), ("u", 4), ("y", 4), ("stance_foot", 2)):
+    for key, width in (("q", NQ), ("v", NQ), ("u", 4), ("y", 4), ("stance_foot", 2), ("F", 2)):
         arrays[key] = np.vstack(dense[key]) if dense[key] else np.zeros((0, width))
     for key in ("t", "rho", "step", "slope"):
         arrays[key] = np.concatenate(dense[key]) if dense[key] else np.zeros(0)
@@ -454,6 +483,7 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
         # phase A: swing foot behind the stance foot (the trailing foot starts on the ground)
         solA = integ.run(x0, 0.0, T_lim, [scuff, passed, hip])
         chunks.append(solA)
+        _contact_stop(integ, solA, chunks)
         if solA.t_events[0].size:
             raise _Fall("swing foot scuffed the ground behind the stance foot", float(solA.t_events[0][0]))
         if solA.t_events[2].size:
@@ -466,6 +496,7 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
         # phase B: swing foot ahead: the first downward crossing of the ground is the landing
         solB = integ.run(solA.y_events[1][0], rA, T_lim, [scuff, hip])
         chunks.append(solB)
+        _contact_stop(integ, solB, chunks)
         if solB.t_events[1].size:
             raise _Fall("hip too low (the robot collapses)", float(solB.t_events[1][0]))
         if not solB.t_events[0].size:
@@ -485,6 +516,15 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
     if integ.world.contact:
         _check_path(integ, samples)
     return x_minus, r_imp, samples
+
+
+def _contact_stop(integ: _StepIntegrator, sol, chunks) -> None:
+    """A step the integrator ended because the stance foot lost the ground: the fall, found by
+    the path check on the samples so far (raises _Fall)."""
+    if getattr(sol, "status", 0) != 2:
+        return
+    _check_path(integ, _samples(integ, chunks))
+    raise _Fall("the stance foot lost the ground", float(sol.t[-1]))
 
 
 def _safe_samples(integ: _StepIntegrator, chunks, cut=None):
@@ -567,3 +607,4 @@ def _append(dense, s, t, k, foot_w, slope):
     dense["y"].append(s["y"])
     dense["stance_foot"].append(np.tile(foot_w, (n, 1)))
     dense["slope"].append(np.full(n, slope))
+    dense["F"].append(s["F"])

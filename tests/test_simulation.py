@@ -304,10 +304,30 @@ def test_torque_limit_saturates(controllers, x_d0, small_error):
     assert all(s.peak_torque <= limit for s in res.steps)
 
 
+def test_ground_reaction_is_recorded_and_a_slip_ends_the_step_at_its_first_sample(ctx, x_d0, tmp_path):
+    """Physical world, the QP controller: F (N, 2) is the plant's reaction at every sample; a
+    40 N push makes the foot slip, and the integrator stops at the first sample outside the
+    friction cone (all earlier samples inside it), which is the reported fall."""
+    c = ctx.controller(2, "paper", controller="qp", extension="hold")
+    mu = World.physical().mu
+    calm = simulate(c, *x_d0, steps=2, world="physical")
+    assert not calm.fell and calm.F.shape == (calm.t.size, 2)
+    assert np.all(calm.F[:, 1] > 0) and np.all(np.abs(calm.F[:, 0]) <= mu * calm.F[:, 1])
+    for k, rec in enumerate(calm.steps):
+        assert rec.min_normal_force == pytest.approx(calm.F[calm.step == k, 1].min(), rel=1e-9)
+    calm.save(tmp_path / "calm.npz")
+    np.testing.assert_array_equal(load_result(tmp_path / "calm.npz").F, calm.F)
+    pushed = simulate(c, *x_d0, steps=2, world="physical", force=40.0)
+    assert pushed.fell and "friction cone violated" in pushed.fall_reason
+    ratio = np.abs(pushed.F[:, 0]) / pushed.F[:, 1]
+    assert ratio[-1] > mu and np.all(ratio[:-1] <= mu)
+    assert pushed.fall_time == pytest.approx(pushed.t[-1], abs=1e-12)
+
+
 # --------------------------------------------------------------------------- files
 def _assert_same_result(a: SimulationResult, b: SimulationResult):
     assert (a.fell, a.fall_reason, a.fall_time) == (b.fell, b.fall_reason, b.fall_time)
-    for name in ("t", "rho", "step", "q", "v", "u", "y", "stance_foot", "slope"):
+    for name in ("t", "rho", "step", "q", "v", "u", "y", "stance_foot", "slope", "F"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert len(a.steps) == len(b.steps)
     for sa, sb in zip(a.steps, b.steps):
