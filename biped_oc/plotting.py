@@ -294,26 +294,66 @@ def figure_basin_maps(a: np.ndarray, b: np.ndarray, maps: dict) -> Figure:
     return fig
 
 
-def figure_ramps(curves: dict, units: dict) -> Figure:
+def figure_ramps(curves: dict, units: dict, rows: tuple = ("",)) -> Figure:
     """Walking speed per step on the Fig. 4 ramps.
 
     Args:
-        curves: ``{(kind, sign): [(label, speeds, fell), ...]}`` with kind "force" or "slope"
-            and sign +1 / -1 (the direction of growth).
+        curves: ``{(row, kind, sign): [(label, speeds, fell), ...]}`` with kind "force" or
+            "slope", sign +1 / -1 (the direction of growth) and ``row`` one of ``rows`` (e.g.
+            the world: one row of panels each).
         units: growth per step of each kind, as text (``{"force": "0.5 N", "slope": "1 deg"}``).
+        rows: the row keys, top to bottom.
     """
     panels = (("force", 1), ("force", -1), ("slope", 1), ("slope", -1))
-    fig, axes = _figure(1, len(panels), size=(18.0, 4.2))
-    for ax, (kind, sign) in zip(axes[0], panels):
+    fig, axes = _figure(len(rows), len(panels), size=(18.0, 4.2 * len(rows)))
+    for row, line in zip(rows, axes):
+        _ramp_row(line, {(k, sg): v for (r, k, sg), v in curves.items() if r == row}, units, panels, row)
+    return fig
+
+
+def _ramp_row(axes, curves, units, panels, row) -> None:
+    for ax, (kind, sign) in zip(axes, panels):
         for k, (label, speeds, fell) in enumerate(curves.get((kind, sign), [])):
             if speeds:
                 ax.plot(np.arange(1, len(speeds) + 1), speeds, "o-", ms=3, color=f"C{k}",
                         label=label + (" (fell)" if fell else ""))
         pm = "+" if sign > 0 else "-"
         ax.set(xlabel=f"step (the {kind} grows by {pm}{units[kind]} per step)", ylabel="walking speed [m/s]",
-               title=f"Fig. 4 analogue: {kind} ramp {pm}")
+               title=f"Fig. 4 analogue: {kind} ramp {pm}" + (f" ({row})" if row else ""))
         ax.ticklabel_format(axis="y", useOffset=False)
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize="x-small")
+
+
+def figure_contact(result, title: str, torque_limit: float | None = None, mu: float | None = None) -> Figure:
+    """Torques, normal ground force and friction ratio of a walk against time (the physical
+    world's limits drawn when given)."""
+    fig, axes = _figure(3, 1, size=(9.0, 8.0), sharex=True)
+    t = result.t
+    for j in range(result.u.shape[1]):
+        axes[0, 0].plot(t, result.u[:, j], lw=1.0, color=f"C{j + 1}", label=JOINT_NAMES[j + 1])
+    if torque_limit is not None:
+        for sgn in (1, -1):
+            axes[0, 0].axhline(sgn * torque_limit, color="tab:red", ls="--", lw=1.0,
+                               label=f"motor bound +-{torque_limit:g} N m" if sgn > 0 else None)
+    axes[0, 0].set_ylabel("torque u [N m]")
+    axes[0, 0].legend(loc="upper right", fontsize="x-small", ncol=3)
+    F = result.F
+    axes[1, 0].plot(t, F[:, 1], color="tab:green", lw=1.2, label=r"normal force $F_n$")
+    axes[1, 0].axhline(0.0, color="k", lw=0.8)
+    axes[1, 0].set_ylabel("normal force [N]")
+    axes[1, 0].legend(loc="upper right", fontsize="small")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.abs(F[:, 0] / F[:, 1])
+    axes[2, 0].plot(t, ratio, color="tab:purple", lw=1.2, label=r"$|F_t / F_n|$")
+    if mu is not None:
+        axes[2, 0].axhline(mu, color="tab:red", ls="--", lw=1.0, label=fr"friction coefficient $\mu$ = {mu:g}")
+    axes[2, 0].set_ylim(0.0, 1.2 * max(mu or 0.0, float(np.nanmax(np.where(np.isfinite(ratio), ratio, np.nan), initial=0.1))))
+    axes[2, 0].set_ylabel("friction ratio [-]")
+    axes[2, 0].set_xlabel("time t [s]")
+    axes[2, 0].legend(loc="upper right", fontsize="small")
+    for ax in axes[:, 0]:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title)
     return fig

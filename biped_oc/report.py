@@ -1,4 +1,8 @@
-"""The reproduction report: figures (PNG), a table beside the paper's numbers, ``index.html``."""
+"""The reproduction report: figures (PNG), tables beside the paper's numbers, ``index.html``.
+
+Every table says the world of each number: *ideal* (the paper's: stance foot glued,
+unlimited torque) or *physical* (unilateral contact with friction, torque bound).
+"""
 
 from __future__ import annotations
 
@@ -9,85 +13,135 @@ import numpy as np
 
 from .io import _atomic_write
 
-DESIGN_LABELS = {
-    "paper_case1": "Case 1, paper objective",
-    "paper_case2": "Case 2, paper objective",
-    "robust_case1": "Case 1, robust objective",
-    "robust_case2": "Case 2, robust objective",
+FAMILY_LABELS = {
+    "paper": "paper objective (IO law)",
+    "robust": "robust objective (IO law)",
+    "physical": "physical objective (QP, time phase)",
+    "physical_state": "physical objective (QP, state phase)",
+    "paper_qp": "paper design made physical by the QP (K_p = 40000)",
+    "paper_state": "paper design, state phase",
+    "robust_state": "robust design, state phase",
 }
+RAMP_KEYS = ("force +", "force -", "slope +", "slope -")
 
 
 def _fmt(x, digits=3):
     if x is None:
         return "-"
+    if isinstance(x, (bool, np.bool_)):
+        return "yes" if x else "no"
     if isinstance(x, (int, float, np.floating)):
         return f"{x:.{digits}g}"
     return html.escape(str(x))
 
 
-def _ramp_thresholds(results: dict, design: str) -> dict:
+def label(name: str, case: int) -> str:
+    return f"Case {case}, {FAMILY_LABELS.get(name, name)}"
+
+
+# --------------------------------------------------------------------------- rows
+def ramp_thresholds(results: dict, design: str, case: int) -> dict:
+    """``{"force +": (value at the fall or None, reason, steps walked), ...}`` (slopes in degrees)."""
     out = {}
     for r in results["ramps"]["runs"]:
-        if r["design"] != design:
+        if r["design"] != design or r["case"] != case:
             continue
         key = f"{r['kind']} {'+' if r['rate'] > 0 else '-'}"
         val = r["value_at_fall"]
         if val is not None and r["kind"] == "slope":
-            val = np.degrees(val)
+            val = float(np.degrees(val))
         out[key] = (val, r["fall_reason"], r["steps"])
     return out
 
 
-def table_rows(results: dict) -> list[dict]:
-    """One row per design: eigenvalue moduli, lambda_s, s*, peak torque, ramp thresholds."""
+def _walk(results: dict, design: str, case: int) -> dict | None:
+    return next((w for w in results["convergence"]["walks"] if w["design"] == design and w["case"] == case), None)
+
+
+def _s_star(results: dict, design: str, case: int, world: str):
+    b = results["basins"]["s_star"].get(f"{design}_case{case}_{world}")
+    return None if b is None else b["s_star"]
+
+
+def design_rows(results: dict, designs) -> list[dict]:
+    """One row per (design, case): lambda_s, gains, s* in both worlds, the Fig. 2 walk, ramps."""
+    from .design import DesignFile
+
+    files = DesignFile.load(Path(results["gait"]["path"]).parent / "designs.json")
     rows = []
-    for name, d in results["designs"].items():
-        walks = [w for w in results["convergence"]["walks"] if w["design"] == name and w["scale"] == 1.0]
-        b = d["best"]
-        rows.append({
-            "design": DESIGN_LABELS.get(name, name), "key": name, "lambda_s": b["lambda_s"],
-            "eigenvalues": b.get("monodromy_moduli", [1.0] + sorted(b["step_moduli"], reverse=True))[:8], "s_star": b.get("s_star"), "gain": b.get("gain"), "cond": b.get("cond"),
-            "fig2_walk": (("fell: " + walks[0]["fall_reason"]) if walks and walks[0]["fell"] else
-                          (f"walked {walks[0]['steps']} steps" if walks else "-")),
-            "peak_torque": walks[0]["peak_torque"] if walks else None,
-            "ramps": _ramp_thresholds(results, name),
-        })
+    for name in designs:
+        for case in (1, 2):
+            d = files.get(name, case)
+            w = _walk(results, name, case) or {}
+            rec = results["designs"].get(f"{name}_case{case}", {}).get("best", {})
+            rows.append({
+                "key": name, "case": case, "label": label(name, case), "world": w.get("world"),
+                "controller": d.controller, "phase": d.phase, "Kp": float(d.Kp[0]), "correction": d.correction,
+                "lambda_s": w.get("lambda_s", rec.get("lambda_s")),
+                "eigenvalues": rec.get("monodromy_moduli", [])[:8],
+                "s_ideal": _s_star(results, name, case, "ideal"), "s_physical": _s_star(results, name, case, "physical"),
+                "fig2": ("fell: " + w["fall_reason"]) if w.get("fell") else (f"walked {w['steps']} steps" if w else "-"),
+                "peak_torque": w.get("peak_torque"), "min_normal_force": w.get("min_normal_force"),
+                "max_friction_ratio": w.get("max_friction_ratio"), "ramps": ramp_thresholds(results, name, case),
+            })
     return rows
 
 
+def _ramp_cells(r: dict) -> str:
+    cells = []
+    for k in RAMP_KEYS:
+        val, reason, steps = r["ramps"].get(k, (None, "", 0))
+        text = _fmt(val) if val is not None else f"no fall ({steps} steps)"
+        cells.append(f"<td>{text}<br><small>{_fmt(reason) if reason else ''}</small></td>")
+    return "".join(cells)
+
+
+# --------------------------------------------------------------------------- figures
 def _figures(outdir: Path, results: dict, gait, log) -> dict:
-    from .plotting import figure_basin_maps, figure_ramps, figure_walk_angles, figure_walk_steps, plot_gait, save_figures
+    from .plotting import (figure_basin_maps, figure_contact, figure_ramps, figure_walk_angles, figure_walk_steps,
+                           plot_gait, save_figures)
     from .simulation import load_result
 
     figs = {}
     paths = {"gait": [p.name for p in plot_gait(gait, outdir / "figures")]}
-    walks = {w["design"]: w for w in results["convergence"]["walks"] if w["scale"] == 1.0}
-    for objective in ("paper", "robust"):
-        res, lambdas = {}, {}
-        for case in (1, 2):
-            key = f"{objective}_case{case}"
-            if key in walks and Path(walks[key]["npz"]).exists():
-                res[f"Case {case}"] = load_result(walks[key]["npz"])
-                lambdas[f"Case {case}"] = walks[key]["lambda_s"]
-        if res:
-            figs[f"fig2_convergence_{objective}"] = figure_walk_steps(
-                res, gait, f"Fig. 2 analogue ({objective} objective): walk from the Fig. 2 errors", lambdas)
-            for label, r in res.items():
-                if r.t.size:
-                    figs[f"fig2_angles_{objective}_case{label[-1]}"] = figure_walk_angles(
-                        r, gait, f"{label}, {objective} objective: joint angles vs desired gait")
-                    figs[f"fig3_last_two_steps_{objective}_case{label[-1]}"] = figure_walk_angles(
-                        r.select(r.step >= max(r.step.max() - 1, 0)), gait,
-                        f"Fig. 3 analogue: last two steps, {label}, {objective} objective")
+    worlds = results["worlds"]
+    groups = {"ideal": ("paper", "robust"), "physical": ("physical", "paper_qp")}
+    for world, names in groups.items():
+        for name in names:
+            res, lambdas = {}, {}
+            for case in (1, 2):
+                w = _walk(results, name, case)
+                if w and Path(w["npz"]).exists():
+                    res[f"Case {case}"] = load_result(w["npz"])
+                    lambdas[f"Case {case}"] = w["lambda_s"]
+            if not res:
+                continue
+            figs[f"fig2_convergence_{name}"] = figure_walk_steps(
+                res, gait, f"Fig. 2 analogue ({FAMILY_LABELS[name]}, {world} world): walk from the Fig. 2 errors", lambdas)
+            for lab, r in res.items():
+                if not r.t.size:
+                    continue
+                c = lab[-1]
+                figs[f"fig2_angles_{name}_case{c}"] = figure_walk_angles(
+                    r, gait, f"{lab}, {FAMILY_LABELS[name]} ({world} world): joint angles vs desired gait")
+                figs[f"fig3_last_two_steps_{name}_case{c}"] = figure_walk_angles(
+                    r.select(r.step >= max(r.step.max() - 1, 0)), gait,
+                    f"Fig. 3 analogue: last two steps, {lab}, {FAMILY_LABELS[name]} ({world} world)")
+                if world == "physical":
+                    wd = worlds["physical"]
+                    figs[f"contact_{name}_case{c}"] = figure_contact(
+                        r, f"{lab}, {FAMILY_LABELS[name]}: torques and ground reaction of the Fig. 2 walk ({wd['label']})",
+                        wd["torque_limit"], wd["mu"])
     bas = results["basins"]
-    maps = {DESIGN_LABELS.get(k, k): np.array(v) for k, v in bas["maps"].items() if not k.endswith("_reasons")}
+    maps = {f"{label(k.rsplit('_case', 1)[0], int(k[-1]))} ({v['world']} world)": np.array(v["ok"])
+            for k, v in bas["maps"].items()}
     if maps:
         figs["basin_maps"] = figure_basin_maps(np.array(bas["a"]), np.array(bas["b"]), maps)
     curves = {}
     for r in results["ramps"]["runs"]:
-        curves.setdefault((r["kind"], int(np.sign(r["rate"]))), []).append(
-            (DESIGN_LABELS.get(r["design"], r["design"]), r["speeds"], r["fell"]))
-    figs["fig4_ramps"] = figure_ramps(curves, {"force": "0.5 N", "slope": "1 deg"})
+        curves.setdefault((r["world"], r["kind"], int(np.sign(r["rate"]))), []).append(
+            (label(r["design"], r["case"]), r["speeds"], r["fell"]))
+    figs["fig4_ramps"] = figure_ramps(curves, {"force": "0.5 N", "slope": "1 deg"}, rows=("ideal", "physical"))
     paths["report"] = [p.name for p in save_figures(figs, outdir / "figures")]
     return paths
 
@@ -101,67 +155,120 @@ def _animations(outdir: Path, results: dict, gait, log) -> list[str]:
         log(f"  (no animations: {exc})")
         return out
     for w in results["convergence"]["walks"]:
-        if w["scale"] != 1.0 or not w["design"].startswith("robust") or not Path(w["npz"]).exists():
+        if w["case"] != 2 or w["design"] not in ("robust", "physical") or not Path(w["npz"]).exists():
             continue
-        path = outdir / f"animation_{w['design']}.html"
+        path = outdir / f"animation_{w['design']}_case2.html"
         try:
             viz.export_html(load_result(w["npz"]), path, robot=gait.robot, gait=gait, ghost=True)
             out.append(path.name)
-        except Exception as exc:
+        except Exception as exc:  # a broken animation must not lose the report
             log(f"  (animation of {w['design']} failed: {exc})")
     return out
 
 
-def write_report(outdir, results: dict, context, log=print) -> Path:
-    """Write figures, the comparison table and ``index.html`` into ``outdir`` (``context``: the
-    run's robot and gait)."""
+# --------------------------------------------------------------------------- the page
+def _table(header: list, rows: list[str]) -> str:
+    return "<table><tr>" + "".join(f"<th>{h}</th>" for h in header) + "</tr>" + "".join(rows) + "</table>"
+
+
+def write_report(outdir, results: dict, context, log=print, overview: bool = False) -> Path:
+    """Write figures, the tables and ``index.html`` into ``outdir`` (``context``: the run's robot
+    and gait); with ``overview``, also ``index.html`` one folder up, linking every robot's
+    report found there (the layout ``results/reproduce/<robot>/``)."""
     outdir = Path(outdir)
     figs = _figures(outdir, results, context.gait, log)
     anims = _animations(outdir, results, context.gait, log)
-    rows = table_rows(results)
     g = results["gait"]["report"]
     paper = results["paper"]
-    ramp_keys = ["force +", "force -", "slope +", "slope -"]
-    trs = []
-    for r in rows:
-        case = "case1" if r["key"].endswith("1") else "case2"
-        ramp = "".join(
-            f"<td>{_fmt(r['ramps'].get(k, (None,))[0])}"
-            f"<br><small>{_fmt(r['ramps'].get(k, (None, ''))[1] or ('no fall in ' + str(r['ramps'].get(k, (0, 0, 0))[2]) + ' steps'))}</small></td>"
-            for k in ramp_keys)
-        trs.append(
-            f"<tr><td>{r['design']}</td><td>{', '.join(_fmt(e, 3) for e in r['eigenvalues'])}</td>"
-            f"<td>{', '.join(_fmt(e) for e in paper[case]['eigenvalues'])}</td>"
-            f"<td><b>{_fmt(r['lambda_s'], 4)}</b></td><td>{_fmt(paper[case]['lambda_s'])}</td>"
-            f"<td>{_fmt(r['s_star'])}</td><td>{_fmt(r['gain'])}</td><td>{_fmt(r['cond'])}</td>"
-            f"<td>{_fmt(r['fig2_walk'])}</td><td>{_fmt(r['peak_torque'])}</td>{ramp}</tr>")
+    worlds = results["worlds"]
+    ideal_label, phys_label = worlds["ideal"]["label"], worlds["physical"]["label"]
+
+    # A: the paper's table (ideal world)
+    a_rows = []
+    for r in design_rows(results, ("paper", "robust")):
+        p = paper[f"case{r['case']}"]
+        a_rows.append(f"<tr><td>{r['label']}</td><td>{', '.join(_fmt(e, 3) for e in r['eigenvalues'])}</td>"
+                      f"<td>{', '.join(_fmt(e) for e in p['eigenvalues'])}</td><td><b>{_fmt(r['lambda_s'], 4)}</b></td>"
+                      f"<td>{_fmt(p['lambda_s'])}</td><td>{_fmt(r['s_ideal'])}</td><td>{_fmt(r['fig2'])}</td>"
+                      f"<td>{_fmt(r['peak_torque'])}</td></tr>")
+    table_a = _table(["design", "|eigenvalues| of the monodromy matrix (ours)", "paper", "lambda_s", "paper lambda_s",
+                      "s* (ideal)", "Fig. 2 walk (ideal)", "peak |u| [N m]"], a_rows)
+    # B: ideal and physical side by side
+    all_rows = design_rows(results, tuple(n for n in results.get("design_order", FAMILY_LABELS)))
+    b_rows = [f"<tr><td>{r['label']}</td><td>{r['world']}</td><td>{r['controller']}</td><td>{r['phase']}</td>"
+              f"<td>{_fmt(r['Kp'])}</td><td>{_fmt(r['correction'])}</td><td>{_fmt(r['lambda_s'], 4)}</td>"
+              f"<td>{_fmt(r['s_ideal'])}</td><td><b>{_fmt(r['s_physical'])}</b></td><td>{_fmt(r['fig2'])}</td>"
+              f"<td>{_fmt(r['peak_torque'])}</td><td>{_fmt(r['min_normal_force'])}</td>"
+              f"<td>{_fmt(r['max_friction_ratio'])}</td></tr>" for r in all_rows]
+    table_b = _table(["design", "walked in", "controller", "phase", "K_p", "correction [T]", "lambda_s", "s* ideal",
+                      "s* physical", "Fig. 2 walk", "peak |u| [N m]", "min F_n [N]", "max |F_t/F_n|"], b_rows)
+    # C: ramps
+    c_rows = [f"<tr><td>{r['label']}</td><td>{r['world']}</td>{_ramp_cells(r)}</tr>" for r in all_rows if r["ramps"]]
+    table_c = _table(["design", "world", "falls at force + [N]", "force - [N]", "slope + [deg]", "slope - [deg]"], c_rows)
+    # D: time phase vs state phase
+    by = {(r["key"], r["case"]): r for r in all_rows}
+    d_rows = []
+    for time_key, state_key, world in (("robust", "robust_state", "ideal"), ("physical", "physical_state", "physical")):
+        for case in (1, 2):
+            for key in (time_key, state_key):
+                r = by.get((key, case))
+                if r is None:
+                    continue
+                d_rows.append(f"<tr><td>{r['label']}</td><td>{world}</td><td>{r['phase']}</td><td>{_fmt(r['lambda_s'], 4)}</td>"
+                              f"<td>{_fmt(r['s_ideal'])}</td><td>{_fmt(r['s_physical'])}</td>{_ramp_cells(r)}"
+                              f"<td>{_fmt(r['peak_torque'])}</td></tr>")
+    table_d = _table(["design", "world", "phase", "lambda_s", "s* ideal", "s* physical", "force + [N]", "force - [N]",
+                      "slope + [deg]", "slope - [deg]", "peak |u| [N m]"], d_rows)
+
     imgs = "\n".join(f'<figure><img src="figures/{n}" style="max-width:100%"><figcaption>{n}</figcaption></figure>'
                      for n in figs["report"] + figs["gait"])
     anim_links = "".join(f'<li><a href="{n}">{n}</a> (self-contained meshcat animation)</li>' for n in anims) or "<li>none</li>"
-    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>biped_oc: Section IV reproduction</title>
-<style>body{{font-family:sans-serif;max-width:1400px;margin:auto}} table{{border-collapse:collapse;font-size:13px}}
+    others = "".join(f'<li><a href="../{p.parent.name}/index.html">{p.parent.name}</a></li>'
+                     for p in sorted(outdir.parent.glob("*/index.html")) if p.parent != outdir) if overview else ""
+    band = g.get("band", {})
+    band_text = ", ".join(f"{f} T: impulse {m['normal_impulse']:.3g} N s, lift-off {m['liftoff_speed']:.3g} m/s"
+                          for f, m in band.items())
+    page = f"""<!doctype html><html><head><meta charset="utf-8"><title>biped_oc: Section IV reproduction ({html.escape(results['robot']['name'])})</title>
+<style>body{{font-family:sans-serif;max-width:1500px;margin:auto}} table{{border-collapse:collapse;font-size:13px}}
 td,th{{border:1px solid #bbb;padding:4px}} figure{{display:inline-block;margin:8px}}</style></head><body>
-<h1>Reproduction of Section IV (Gu, Yao, Lee)</h1>
-<p>Gait: {_fmt(g['speed'])} m/s, step {_fmt(g['step_length'])} m, T = {_fmt(g['T'], 4)} s, peak torque
-{_fmt(g['peak_torque'])} N m, periodicity residual {_fmt(g['periodicity_residual'])}.
-Walks use the paper's idealization (no friction or unilateral-contact limits during single support).</p>
-<h2>Designs beside the paper</h2>
-<table><tr><th>design</th><th>|eigenvalues| of the monodromy matrix (ours)</th><th>paper</th><th>lambda_s</th>
-<th>paper lambda_s</th><th>s*</th><th>transient gain</th><th>decoupling cond</th><th>Fig. 2 walk</th>
-<th>peak |u| [N m]</th><th>falls at force + [N]</th><th>force - [N]</th><th>slope + [deg]</th><th>slope - [deg]</th></tr>
-{''.join(trs)}</table>
+<h1>Reproduction of Section IV (Gu, Yao, Lee) on robot {html.escape(results['robot']['name'])}</h1>
+<p>Two worlds. <b>Ideal</b>: {html.escape(ideal_label)}, as in the paper. <b>Physical</b>: {html.escape(phys_label)}.
+Every number below says its world.</p>
+<p>Gait ({html.escape(results['gait'].get('source', ''))}): {_fmt(g['speed'])} m/s, step {_fmt(g['step_length'])} m,
+T = {_fmt(g['T'], 4)} s, peak torque {_fmt(g['peak_torque'])} N m, periodicity residual {_fmt(g['periodicity_residual'])},
+least clearance over its window {_fmt(g.get('min_window_clearance'))} m, friction ratio at most {_fmt(g['max_friction_ratio'])};
+landing margins if the ground met the foot early or late: {html.escape(band_text) or '-'}.</p>
+<h2>Designs beside the paper (ideal world)</h2>{table_a}
 <p>s*: the largest multiple of the Fig. 2 initial errors from which the robot walks {results['plan']['walk_steps']} steps
-and converges (bisection). Transient gain: largest singular value of the step-map Jacobian (velocities scaled by T).</p>
+and converges (bisection).</p>
+<h2>Ideal and physical worlds</h2>{table_b}
+<p>The Fig. 2 walk of each design is made in the world of its row; s* is measured in both.</p>
+<h2>Robustness ramps (Fig. 4): a COM force growing 0.5 N per step, a slope growing 1 deg per step, {results['plan']['ramp_steps']} steps</h2>
+{table_c}
+<h2>Time phase against state phase</h2>{table_d}
 <h2>Animations</h2><ul>{anim_links}</ul>
+{f"<h2>Other robots</h2><ul>{others}</ul>" if others else ""}
 <h2>Figures</h2>{imgs}
 <p><small>versions: {html.escape(str(results['versions']))}</small></p></body></html>"""
     path = _atomic_write(outdir / "index.html", lambda fh: fh.write(page.encode()))
-    md = ["| design | lambda_s | paper | s* | Fig. 2 walk | falls (force+ N / slope+ deg / slope- deg) |", "|---|---|---|---|---|---|"]
-    for r in rows:
-        case = "case1" if r["key"].endswith("1") else "case2"
-        md.append(f"| {r['design']} | {_fmt(r['lambda_s'], 4)} | {paper[case]['lambda_s']} | {_fmt(r['s_star'])} | "
-                  f"{r['fig2_walk']} | {_fmt(r['ramps'].get('force +', (None,))[0])} / "
-                  f"{_fmt(r['ramps'].get('slope +', (None,))[0])} / {_fmt(r['ramps'].get('slope -', (None,))[0])} |")
+    md = ["| design | world | lambda_s | s* ideal | s* physical | Fig. 2 walk | peak |u| [N m] | falls (force+ / force- N, slope+ / slope- deg) |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in all_rows:
+        ramps = " / ".join(_fmt(r["ramps"].get(k, (None,))[0]) if r["ramps"].get(k, (None,))[0] is not None else "none"
+                           for k in RAMP_KEYS)
+        md.append(f"| {r['label']} | {r['world']} | {_fmt(r['lambda_s'], 4)} | {_fmt(r['s_ideal'])} | {_fmt(r['s_physical'])} | "
+                  f"{r['fig2']} | {_fmt(r['peak_torque'])} | {ramps} |")
     _atomic_write(outdir / "table.md", lambda fh: fh.write(("\n".join(md) + "\n").encode()))
+    if overview:
+        _write_overview(outdir.parent)
     log(f"report: {path}")
     return path
+
+
+def _write_overview(root: Path) -> None:
+    """``root/index.html``: a link to every robot's report found under ``root``."""
+    items = "".join(f'<li><a href="{p.parent.name}/index.html">{html.escape(p.parent.name)}</a></li>'
+                    for p in sorted(root.glob("*/index.html")))
+    page = (f'<!doctype html><html><head><meta charset="utf-8"><title>biped_oc reproductions</title></head><body>'
+            f"<h1>biped_oc: Section IV reproductions</h1><ul>{items}</ul></body></html>")
+    _atomic_write(root / "index.html", lambda fh: fh.write(page.encode()))

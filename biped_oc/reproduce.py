@@ -1,26 +1,31 @@
-"""Reproduce Section IV in one report: gait, both optimizations, convergence, basins, robustness.
+"""Reproduce Section IV in one report, in the paper's ideal world and in the physical one.
 
 Stages (each writes its result into the report folder and is skipped on a rerun, so an
 interrupted run resumes; ``fresh=True`` recomputes):
 
-1. ``gait``: design the gait from scratch (:func:`biped_oc.gait_design.design_gait`).
-2. ``designs``: the two-step optimization (Case 1 H_Tp, then Case 2 H_Tv with H_Tp
-   fixed) with the paper's objective and with the robust one; monodromy eigenvalues
-   and the basin measure s* of each of the four designs, written as a design file
-   ``designs.json`` (usable as ``--design`` with ``--gait gait.json``).
-3. ``convergence``: 15 steps from the Fig. 2 errors (and from s* when s* < 1), the
-   distance to the orbit per step against ``lambda_s^k``, the last two steps (Fig. 3).
-4. ``basins``: walk success on a grid of initial errors ``a E_fig2 + b e_q0``.
-5. ``ramps``: a COM force growing 0.5 N per step, a slope growing +-1 deg per step,
-   until a fall or 40 steps (Fig. 4).
+1. ``gait``: design the gait from scratch (:func:`biped_oc.gait_design.design_gait`, the
+   shipped request :meth:`~biped_oc.gait_design.GaitSpec.robust`), or take the shipped one.
+2. ``designs``: the two-step optimization (Case 1 H_Tp, then Case 2 H_Tv with H_Tp fixed)
+   for each design family of :data:`DESIGN_RUNS`: the paper's objective and the robust one
+   (ideal world, the paper's controller), the physical objective (physical world, the
+   constrained controller, K_p and the post-impact correction searched) with the time phase
+   and with the state phase. The derived designs of :data:`DERIVED` reuse their output
+   matrices with other options. Written as a design file ``designs.json`` (usable as
+   ``--design`` with ``--gait gait.json``).
+3. ``basins``: s* of every design in the ideal and the physical world, and basin maps.
+4. ``convergence``: the Fig. 2 walk of every design in its world (the distance to the orbit
+   per step against ``lambda_s^k``, the last two steps: Fig. 3).
+5. ``ramps``: a COM force growing 0.5 N per step, a slope growing +-1 deg per step, both
+   signs, until a fall or 40 steps (Fig. 4), for the designs of :data:`RAMP_DESIGNS` in
+   their worlds.
 6. the report: PNG figures, ``results.json``, ``index.html`` (with the walk animations).
 
 The robot is the run's one input besides the plan (``--robot NAME|FILE.urdf``); every
-stage record stores the plan and the robot's digest, and a stage made with other ones is
-recomputed with all later stages. Walks and basin points run through a
-``concurrent.futures.Executor`` (local processes or a dask cluster), each given the
-context (robot, gait, design). All walks use the paper's idealization (no
-unilateral-contact or friction limits during single support: ``ground_checks=False``).
+stage record stores the plan fields it uses and the robot's digest, and a stage made with
+other ones is recomputed with all later stages. Walks and evaluations run through a
+``concurrent.futures.Executor`` (local processes or a dask cluster), each given the context.
+Every number the report shows says its world: *ideal* (stance foot glued, unlimited torque,
+as in the paper) or *physical* (unilateral contact with friction 0.7, |u| <= 100 N m).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ from .design import DesignFile
 from .io import read_json, versions, write_json_atomic
 from .model import Biped
 from .optimization import Settings, optimize
+from .simulation import World
 from .studies import (DEG, RampJob, RecordedWalkJob, WalkOptions, basin_map, executor_or_pool, ramp, recorded_walk,
                       s_star)
 
@@ -46,18 +52,32 @@ PAPER = {
     "case1": {"eigenvalues": [1.00, 0.95, 0.72, 0, 0, 0, 0, 0, 0, 0], "lambda_s": 0.95},
     "case2": {"eigenvalues": [1.00, 0.57, 0.5, 0.5, 0.48, 0.48, 0.0012, 0, 0, 0], "lambda_s": 0.57},
 }
-OBJECTIVES = ("paper", "robust")
-#: The plan fields each stage depends on: a stage whose fields changed is recomputed, and so
-#: is every later stage (they depend on it).
-STAGE_FIELDS = {
-    "gait": ("gait", "gait_nodes"),
-    "designs": ("budget1", "budget2", "restarts", "basin_max", "basin_tol", "walk_steps", "seed"),
-    "convergence": ("walk_steps",),
-    "basins": ("grid", "grid_steps", "grid_a", "grid_b"),
-    "ramps": ("ramp_steps",),
+PHYSICAL_OPTIONS = {"world": "physical", "controller": "qp", "extension": "hold", "correction": 0.3, "Kp": 400.0,
+                    "search_gains": True}
+"""The physical designs' search: the constrained controller, the smooth-stop reference beyond T,
+K_p and the correction searched from 400 [1/s or 1/s^2] and 0.3 T."""
+DESIGN_RUNS = {
+    "paper": ("paper", {}),
+    "robust": ("robust", {}),
+    "physical": ("physical", PHYSICAL_OPTIONS),
+    "physical_state": ("physical", {**PHYSICAL_OPTIONS, "phase": "state"}),
 }
+"""Design families optimized by the reproduction: name -> (objective, Settings fields)."""
+DERIVED = {
+    "paper_qp": ("paper", {"controller": "qp", "extension": "hold"}),
+    "paper_state": ("paper", {"phase": "state", "extension": "hold"}),
+    "robust_state": ("robust", {"phase": "state", "extension": "hold"}),
+}
+"""Designs made of another's outputs and gains with other options: the paper's design made
+physical by the constrained controller (K_p = 40000 kept), and the state-phase versions."""
+WORLD = {"paper": "ideal", "robust": "ideal", "paper_state": "ideal", "robust_state": "ideal",
+         "physical": "physical", "physical_state": "physical", "paper_qp": "physical"}
+"""The world each design is walked in (for the Fig. 2 walk and the ramps)."""
+ALIASES = {"default": "physical", "default_state": "physical_state"}
+RAMP_DESIGNS = ("paper", "robust", "robust_state", "physical", "physical_state", "paper_qp")
 RAMPS = (("force", 0.5), ("force", -0.5), ("slope", DEG), ("slope", -DEG))
 """The Fig. 4 experiments: (kind, growth per step) in [N] and [rad]."""
+OBJECTIVE_LABEL = {"paper": "paper objective", "robust": "robust objective", "physical": "physical objective"}
 
 
 @dataclass
@@ -65,14 +85,17 @@ class Plan:
     """Sizes of the reproduction (``quick()`` for CI).
 
     ``gait`` is ``"design"`` (design it from scratch with ``gait_nodes`` RK4 nodes) or
-    ``"shipped"`` (start from the gait shipped for the robot).
+    ``"shipped"`` (start from the gait shipped for the robot). Budgets are (Case 1, Case 2)
+    objective evaluations per design family.
     """
 
     gait: str = "design"
     gait_nodes: int = 200
-    budget1: int = 2000
-    budget2: int = 3000
-    restarts: int = 4
+    budget_paper: tuple = (1000, 1500)
+    budget_robust: tuple = (1500, 2000)
+    budget_physical: tuple = (400, 600)
+    restarts: int = 3
+    top_k: int = 2
     basin_max: float = 6.0
     basin_tol: float = 0.1
     walk_steps: int = 15
@@ -85,8 +108,24 @@ class Plan:
 
     @classmethod
     def quick(cls) -> "Plan":
-        return cls(gait_nodes=60, budget1=200, budget2=300, restarts=2, basin_max=2.0, basin_tol=0.5, walk_steps=6,
-                   grid=3, grid_steps=4, ramp_steps=6)
+        return cls(gait="shipped", budget_paper=(40, 40), budget_robust=(40, 40), budget_physical=(16, 16), restarts=1,
+                   top_k=1, basin_max=2.0, basin_tol=0.5, walk_steps=12, grid=3, grid_steps=3, ramp_steps=4)
+
+
+#: The plan fields each stage depends on: a stage whose fields changed is recomputed, and so
+#: is every later stage (they depend on it).
+STAGE_FIELDS = {
+    "gait": ("gait", "gait_nodes"),
+    "designs": ("budget_paper", "budget_robust", "budget_physical", "restarts", "top_k", "basin_max", "basin_tol",
+                "walk_steps", "seed"),
+    "basins": ("basin_max", "basin_tol", "walk_steps", "grid", "grid_steps", "grid_a", "grid_b"),
+    "convergence": ("walk_steps",),
+    "ramps": ("ramp_steps",),
+}
+
+
+def walk_options(world: str) -> WalkOptions:
+    return WalkOptions(world=World.physical() if world == "physical" else World.ideal())
 
 
 class Reproduction:
@@ -94,15 +133,16 @@ class Reproduction:
 
     Args:
         outdir: the report folder.
-        robot: the robot (default: the paper's).
         plan: the sizes (:class:`Plan`).
         executor: where walks and evaluations run (default: a local pool of ``workers``).
+        robot: the robot (default: the paper's).
         fresh: recompute every stage.
+        overview: also write ``index.html`` one folder up, linking every robot's report there.
         log: where progress lines go.
     """
 
     def __init__(self, outdir, plan: Plan | None = None, executor: Executor | None = None, *, robot: Biped | None = None,
-                 workers: int = 2, fresh: bool = False, log=print):
+                 workers: int = 2, fresh: bool = False, overview: bool = False, log=print):
         from .robots import load_robot
 
         self.out = Path(outdir)
@@ -112,6 +152,7 @@ class Reproduction:
         self.ex = executor
         self.workers = workers
         self.log = log
+        self.overview = overview
         self.timing = {}
         self._dirty = fresh  # once a stage is recomputed, every later stage is too
         self._context: Context | None = None
@@ -137,7 +178,7 @@ class Reproduction:
     def _stage(self, name: str, fn):
         path = self.out / f"stage_{name}.json"
         plan = asdict(self.plan)
-        key = {"plan": {k: plan[k] for k in STAGE_FIELDS[name]}, "robot": self.robot.identity()}
+        key = {"plan": {k: _jsonable(plan[k]) for k in STAGE_FIELDS[name]}, "robot": self.robot.identity()}
         if path.exists() and not self._dirty:
             stored = read_json(path, "stage record")
             if {"plan": stored.get("plan"), "robot": stored.get("robot")} == key:
@@ -160,16 +201,17 @@ class Reproduction:
             self.ex = ex
             gait = self._stage("gait", self.gait)
             designs = self._stage("designs", self.designs)
-            conv = self._stage("convergence", self.convergence)
             basins = self._stage("basins", self.basins)
+            conv = self._stage("convergence", self.convergence)
             ramps = self._stage("ramps", self.ramps)
         results = {"plan": asdict(self.plan), "robot": self.robot.identity(), "gait": gait, "designs": designs,
-                   "convergence": conv, "basins": basins, "ramps": ramps, "paper": PAPER, "timing_s": self.timing,
-                   "versions": versions()}
+                   "basins": basins, "convergence": conv, "ramps": ramps, "paper": PAPER, "worlds": {
+                       "ideal": World.ideal().to_dict(), "physical": World.physical().to_dict()},
+                   "timing_s": self.timing, "versions": versions()}
         write_json_atomic(self.out / "results.json", results)
         from .report import write_report
 
-        write_report(self.out, results, self.context, log=self.log)
+        write_report(self.out, results, self.context, log=self.log, overview=self.overview)
         return results
 
     # -- 1
@@ -180,86 +222,110 @@ class Reproduction:
         self.designs_path.unlink(missing_ok=True)  # designs belong to the gait they were made on
         if self.plan.gait == "shipped":
             gait = Gait.default(self.robot)
-            spec = GaitSpec(**{k: v for k, v in gait.info.get("spec", {}).items() if k in GaitSpec.__dataclass_fields__})
+            recorded = gait.info.get("spec", {})
+            spec = GaitSpec(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in recorded.items()
+                               if k in GaitSpec.__dataclass_fields__})
             gait.save(self.gait_path)
             return {"report": check_gait(gait, spec), "digest": gait.digest(), "path": str(self.gait_path), "source": "shipped"}
         if self.plan.gait != "design":
             from .exceptions import StateError
 
             raise StateError(f"plan.gait must be 'design' or 'shipped', got {self.plan.gait!r}")
-        spec = GaitSpec(nodes=self.plan.gait_nodes, path_every=4 if self.plan.gait_nodes >= 100 else 3)
+        spec = GaitSpec.robust(nodes=self.plan.gait_nodes, path_every=4 if self.plan.gait_nodes >= 100 else 3)
         res = design_gait(self.robot, spec, progress=True)
         res.gait.save(self.gait_path)
         return {"report": res.report, "digest": res.gait.digest(), "path": str(self.gait_path), "source": "designed"}
 
     # -- 2
+    def _settings(self, family: str, case: int, H_Tp) -> Settings:
+        objective, options = DESIGN_RUNS[family]
+        p = self.plan
+        budget = {"paper": p.budget_paper, "robust": p.budget_robust, "physical": p.budget_physical}[objective][case - 1]
+        return Settings(case=case, objective=objective, budget=int(budget), seed=p.seed, restarts=p.restarts, H_Tp=H_Tp,
+                        top_k=p.top_k, basin_max=p.basin_max, basin_tol=p.basin_tol, basin_steps=p.walk_steps, **options)
+
     def designs(self) -> dict:
-        p, ctx = self.plan, self.context
+        ctx = self.context
         out = {}
-        files = DesignFile(robot=self.robot.identity(), gait_digest=ctx.gait.digest(), aliases={"default": "robust"},
+        files = DesignFile(robot=self.robot.identity(), gait_digest=ctx.gait.digest(), aliases=dict(ALIASES),
                            source=f"design file {self.designs_path}")
-        for objective in OBJECTIVES:
+        for family in DESIGN_RUNS:
             H_Tp = None
             for case in (1, 2):
-                st = Settings(case=case, objective=objective, budget=p.budget1 if case == 1 else p.budget2, seed=p.seed,
-                              restarts=p.restarts, H_Tp=H_Tp, basin_max=p.basin_max, basin_tol=p.basin_tol,
-                              basin_steps=p.walk_steps)
-                ckpt = self.out / "checkpoints" / f"{objective}_case{case}_{ctx.gait.digest()[:12]}.json"
+                st = self._settings(family, case, H_Tp)
+                ckpt = self.out / "checkpoints" / f"{family}_case{case}_{ctx.gait.digest()[:12]}.json"
                 r = optimize(st, ctx, self.ex, checkpoint=ckpt, progress=True, workers=self.workers)
                 if case == 1:
                     H_Tp = r.outputs.H_Tp.tolist()
                 d = r.to_dict()
-                if "s_star" not in r.best:  # paper designs: measure s* too
-                    b = s_star(ctx.controller(case, r.design()), self.ex, s_max=p.basin_max, tol=p.basin_tol,
-                               steps=p.walk_steps, options=WalkOptions(), workers=self.workers)
-                    d["best"]["s_star"] = b.s_star
-                    d["basin"] = b.to_dict()
                 d.pop("history")
-                out[f"{objective}_case{case}"] = d
-                design = r.design(objective)
-                files.put(design.with_(record={**design.record, "s_star": d["best"]["s_star"]}),
-                          note=f"biped-oc reproduce: {objective} objective, two-step")
-                self.log(f"  {objective} case {case}: lambda_s = {d['best']['lambda_s']:.4g}, s* = {d['best']['s_star']:.3g}")
+                out[f"{family}_case{case}"] = d
+                files.put(r.design(family), note=f"biped-oc reproduce: {OBJECTIVE_LABEL[st.objective]}, "
+                                                 f"{st.world} world, {st.phase} phase, two-step")
+                self.log(f"  {family} case {case}: lambda_s = {d['best']['lambda_s']:.4g}"
+                         + (f", s* ({st.world}) = {d['best']['s_star']:.3g}" if "s_star" in d["best"] else ""))
+        for name, (base, over) in DERIVED.items():
+            for case in (1, 2):
+                b = files.get(base, case)
+                files.put(b.with_(name=name, **over), note=f"the {base} design with {over}")
         files.save(self.designs_path)
         self._context = None
         return out
 
-    def _controller(self, key: str):
-        objective, case = key.rsplit("_case", 1)
-        return self.context.controller(int(case), objective)
+    def _controller(self, name: str, case: int):
+        return self.context.controller(case, name)
 
     # -- 3
+    def basins(self) -> dict:
+        p = self.plan
+        out = {"s_star": {}, "maps": {}}
+        for name in WORLD:
+            worlds = ("ideal", "physical") if name not in ("paper_qp",) else ("physical",)
+            for world in worlds:
+                for case in (1, 2):
+                    b = s_star(self._controller(name, case), self.ex, s_max=p.basin_max, tol=p.basin_tol,
+                               steps=p.walk_steps, options=walk_options(world), workers=self.workers)
+                    out["s_star"][f"{name}_case{case}_{world}"] = b.to_dict()
+            self.log(f"  s* of {name}: " + ", ".join(f"{k.split('_')[-1]} case {k.split('case')[1][0]} {v['s_star']:.3g}"
+                                                     for k, v in out["s_star"].items() if k.startswith(name + "_case")))
+        a = np.linspace(0.0, p.grid_a, p.grid)
+        b = np.linspace(-p.grid_b, p.grid_b, p.grid)
+        out.update({"a": a.tolist(), "b": b.tolist(), "direction_a": "Fig. 2 errors (q and v)",
+                    "direction_b": "unactuated angle q0 [rad]"})
+        for name in ("robust", "physical"):
+            for case in (1, 2):
+                key = f"{name}_case{case}"
+                m = basin_map(self._controller(name, case), a, b, p.grid_steps, self.ex, options=walk_options(WORLD[name]),
+                              workers=self.workers)
+                out["maps"][key] = {"ok": m["ok"], "reasons": m["reasons"], "world": WORLD[name]}
+        return out
+
+    # -- 4
     def convergence(self) -> dict:
         p = self.plan
         jobs = []
-        for name, d in self.context_designs().items():
-            scales = [1.0] + ([d["best"]["s_star"]] if 0 < d["best"]["s_star"] < 1 else [])
-            for s in scales:
-                jobs.append((name, RecordedWalkJob(self._controller(name), s, p.walk_steps,
-                                                   str(self.out / f"walk_{name}_s{s:.2f}.npz"))))
-        res = list(self.ex.map(recorded_walk, [j for _, j in jobs]))
-        return {"walks": [{"design": name, "scale": j.scale, **r} for (name, j), r in zip(jobs, res)]}
-
-    def context_designs(self) -> dict:
-        return read_json(self.out / "stage_designs.json", "stage record")["data"]
-
-    # -- 4
-    def basins(self) -> dict:
-        p = self.plan
-        a = np.linspace(0.0, p.grid_a, p.grid)
-        b = np.linspace(-p.grid_b, p.grid_b, p.grid)
-        out = {"a": a.tolist(), "b": b.tolist(), "direction_a": "Fig. 2 errors (q and v)",
-               "direction_b": "unactuated angle q0 [rad]", "maps": {}}
-        for name in ("robust_case1", "robust_case2"):
-            m = basin_map(self._controller(name), a, b, p.grid_steps, self.ex, workers=self.workers)
-            out["maps"][name] = m["ok"]
-            out["maps"][name + "_reasons"] = m["reasons"]
-        return out
+        for name, world in WORLD.items():
+            for case in (1, 2):
+                npz = str(self.out / f"walk_{name}_case{case}.npz")
+                opts = WalkOptions(world=walk_options(world).world, rtol=1e-7, atol=1e-8)
+                jobs.append((name, case, RecordedWalkJob(self._controller(name, case), 1.0, p.walk_steps, npz, opts)))
+        res = list(self.ex.map(recorded_walk, [j for *_, j in jobs]))
+        return {"walks": [{"design": name, "case": case, "world": WORLD[name], "scale": 1.0, **r}
+                          for (name, case, _), r in zip(jobs, res)]}
 
     # -- 5
     def ramps(self) -> dict:
         p = self.plan
-        jobs = [(name, RampJob(self._controller(name), kind, rate, p.ramp_steps))
-                for name in self.context_designs() for kind, rate in RAMPS]
-        res = list(self.ex.map(ramp, [j for _, j in jobs]))
-        return {"runs": [{"design": name, **r.to_dict()} for (name, _), r in zip(jobs, res)]}
+        jobs = []
+        for name in RAMP_DESIGNS:
+            for case in (1, 2):
+                opts = WalkOptions(world=walk_options(WORLD[name]).world, rtol=1e-7, atol=1e-8, start_tolerance=0.03)
+                for kind, rate in RAMPS:
+                    jobs.append((name, case, RampJob(self._controller(name, case), kind, rate, p.ramp_steps, opts)))
+        res = list(self.ex.map(ramp, [j for *_, j in jobs]))
+        return {"runs": [{"design": name, "case": case, "world": WORLD[name], **r.to_dict()}
+                         for (name, case, _), r in zip(jobs, res)]}
+
+
+def _jsonable(x):
+    return list(x) if isinstance(x, tuple) else x

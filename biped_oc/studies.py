@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from . import _validation as val
 from .controller import Controller
 from .exceptions import BipedOCError, StateError
 from .simulation import SimulationResult, World, simulate
@@ -101,6 +102,7 @@ class WalkSummary:
 
 def fig2_walk(controller: Controller, scale: float = 1.0, steps: int = 15, **sim_options) -> tuple[SimulationResult, WalkSummary]:
     """Walk ``steps`` steps from ``scale`` times the Fig. 2 initial errors."""
+    scale = val.scalar(scale, "scale (multiple of the Fig. 2 errors)")
     q0, v0 = initial_state(controller.gait, scale)
     res = simulate(controller, q0, v0, steps=steps, **sim_options)
     dist = step_distances(controller.gait, res)
@@ -201,6 +203,10 @@ def s_star(controller: Controller, executor: Executor | None = None, *, s_max: f
     Assumes success is monotone in s along the bracket (checked only at the evaluated points).
     """
     options = options or WalkOptions()
+    s_max = val.scalar(s_max, "s_max", 0.0)
+    tol = val.scalar(tol, "tol (bracket width)", 0.0)
+    steps = val.integer(steps, "steps", 1)
+    workers = val.integer(workers, "workers", 1)
 
     def jobs(scales):
         return [WalkJob(controller, s * E_Q, s * E_V, steps, options, scale=float(s)) for s in scales]
@@ -294,5 +300,11 @@ def recorded_walk(job: RecordedWalkJob) -> dict:
     res, summ = fig2_walk(job.controller, job.scale, job.steps, **job.options.kwargs())
     res.save(job.npz)
     last = res.y[res.step == res.step.max()] if res.y.size else np.zeros((0, 4))
+    F = res.F
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.abs(F[:, 0] / F[:, 1]) if F.size else np.zeros(0)
     return {**summ.to_dict(), "speeds": res.speeds().tolist(), "lambda_s": monodromy(job.controller).lambda_s,
-            "npz": job.npz, "max_abs_y_last_step": float(np.max(np.abs(last))) if last.size else None}
+            "npz": job.npz, "max_abs_y_last_step": float(np.max(np.abs(last))) if last.size else None,
+            "min_normal_force": float(np.min(F[:, 1])) if F.size else None,
+            "max_friction_ratio": float(np.max(ratio[np.isfinite(ratio)])) if np.any(np.isfinite(ratio)) else None,
+            "world": job.options.world.name}

@@ -1,7 +1,7 @@
 """The staged reproduction on a tiny plan: stages, resume, recompute on a changed plan, the report.
 
 The plan starts from the shipped gait (no gait design) with searches of a few dozen
-evaluations and walks of 1-2 steps: ~40 s on 2 cores.
+evaluations and walks of 1-2 steps.
 """
 
 from __future__ import annotations
@@ -11,12 +11,12 @@ import json
 import pytest
 
 from biped_oc.design import DesignFile
-from biped_oc.reproduce import Plan, Reproduction, STAGE_FIELDS
+from biped_oc.reproduce import DERIVED, DESIGN_RUNS, RAMP_DESIGNS, STAGE_FIELDS, WORLD, Plan, Reproduction
 
 from conftest import SerialExecutor
 
-TINY = dict(gait="shipped", budget1=24, budget2=24, restarts=1, basin_max=0.5, basin_tol=0.5, walk_steps=2, grid=2,
-            grid_steps=1, ramp_steps=2)
+TINY = dict(gait="shipped", budget_paper=(16, 16), budget_robust=(16, 16), budget_physical=(8, 8), restarts=1, top_k=1,
+            basin_max=0.5, basin_tol=0.5, walk_steps=2, grid=2, grid_steps=1, ramp_steps=2)
 
 
 @pytest.fixture(scope="module")
@@ -35,13 +35,32 @@ def test_report_files(first_run, gait):
     assert {p.name for p in (out / "figures").glob("*.png")} >= {"fig4_ramps.png", "basin_maps.png",
                                                                   "fig2_convergence_paper.png", "gait_joint_angles.png"}
     assert results["gait"]["digest"] == gait.digest() and results["robot"]["name"] == "paper"
-    assert set(results["designs"]) == {"paper_case1", "paper_case2", "robust_case1", "robust_case2"}
-    assert len(results["ramps"]["runs"]) == 16
+    families = [f for f in DESIGN_RUNS] + [f for f in DERIVED]
+    assert set(results["designs"]) == {f"{f}_case{c}" for f in DESIGN_RUNS for c in (1, 2)}
+    assert len(results["ramps"]["runs"]) == len(RAMP_DESIGNS) * 2 * 4
+    # every design has s* in its world (the paper's QP-made design only in the physical one)
+    assert {f"{f}_case{c}_{WORLD[f]}" for f in families for c in (1, 2)} <= set(results["basins"]["s_star"])
+    assert {w["world"] for w in results["convergence"]["walks"]} == {"ideal", "physical"}
     html = (out / "index.html").read_text()
-    assert "Case 2, robust objective" in html and "falls at force +" in html
-    # the design file of the run: tied to its gait, usable as --design
+    assert "Case 2, robust objective" in html and "physical" in html and "state phase" in html
+    # the design file of the run: tied to its gait, usable as --design; the default is physical
     files = DesignFile.load(out / "designs.json")
-    assert files.gait_digest == gait.digest() and files.get("default", 2).name == "robust"
+    assert files.gait_digest == gait.digest() and files.get("default", 2).name == "physical"
+    assert files.get("default_state", 1).phase == "state"
+    # a report folder of the user's choosing gets no overview page beside it
+    assert not (out.parent / "index.html").exists()
+
+
+def test_the_overview_links_every_robots_report(tmp_path):
+    from biped_oc.report import _write_overview
+
+    for name in ("paper", "rabbit"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "index.html").write_text("<html></html>")
+    (tmp_path / "not_a_report").mkdir()
+    _write_overview(tmp_path)
+    page = (tmp_path / "index.html").read_text()
+    assert 'href="paper/index.html"' in page and 'href="rabbit/index.html"' in page and "not_a_report" not in page
 
 
 @pytest.mark.slow
@@ -60,6 +79,6 @@ def test_a_changed_plan_recomputes_that_stage_and_the_later_ones(first_run):
     changed = Reproduction(out, Plan(**{**TINY, "grid_steps": 2}), SerialExecutor(), log=logs.append).run()
     resumed = [line.split("]")[0][1:] for line in logs if "(resume)" in line]
     recomputed = [line.split("]")[0][1:] for line in logs if "running" in line]
-    assert resumed == ["gait", "designs", "convergence"] and recomputed == ["basins", "ramps"]
+    assert resumed == ["gait", "designs"] and recomputed == ["basins", "convergence", "ramps"]
     stored = json.loads((out / "stage_basins.json").read_text())
     assert stored["plan"]["grid_steps"] == 2 and changed["plan"]["grid_steps"] == 2

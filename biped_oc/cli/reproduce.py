@@ -13,11 +13,13 @@ def run(args) -> int:
     from ..robots import load_robot
 
     robot = load_robot(args.robot)
+    out = Path(args.out) if args.out else Path("results/reproduce") / robot.name
     with executor(args) as ex:
         plan = Plan.quick() if args.quick else Plan()
-        Reproduction(args.out, plan, ex, robot=robot, workers=args.workers, fresh=args.fresh,
+        overview = args.out is None  # the default layout results/reproduce/<robot>/ gets an index of robots
+        Reproduction(out, plan, ex, robot=robot, workers=args.workers, fresh=args.fresh, overview=overview,
                      log=lambda m: print(m, file=sys.stderr, flush=True)).run()
-    print(f"open {Path(args.out) / 'index.html'}")
+    print(f"open {out / 'index.html'}" + (f" (all robots: {out.parent / 'index.html'})" if overview else ""))
     return 0
 
 
@@ -27,7 +29,7 @@ def add_parser(sub) -> None:
                                    "experiments and the basin maps, and write a report folder. A rerun resumes the "
                                    "finished stages.")
     add_robot(p)
-    p.add_argument("--out", default="results/reproduce", help="report folder (default results/reproduce)")
+    p.add_argument("--out", default=None, help="report folder (default results/reproduce/<robot>)")
     p.add_argument("--quick", action="store_true", help="a reduced run (CI)")
     p.add_argument("--fresh", action="store_true", help="recompute every stage (default: resume finished stages)")
     add_executor(p, "run walks and evaluations")
