@@ -30,6 +30,7 @@ as in the paper) or *physical* (unilateral contact with friction 0.7, |u| <= 100
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import time
@@ -52,17 +53,14 @@ PAPER = {
     "case1": {"eigenvalues": [1.00, 0.95, 0.72, 0, 0, 0, 0, 0, 0, 0], "lambda_s": 0.95},
     "case2": {"eigenvalues": [1.00, 0.57, 0.5, 0.5, 0.48, 0.48, 0.0012, 0, 0, 0], "lambda_s": 0.57},
 }
-PHYSICAL_OPTIONS = {"world": "physical", "controller": "qp", "extension": "hold", "correction": 0.3, "Kp": 400.0,
-                    "search_gains": True}
-"""The physical designs' search: the constrained controller, the smooth-stop reference beyond T,
-K_p and the correction searched from 400 [1/s or 1/s^2] and 0.3 T."""
 DESIGN_RUNS = {
     "paper": ("paper", {}),
     "robust": ("robust", {}),
-    "physical": ("physical", PHYSICAL_OPTIONS),
-    "physical_state": ("physical", {**PHYSICAL_OPTIONS, "phase": "state"}),
+    "physical": ("physical", {}),
+    "physical_state": ("physical", {"phase": "state"}),
 }
-"""Design families optimized by the reproduction: name -> (objective, Settings fields)."""
+"""Design families optimized by the reproduction: name -> (objective, Settings fields beyond
+the objective's own options, :meth:`~biped_oc.optimization.Settings.of`)."""
 DERIVED = {
     "paper_qp": ("paper", {"controller": "qp", "extension": "hold"}),
     "paper_state": ("paper", {"phase": "state", "extension": "hold"}),
@@ -91,9 +89,9 @@ class Plan:
 
     gait: str = "design"
     gait_nodes: int = 200
-    budget_paper: tuple = (1000, 1500)
-    budget_robust: tuple = (1500, 2000)
-    budget_physical: tuple = (400, 600)
+    budget_paper: tuple = (1000, 6000)
+    budget_robust: tuple = (1500, 6000)
+    budget_physical: tuple = (1000, 3000)
     restarts: int = 3
     top_k: int = 2
     basin_max: float = 6.0
@@ -241,8 +239,8 @@ class Reproduction:
         objective, options = DESIGN_RUNS[family]
         p = self.plan
         budget = {"paper": p.budget_paper, "robust": p.budget_robust, "physical": p.budget_physical}[objective][case - 1]
-        return Settings(case=case, objective=objective, budget=int(budget), seed=p.seed, restarts=p.restarts, H_Tp=H_Tp,
-                        top_k=p.top_k, basin_max=p.basin_max, basin_tol=p.basin_tol, basin_steps=p.walk_steps, **options)
+        return Settings.of(objective, case=case, budget=int(budget), seed=p.seed, restarts=p.restarts, H_Tp=H_Tp,
+                           top_k=p.top_k, basin_max=p.basin_max, basin_tol=p.basin_tol, basin_steps=p.walk_steps, **options)
 
     def designs(self) -> dict:
         ctx = self.context
@@ -253,7 +251,9 @@ class Reproduction:
             H_Tp = None
             for case in (1, 2):
                 st = self._settings(family, case, H_Tp)
-                ckpt = self.out / "checkpoints" / f"{family}_case{case}_{ctx.gait.digest()[:12]}.json"
+                # named by gait and settings: a changed plan starts a new search, a rerun resumes its own
+                key = hashlib.sha256(json.dumps([ctx.gait.digest(), asdict(st)], sort_keys=True, default=list).encode())
+                ckpt = self.out / "checkpoints" / f"{family}_case{case}_{key.hexdigest()[:12]}.json"
                 r = optimize(st, ctx, self.ex, checkpoint=ckpt, progress=True, workers=self.workers)
                 if case == 1:
                     H_Tp = r.outputs.H_Tp.tolist()

@@ -148,6 +148,24 @@ def test_a_user_robot_goes_through_the_chain(capsys, tmp_path):
     assert code == 2 and "made for another gait" in err
 
 
+@pytest.mark.slow
+def test_optimize_physical_state_phase_writes_a_design_that_walks_physically(capsys, tmp_path):
+    """--objective physical --phase state: the constrained controller, K_p and the correction
+    searched, s* in the physical world; the design walks there (~20 s, a tiny budget)."""
+    from biped_oc.design import DesignFile
+
+    d = tmp_path / "designs.json"
+    code, out, _ = run(capsys, "optimize", "--objective", "physical", "--phase", "state", "--case", "1",
+                       "--budget", "8", "--workers", "1", "--no-checkpoint", "--output", str(d))
+    assert code == 0 and "Case 1 (physical_state, physical world)" in out and "s* = " in out
+    design = DesignFile.load(d).get("physical_state", 1)
+    assert (design.phase, design.controller, design.extension) == ("state", "qp", "hold")
+    assert 10.0 <= design.Kp[0] <= 1e5 and 0.0 <= design.correction <= 0.8  # searched inside their ranges
+    code, out, _ = run(capsys, "simulate", "--design", f"{d}:physical_state", "--case", "1", "--world", "physical",
+                       "--steps", "2", "--scale", "0.5", "--out", str(tmp_path / "sim"))
+    assert code == 0 and "walked 2 steps" in out and "physical" in out
+
+
 def test_gait_no_design_writes_figures_by_default(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, out, _ = run(capsys, "gait", "--no-design")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import add_context, add_executor, context, executor, positive_int
+from .common import add_context, add_executor, context, executor, positive_float, positive_int
 
 
 def run(args) -> int:
@@ -14,21 +14,25 @@ def run(args) -> int:
     out = Path(args.output)
     ckpt_dir = out.parent / (out.stem + ".checkpoints")
     ctx = context(args)
+    name = args.name or args.objective + ("_state" if args.phase == "state" else "")
+    fixed = {"phase": args.phase} if args.phase != "time" else {}
+    if args.kp is not None:
+        fixed["Kp"] = args.kp
     with executor(args) as ex:
         H_Tp = None
         if 2 in args.case and 1 not in args.case:
-            which = args.design if args.design != "default" else args.objective
+            which = args.design if args.design != "default" else name
             H_Tp = ctx.design(1, which).H_Tp.tolist()
         for case in sorted(args.case):
             budget = args.budget[case - 1] if len(args.budget) > 1 else args.budget[0]
-            st = Settings(case=case, objective=args.objective, budget=budget, seed=args.seed,
-                          H_Tp=H_Tp if case == 2 else None)
-            ckpt = None if args.no_checkpoint else ckpt_dir / f"case{case}_{args.objective}.json"
+            st = Settings.of(args.objective, case=case, budget=budget, seed=args.seed, H_Tp=H_Tp if case == 2 else None,
+                             **fixed)
+            ckpt = None if args.no_checkpoint else ckpt_dir / f"case{case}_{name}.json"
             if ckpt and not args.resume and ckpt.exists():
                 ckpt.unlink()
             r = optimize(st, ctx, ex, checkpoint=ckpt, progress=True, workers=args.workers)
             b = r.best
-            print(f"Case {case} ({args.objective}): lambda_s = {b['lambda_s']:.5g}, transient gain {b['gain']:.4g}, "
+            print(f"Case {case} ({name}, {st.world} world): lambda_s = {b['lambda_s']:.5g}, transient gain {b['gain']:.4g}, "
                   f"decoupling cond {b['cond']:.4g}" + (f", s* = {b['s_star']:.3g}" if "s_star" in b else "")
                   + f"  [{r.evaluations} evaluations, {r.elapsed_s:.0f} s]")
             if case == 1:
@@ -40,18 +44,27 @@ def run(args) -> int:
 
                 raise IdentityError(f"{out} holds designs for another gait: choose another --output",
                                     expected=ctx.gait.digest(), found=files.gait_digest)
-            files.put(r.design(args.objective), note=f"biped-oc optimize --objective {args.objective}")
+            files.put(r.design(name), note=f"biped-oc optimize --objective {args.objective} --phase {args.phase}")
             files.save(out)  # other objectives and cases already in the file are kept
-    print(f"wrote {out} (use it with --design {out}:{args.objective}; Python: DesignFile.load(path))")
+    print(f"wrote {out} (use it with --design {out}:{name}; Python: DesignFile.load(path))")
     return 0
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("optimize", help="the paper's two-step output optimization (Case 1 H_Tp, then Case 2 H_Tv)",
-                       description="CMA-ES over the effective output parameters (Section III-B) with the paper's or "
-                                   "the robust objective; writes (or merges into) a design file.")
+                       description="CMA-ES over the effective output parameters (Section III-B) with the paper's, "
+                                   "the robust (ideal world) or the physical objective (the constrained controller, "
+                                   "K_p and the post-impact correction searched, s* in the physical world); writes "
+                                   "(or merges into) a design file.")
     add_context(p)
-    p.add_argument("--objective", choices=["paper", "robust"], default="paper", help="objective (default paper)")
+    p.add_argument("--objective", choices=["paper", "robust", "physical"], default="paper",
+                   help="objective (default paper)")
+    p.add_argument("--phase", choices=["time", "state"], default="time",
+                   help="phase of the reference: the paper's time rho, or the state phase tau(q) (default time)")
+    p.add_argument("--kp", type=positive_float, default=None,
+                   help="K_p of the designs (physical: the search's start; default 40000, physical 400)")
+    p.add_argument("--name", default=None,
+                   help="design name in the file (default the objective, with _state for the state phase)")
     p.add_argument("--case", type=int, nargs="+", choices=[1, 2], default=[1, 2], help="cases to optimize (default 1 2)")
     p.add_argument("--budget", type=positive_int, nargs="+", default=[2000, 3000],
                    help="objective evaluations: one number, or Case 1 and Case 2 (default 2000 3000)")

@@ -1,4 +1,4 @@
-"""Output-function optimization (Section III-B): the paper's two-step search and a robust objective.
+"""Output-function optimization (Section III-B): the paper's two-step search, a robust and a physical objective.
 
 * :mod:`~biped_oc.optimization.parameterization`: the effective parameters of Case 1 and
   Case 2 outputs (the gauge the paper does not state),
@@ -10,10 +10,10 @@
 
 from .objectives import Candidate, Objective, evaluate, scaled_gain
 from .parameterization import case1_outputs, case1_parameters, case2_outputs, case2_start
-from .search import OptimizationResult, Settings, optimize
+from .search import PHYSICAL_OPTIONS, OptimizationResult, Settings, optimize
 
 __all__ = [
     "Candidate", "Objective", "evaluate", "scaled_gain",
     "case1_outputs", "case1_parameters", "case2_outputs", "case2_start",
-    "OptimizationResult", "Settings", "optimize",
+    "OptimizationResult", "PHYSICAL_OPTIONS", "Settings", "optimize",
 ]

@@ -39,6 +39,13 @@ DISTINCT = 1e-2
 """Two candidates are distinct when their unit parameter vectors differ by more than this."""
 
 
+PHYSICAL_OPTIONS = {"world": "physical", "controller": "qp", "extension": "hold", "correction": 0.3, "Kp": 400.0,
+                    "search_gains": True}
+"""The physical objective's fixed options (:meth:`Settings.of`): the constrained controller, the
+smooth-stop reference beyond T, K_p and the post-impact correction searched from 400 [1/s or
+1/s^2] and 0.3 T, s* measured in the physical world."""
+
+
 @dataclass
 class Settings:
     """Everything that defines an optimization run (stored in the result file).
@@ -133,6 +140,12 @@ class Settings:
 
     def outputs(self, x) -> Outputs:
         return self.parameterization().outputs(x)
+
+    @classmethod
+    def of(cls, objective: str, **fields) -> "Settings":
+        """Settings of an objective with its usual options (:data:`PHYSICAL_OPTIONS` for
+        ``"physical"``; none for ``"paper"`` and ``"robust"``), ``fields`` overriding them."""
+        return cls(objective=objective, **{**(PHYSICAL_OPTIONS if objective == "physical" else {}), **fields})
 
     def start(self, restart: int = 0) -> np.ndarray:
         if self.x0 is not None and restart == 0:
