@@ -411,7 +411,7 @@ def bench_s_star(ctx, repeats: int = 1, steps: int = WALK_STEPS, s_max: float = 
     """
     from .exceptions import BipedOCError
     from .simulation import World, simulate
-    from .studies import CONVERGED, E_Q, E_V, WalkOptions, s_star, step_distances
+    from .studies import E_Q, E_V, WalkOptions, converged, s_star, step_distances
 
     log = log or (lambda m: None)
     c = ctx.controller(case, WALK_DESIGN, **QP_OVERRIDES)
@@ -426,7 +426,7 @@ def bench_s_star(ctx, repeats: int = 1, steps: int = WALK_STEPS, s_max: float = 
         except BipedOCError:
             return False
         d = step_distances(c.gait, res)
-        return bool(not res.fell and d.size and d[-1] < CONVERGED)
+        return not res.fell and converged(d)
 
     log(f"  s* of Case {case} (QP, physical world; s_max {s_max:g}, tol {tol:g}, {steps}-step walks), "
         f"then its walks with {_integrator_label(base_method)}: {repeats} round(s)")

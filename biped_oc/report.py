@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .io import _atomic_write
+from .studies import CONVERGED, CONVERGED_FRACTION
 
 FAMILY_LABELS = {
     "paper": "paper objective (IO law)",
@@ -87,12 +88,19 @@ def design_rows(results: dict, designs) -> list[dict]:
     return rows
 
 
+def _ramp_text(r: dict, key: str) -> str:
+    """Where a ramp fell, ``no fall (n steps)``, or ``-`` when the design was not ramped."""
+    if key not in r["ramps"]:
+        return "-"
+    val, _, steps = r["ramps"][key]
+    return _fmt(val) if val is not None else f"no fall ({steps} steps)"
+
+
 def _ramp_cells(r: dict) -> str:
     cells = []
     for k in RAMP_KEYS:
-        val, reason, steps = r["ramps"].get(k, (None, "", 0))
-        text = _fmt(val) if val is not None else f"no fall ({steps} steps)"
-        cells.append(f"<td>{text}<br><small>{_fmt(reason) if reason else ''}</small></td>")
+        reason = r["ramps"].get(k, (None, "", 0))[1]
+        cells.append(f"<td>{_ramp_text(r, k)}<br><small>{_fmt(reason) if reason else ''}</small></td>")
     return "".join(cells)
 
 
@@ -240,7 +248,8 @@ least clearance over its window {_fmt(g.get('min_window_clearance'))} m, frictio
 landing margins if the ground met the foot early or late: {html.escape(band_text) or '-'}.</p>
 <h2>Designs beside the paper (ideal world)</h2>{table_a}
 <p>s*: the largest multiple of the Fig. 2 initial errors from which the robot walks {results['plan']['walk_steps']} steps
-and converges (bisection).</p>
+and converges: its last post-impact distance to the orbit is below {CONVERGED:g} or below {CONVERGED_FRACTION:g} of
+its first (section search to {results['plan']['basin_tol']:g}).</p>
 <h2>Ideal and physical worlds</h2>{table_b}
 <p>The Fig. 2 walk of each design is made in the world of its row; s* is measured in both.</p>
 <h2>Robustness ramps (Fig. 4): a COM force growing 0.5 N per step, a slope growing 1 deg per step, {results['plan']['ramp_steps']} steps</h2>
@@ -254,8 +263,7 @@ and converges (bisection).</p>
     md = ["| design | world | lambda_s | s* ideal | s* physical | Fig. 2 walk | peak |u| [N m] | falls (force+ / force- N, slope+ / slope- deg) |",
           "|---|---|---|---|---|---|---|---|"]
     for r in all_rows:
-        ramps = " / ".join(_fmt(r["ramps"].get(k, (None,))[0]) if r["ramps"].get(k, (None,))[0] is not None else "none"
-                           for k in RAMP_KEYS)
+        ramps = " / ".join(_ramp_text(r, k) for k in RAMP_KEYS)
         md.append(f"| {r['label']} | {r['world']} | {_fmt(r['lambda_s'], 4)} | {_fmt(r['s_ideal'])} | {_fmt(r['s_physical'])} | "
                   f"{r['fig2']} | {_fmt(r['peak_torque'])} | {ramps} |")
     _atomic_write(outdir / "table.md", lambda fh: fh.write(("\n".join(md) + "\n").encode()))

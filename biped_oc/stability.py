@@ -43,6 +43,7 @@ import numpy as np
 from . import _validation as val
 from .controller import Controller
 from .exceptions import BipedOCError, StateError
+from .integrator import A, C
 from .model import B, NQ, NU
 from .outputs import Reference
 
@@ -51,14 +52,9 @@ DEFAULT_INTERVALS = 160
 MAX_INTERVALS = 20000
 """Most Radau steps accepted per step (the grid holds 3 * intervals (11, 11) matrices)."""
 UNIT_TOL = 1e-4  # the flow eigenvalue is 1 to ~1e-7 at 160 steps, ~4e-6 at 80
-# Radau IIA, 3 stages, order 5, L-stable and stiffly accurate (Hairer & Wanner, IV.5)
-_S6 = np.sqrt(6.0)
-RADAU_C = np.array([(4 - _S6) / 10, (4 + _S6) / 10, 1.0])
-RADAU_A = np.array([
-    [(88 - 7 * _S6) / 360, (296 - 169 * _S6) / 1800, (-2 + 3 * _S6) / 225],
-    [(296 + 169 * _S6) / 1800, (88 + 7 * _S6) / 360, (-2 - 3 * _S6) / 225],
-    [(16 - _S6) / 36, (16 + _S6) / 36, 1.0 / 9],
-])
+# Radau IIA, 3 stages, order 5, L-stable and stiffly accurate (Hairer & Wanner, IV.5): the
+# tableau of the simulation's integrator
+RADAU_A, RADAU_C = A, C
 
 
 @dataclass

@@ -34,7 +34,11 @@ BASIN_START_TOLERANCE = 0.1
 The Fig. 2 error direction lowers it by 1.17 cm per unit of s in this package's
 coordinates; with simulate()'s default of 3 cm every s* would be capped near 2.6."""
 CONVERGED = 1e-3
-"""A walk converges when its last post-impact state is this close to the gait's [rad, rad/s]."""
+"""A walk converges when its last post-impact state is this close to the gait's [rad, rad/s] ..."""
+CONVERGED_FRACTION = 0.05
+"""... or when its last post-impact distance is below this fraction of its first: the basin
+measure asks whether a walk returns to the orbit, not how fast (that is lambda_s), so a
+design that converges at lambda_s = 0.69 per step is not cut off by the walk's length."""
 DEG = np.pi / 180
 
 
@@ -126,6 +130,7 @@ class WalkJob:
         steps: steps to walk.
         options: the plant's checks and the integrator.
         tol: convergence threshold on the last post-impact distance.
+        fraction: ... or the fraction of the first post-impact distance it must fall below.
         scale: the multiple of the Fig. 2 errors, when that is what (dq, dv) are (a label).
     """
 
@@ -136,6 +141,7 @@ class WalkJob:
     options: WalkOptions = field(default_factory=WalkOptions)
     tol: float = CONVERGED
     scale: float | None = None
+    fraction: float = CONVERGED_FRACTION
 
 
 @dataclass(frozen=True)
@@ -163,9 +169,16 @@ def walk(job: WalkJob) -> WalkOutcome:
     except BipedOCError as exc:
         return WalkOutcome(False, str(exc), 0, scale=job.scale)
     d = step_distances(c.gait, res)
-    ok = (not res.fell) and d.size > 0 and d[-1] < job.tol
+    ok = (not res.fell) and converged(d, job.tol, job.fraction)
     return WalkOutcome(bool(ok), res.fall_reason or ("" if ok else "did not converge"), len(res.steps),
                        res.peak_torque, float(d[-1]) if d.size else None, job.scale)
+
+
+def converged(distances: np.ndarray, tol: float = CONVERGED, fraction: float = CONVERGED_FRACTION) -> bool:
+    """Whether post-impact distances ``(n_steps,)`` (:func:`step_distances`) end within ``tol``
+    of the orbit or (two steps or more) below ``fraction`` of the first one."""
+    d = np.asarray(distances, dtype=float)
+    return bool(d.size > 0 and (d[-1] < tol or (d.size > 1 and d[-1] < fraction * d[0])))
 
 
 @contextlib.contextmanager

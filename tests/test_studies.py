@@ -13,7 +13,7 @@ import pytest
 from biped_oc import StateError
 from biped_oc.simulation import load_result
 from biped_oc.studies import (E_Q, E_V, Basin, RampJob, RecordedWalkJob, WalkJob, WalkOptions, WalkOutcome, basin_map,
-                              ramp, recorded_walk, s_star, walk)
+                              converged, ramp, recorded_walk, s_star, walk)
 
 from conftest import SerialExecutor
 
@@ -37,7 +37,17 @@ def test_walk_from_the_orbit_converges(c2):
 
 def test_walk_that_does_not_converge_in_time_is_not_a_success(c2):
     out = walk(WalkJob(c2, 0.5 * E_Q, 0.5 * E_V, 1, tol=1e-9))
-    assert not out.ok and out.reason == "did not converge" and out.steps == 1
+    assert not out.ok and out.reason == "did not converge" and out.steps == 1  # one step: only tol counts
+
+
+def test_a_walk_converges_by_its_distance_or_by_its_decay(c2):
+    """Converged: the last post-impact distance below tol, or below `fraction` of the first."""
+    assert converged(np.array([0.5, 1e-4])) and not converged(np.array([0.5, 0.2]))
+    assert converged(np.array([0.5, 0.02])) and not converged(np.array([0.5, 0.02]), fraction=0.01)
+    assert not converged(np.array([0.02])) and not converged(np.zeros(0))  # one step: only the tolerance
+    far = walk(WalkJob(c2, 0.5 * E_Q, 0.5 * E_V, 4, tol=1e-12))  # decays ~lambda_s = 0.3 per step
+    assert far.ok and far.final_distance > 1e-12
+    assert not walk(WalkJob(c2, 0.5 * E_Q, 0.5 * E_V, 4, tol=1e-12, fraction=1e-6)).ok
 
 
 def test_walk_from_under_the_ground_is_a_failure_with_its_reason(c2):

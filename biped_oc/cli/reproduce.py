@@ -24,10 +24,11 @@ def run(args) -> int:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("reproduce", help="the whole chain from scratch: gait, both optimizations, walks, basins, ramps, report",
-                       description="Design the gait, run the two-step optimization with both objectives, the Fig. 2-4 "
-                                   "experiments and the basin maps, and write a report folder. A rerun resumes the "
-                                   "finished stages.")
+    p = sub.add_parser("reproduce", help="the whole chain from scratch: gait, optimizations, walks, basins, ramps, report",
+                       description="Design the gait, run the two-step optimization with the paper's, the robust and "
+                                   "the physical objective (time and state phase), the Fig. 2-4 experiments and the "
+                                   "basin maps in the ideal and the physical world, and write a report folder. A "
+                                   "rerun resumes the finished stages.")
     add_robot(p)
     p.add_argument("--out", default=None, help="report folder (default results/reproduce/<robot>)")
     p.add_argument("--quick", action="store_true", help="a reduced run (CI)")
