@@ -104,6 +104,26 @@ def test_short_run_decreases_objective_and_resumes_from_checkpoint(tmp_path, ctx
     assert res3.best["x"] == res.best["x"]  # the same seeded run
 
 
+def test_an_interrupted_run_keeps_its_evaluations_and_a_replay_does_not_rewrite(tmp_path, ctx):
+    class Interrupted(SerialExecutor):
+        def submit(self, fn, *args, **kwargs):
+            if self.calls == 20:
+                raise KeyboardInterrupt  # the user stops the run
+            return super().submit(fn, *args, **kwargs)
+
+    st = Settings(case=1, objective="paper", budget=48, seed=7, popsize=8, restarts=1, sigma0=0.2)
+    ck = tmp_path / "ck.json"
+    with pytest.raises(KeyboardInterrupt):
+        optimize(st, ctx, Interrupted(), checkpoint=ck)
+    # written on the way out: the start and the two generations that finished (the third was cut)
+    assert len(json.loads(ck.read_text())["evaluations"]) == 1 + 2 * 8
+    res = optimize(st, ctx, SerialExecutor(), checkpoint=ck)  # resumes: 20 replayed, the rest evaluated
+    stamp = ck.stat().st_mtime_ns
+    again = SerialExecutor()
+    assert optimize(st, ctx, again, checkpoint=ck).best["x"] == res.best["x"]
+    assert again.calls == 0 and ck.stat().st_mtime_ns == stamp  # a pure replay writes nothing
+
+
 def test_checkpoint_with_other_settings_or_gait_is_refused(tmp_path, ctx):
     ck = tmp_path / "ck.json"
     ck.write_text(json.dumps({"settings": asdict(Settings(seed=99)), "evaluations": {}}))

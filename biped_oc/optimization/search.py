@@ -219,6 +219,10 @@ class OptimizationResult:
         }
 
 
+CHECKPOINT_EVERY = 10.0
+"""Least time between two checkpoint writes [s] (an interrupted run loses at most this much)."""
+
+
 def _key(x) -> str:
     return ",".join(repr(float(v)) for v in np.asarray(x).ravel())
 
@@ -273,16 +277,25 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
     def run(ex, xs):
         return list(ex.map(evaluate, [context] * len(xs), [param] * len(xs), [objective] * len(xs), xs))
 
-    def save():
-        if ckpt is not None:
-            write_json_atomic(ckpt, {"settings": sdict, "gait_digest": context.gait.digest(),
-                                     "evaluations": {k: c.to_dict() for k, c in cache.items()}})
+    unsaved, last_save = 0, time.monotonic()
+
+    def save(force: bool = False):
+        """Write the checkpoint when it has new evaluations, at most every CHECKPOINT_EVERY
+        seconds (rewriting a file of thousands of candidates every generation would cost more
+        than the evaluations), and always at the end."""
+        nonlocal unsaved, last_save
+        if ckpt is None or not unsaved or not (force or time.monotonic() - last_save >= CHECKPOINT_EVERY):
+            return
+        write_json_atomic(ckpt, {"settings": sdict, "gait_digest": context.gait.digest(),
+                                 "evaluations": {k: c.to_dict() for k, c in cache.items()}})
+        unsaved, last_save = 0, time.monotonic()
 
     try:
         with executor_or_pool(executor, workers) as ex:
             x_first = settings.start(0)  # the start is a candidate too: the result is never worse
             if _key(x_first) not in cache:
                 cache[_key(x_first)] = run(ex, [x_first])[0]
+                unsaved += 1
             n_eval += 1
             for restart in range(settings.restarts):
                 per_run = (settings.budget - n_eval) // (settings.restarts - restart)
@@ -298,6 +311,7 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
                     todo = [x for x in X if _key(x) not in cache]
                     for x, r in zip(todo, run(ex, todo) if todo else []):
                         cache[_key(x)] = r
+                    unsaved += len(todo)
                     F = [cache[_key(x)].f for x in X]
                     es.tell(X, F)
                     n_eval += len(X)
@@ -307,6 +321,7 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
                     if bar is not None:
                         bar.update(len(X))
                         bar.set_postfix(best=f"{history[-1]['best_f']:.4g}", restart=restart)
+            save(force=True)
             ranked = sorted(cache.values(), key=lambda c: c.f)
             if ranked[0].error is not None or not ranked[0].stable:
                 raise OptimizationError(
@@ -326,6 +341,7 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
                 best = candidates[0]
                 result_basin = best["basin"]
     finally:
+        save(force=True)  # an interrupted run keeps every evaluation it made
         if bar is not None:
             bar.close()
     out = settings.outputs(best["x"])
