@@ -55,7 +55,7 @@ def test_stability_json_matches_the_api(capsys, ctx):
     assert code == 0
     d = json.loads(out)
     assert d["case2"]["lambda_s"] == pytest.approx(monodromy(ctx.controller(2)).lambda_s, rel=1e-12)
-    assert d["case2"]["design"]["name"] == "robust" and d["case2"]["stable"] is True
+    assert d["case2"]["design"]["name"] == "physical" and d["case2"]["stable"] is True
 
 
 def test_stability_of_a_named_design_with_a_gain_override(capsys, ctx):
@@ -128,7 +128,8 @@ def test_a_user_robot_goes_through_the_chain(capsys, tmp_path):
     urdf = tmp_path / "mine.urdf"
     urdf.write_text(default_urdf().read_text().replace('<mass value="10.0"/>', '<mass value="10.5"/>'))
     g = tmp_path / "gait.json"
-    code, out, _ = run(capsys, "gait", "--robot", str(urdf), "--nodes", "60", "--output", str(g), "--no-figures")
+    code, out, _ = run(capsys, "gait", "--robot", str(urdf), "--nodes", "60", "--no-margins", "--output", str(g),
+                       "--no-figures")  # 60 nodes are too coarse for the 3 cm window clearance of the margins
     assert code == 0 and "designed for mine" in out
     d = tmp_path / "designs.json"
     code, out, _ = run(capsys, "optimize", "--robot", str(urdf), "--gait", str(g), "--budget", "40", "60",
@@ -171,3 +172,17 @@ def test_gait_no_design_writes_figures_by_default(capsys, tmp_path, monkeypatch)
     code, out, _ = run(capsys, "gait", "--no-design")
     assert code == 0 and "6 figures written to results/gait/" in out
     assert len(list((tmp_path / "results" / "gait").glob("*.png"))) == 6
+
+
+def test_gait_designs_the_shipped_request_unless_told_otherwise():
+    """`biped-oc gait` asks for what the shipped gaits were made with (GaitSpec.robust: impact
+    margins over landings 10 % early to 10 % late, 60 N m); --no-margins is the plain request."""
+    from biped_oc.cli.gait import _spec_from_args
+    from biped_oc.gait_design import GaitSpec
+
+    parser = build_parser()
+    shipped = _spec_from_args(parser.parse_args(["gait", "--speed", "0.7"]))
+    assert shipped == GaitSpec.robust(speed=0.7)
+    assert shipped.band == (0.9, 0.95, 1.05, 1.1) and shipped.torque_limit == 60.0
+    plain = _spec_from_args(parser.parse_args(["gait", "--no-margins", "--torque-limit", "120"]))
+    assert plain == GaitSpec(torque_limit=120.0) and plain.band == ()

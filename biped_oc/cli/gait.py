@@ -10,10 +10,12 @@ DEFAULT_FIGURES = "results/gait"
 def _spec_from_args(args):
     from ..gait_design import GaitSpec
 
-    return GaitSpec(
-        speed=args.speed, step_length=args.step_length, degree=args.degree, mu=args.mu,
-        torque_limit=args.torque_limit, clearance=args.clearance, nodes=args.nodes,
-    )
+    fields = dict(speed=args.speed, step_length=args.step_length, degree=args.degree, mu=args.mu,
+                  clearance=args.clearance, nodes=args.nodes)
+    if args.torque_limit is not None:
+        fields["torque_limit"] = args.torque_limit
+    # the shipped gaits' request (margins over a band of landing times) unless --no-margins
+    return GaitSpec(**fields) if args.no_margins else GaitSpec.robust(**fields)
 
 
 def _recorded_spec(gait, args):
@@ -95,7 +97,11 @@ def add_parser(sub) -> None:
     g.add_argument("--step-length", type=positive_float, default=0.35, help="step length [m] (default 0.35)")
     g.add_argument("--degree", type=positive_int, default=5, help="Bezier degree of the actuated joints, >= 5 (default 5)")
     g.add_argument("--mu", type=nonnegative_float, default=0.7, help="friction coefficient (default 0.7)")
-    g.add_argument("--torque-limit", type=positive_float, default=150.0, help="|u_i| bound [N m] (default 150)")
+    g.add_argument("--torque-limit", type=positive_float, default=None,
+                   help="|u_i| bound [N m] (default 60 with the margins, 150 with --no-margins)")
+    g.add_argument("--no-margins", action="store_true",
+                   help="the plain request (clearance at mid-step only, no impact margins over a band of "
+                   "landing times); default: the request of the shipped gaits, GaitSpec.robust")
     g.add_argument("--clearance", type=nonnegative_float, default=0.03,
                    help="swing-foot height at mid-step, minimum [m] (default 0.03)")
     g.add_argument("--nodes", type=positive_int, default=200, help="RK4 nodes of the shooting (default 200)")
