@@ -187,8 +187,16 @@ class Outputs(OutputFunction):
         return DesignFile.load(path).get(which, case).outputs()
 
     @classmethod
-    def default(cls, case: int = 2, which: str = "default") -> "Outputs":
-        """The shipped matrices of the paper's robot for Case 1 or Case 2 (``which`` selects a named set)."""
+    def default(cls, case: int = 2, which: str = "robust") -> "Outputs":
+        """The shipped matrices of the paper's robot for Case 1 or Case 2 (``which`` selects a named set).
+
+        Only the matrices: a design's gains, controller, correction and phase are not included.
+        The default ``"robust"`` set is made for the IO law at the paper's ``K_p = 40000``,
+        the :class:`~biped_oc.controller.Controller` default, so ``Controller(robot, gait,
+        Outputs.default(case))`` is a stable controller of the ideal world. The shipped
+        ``"default"`` design (the physical one) needs its own ``K_p`` and correction: build it
+        with ``Controller.from_design(robot, gait, case)``.
+        """
         from .design import shipped_designs
 
         return shipped_designs().get(which, case).outputs()

@@ -32,7 +32,7 @@ def qp(ctx):
 
 @pytest.fixture(scope="module")
 def corrected(ctx):
-    return {case: ctx.controller(case, "default", correction=0.3) for case in CASES}
+    return {case: ctx.controller(case, "robust", correction=0.3) for case in CASES}
 
 
 # --------------------------------------------------------------------------- the blend
@@ -96,7 +96,7 @@ def test_monodromy_with_correction_is_the_fd_step_map(case, corrected):
 
 
 def test_no_correction_changes_nothing(ctx):
-    a, b = ctx.controller(2), ctx.controller(2, correction=0.0)
+    a, b = ctx.controller(2, "robust"), ctx.controller(2, "robust", correction=0.0)
     assert b.n_c == 0 and b.nx == 11
     assert monodromy(a).lambda_s == monodromy(b).lambda_s
 
@@ -175,17 +175,28 @@ def test_limits_are_validated():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", CASES)
-def test_the_paper_design_at_kp_40000_walks_the_physical_fig2_experiment(case, qp):
-    """The QP makes the paper's gains physical: |u| <= 100 N m, F_n >= 20 N, |F_t/F_n| <= 0.6 <= mu."""
+def test_the_paper_case2_design_at_kp_40000_walks_the_physical_fig2_experiment(qp):
+    """The QP makes the paper's Case 2 gains physical: |u| <= 100 N m, F_n >= 20 N, |F_t/F_n| <= 0.6 <= mu."""
     from biped_oc.studies import fig2_walk
 
-    res, summ = fig2_walk(qp[case], 1.0, 3, world="physical", start_tolerance=0.1, rtol=1e-6, atol=1e-8)
+    res, summ = fig2_walk(qp[2], 1.0, 3, world="physical", start_tolerance=0.1, rtol=1e-6, atol=1e-8)
     assert not res.fell, res.fall_reason
     assert res.peak_torque <= 100.0 + 1e-9
     assert min(s.min_normal_force for s in res.steps) >= 20.0 - 1e-6
     assert max(s.max_friction_ratio for s in res.steps) <= 0.6 + 1e-9
     assert res.steps[0].constrained > 0  # the QP was needed
+
+
+@pytest.mark.slow
+def test_the_paper_case1_design_at_kp_40000_slips_in_the_physical_world_within_the_torque_bound(qp):
+    """Case 1 at K_p = 40000 (Kd 400) asks for more than 100 N m can give inside the cone: the QP
+    relaxes the contact rows (never the torque bound) and the foot slips, a reported fall. The
+    physical designs (K_p and correction searched) are the cure (README, reproduce's table B)."""
+    from biped_oc.studies import fig2_walk
+
+    res, _ = fig2_walk(qp[1], 1.0, 3, world="physical", start_tolerance=0.1, rtol=1e-6, atol=1e-8)
+    assert res.fell and "friction cone violated" in res.fall_reason and 0.1 < res.fall_time < 0.4
+    assert np.max(np.abs(res.u)) <= 100.0 + 1e-9
 
 
 # --------------------------------------------------------------------------- the world

@@ -21,7 +21,10 @@ from biped_oc.gait import Gait, GaitParameters
 from biped_oc.model import default_urdf
 from biped_oc.robots import load_robot
 
-SHIPPED = ("default", "robust", "paper", "hand_picked")
+SHIPPED = ("default", "default_state", "physical", "physical_state", "robust", "robust_state", "paper",
+           "paper_state", "paper_qp", "hand_picked")
+IDEAL = ("robust", "robust_state", "paper", "paper_state", "paper_qp", "hand_picked")
+"""Designs of the IO law (or the paper's gains under the QP) at the paper's K_p = 40000."""
 
 
 @pytest.fixture(scope="module")
@@ -58,21 +61,28 @@ def test_load_robot_by_name_or_path(heavier_urdf):
 def test_shipped_designs_are_tied_to_the_shipped_gait(which, case, robot, gait):
     d = shipped_designs(robot).get(which, case)
     assert d.case == case and d.gait_digest == gait.digest() and d.robot_digest == robot.digest()
-    assert np.all(d.Kp == 40000.0)
+    if which in IDEAL:
+        assert np.all(d.Kp == 40000.0) and d.correction == 0.0
+    else:  # the physical designs: the QP with a searched K_p and correction, the smooth-stop reference
+        assert d.controller == "qp" and d.extension == "hold" and 10.0 <= d.Kp[0] < 40000.0
+        assert d.limits.torque == 100.0 and d.limits.mu < robot.mu
+    assert d.phase == ("state" if "state" in which else "time")
     d.check(robot, gait)  # no error
     c = Controller.from_design(robot, gait, case, which)
     assert c.design is d or c.design == d
     np.testing.assert_array_equal(c.outputs.H_Tp, Outputs.default(case, which).H_Tp)
 
 
-def test_default_is_the_robust_set(robot):
+def test_default_is_the_physical_set_and_outputs_default_the_robust_one(robot):
     f = shipped_designs(robot)
+    assert f.aliases == {"default": "physical", "default_state": "physical_state"}
     for case in (1, 2):
-        np.testing.assert_array_equal(f.get("default", case).H_Tp, f.get("robust", case).H_Tp)
+        assert f.get("default", case) is f.get("physical", case)
+        np.testing.assert_array_equal(Outputs.default(case).H_Tp, f.get("robust", case).H_Tp)
 
 
 def test_unknown_design_names_what_exists(robot):
-    with pytest.raises(StateError, match=r"has no design 'fastest' for case 2; it has: default \(1/2\), hand_picked"):
+    with pytest.raises(StateError, match=r"has no design 'fastest' for case 2; it has: default \(1/2\), default_state \(1/2\), hand_picked"):
         shipped_designs(robot).get("fastest", 2)
 
 
@@ -84,7 +94,7 @@ def test_no_designs_shipped_for_another_robot(heavier_urdf):
 # --------------------------------------------------------------------------- identity is checked
 def test_a_design_for_another_gait_is_refused(robot, gait):
     d = shipped_designs(robot).get("default", 2).with_(gait_digest="f" * 64)
-    with pytest.raises(IdentityError, match=r"design 'robust case 2' was made for another gait \(digest ffffffffffff\)"):
+    with pytest.raises(IdentityError, match=r"design 'physical case 2' was made for another gait \(digest ffffffffffff\)"):
         Controller.from_design(robot, gait, d)
     with pytest.warns(UserWarning, match="made for another gait"):
         Controller.from_design(robot, gait, d, allow_mismatch=True)
@@ -138,7 +148,7 @@ def test_design_file_round_trip(tmp_path, robot, gait):
             np.testing.assert_array_equal(a.H_Tp, b.H_Tp)
             assert (a.H_Tv is None) == (b.H_Tv is None) and a.record == b.record
     assert resolve(f"{path}:paper", 1).name == "paper"
-    assert resolve(str(path), 2).name == "robust"  # the file's default
+    assert resolve(str(path), 2).name == "physical"  # the file's default
 
 
 def test_legacy_outputs_file_loads(tmp_path):

@@ -442,6 +442,9 @@ def test_check_gait_reports_band_margins_and_flags_a_thin_clearance(gait):
     rep = check_gait(gait, GaitSpec.robust())
     assert set(rep["band"]) == {"0.9", "0.95", "1.05", "1.1"}
     assert all(m["normal_impulse"] > 2.0 for m in rep["band"].values())
-    # the shipped gait of session 1 dips to 1.5 cm at 62 % of the step: over 0.3-0.7 that is flagged
-    assert rep["min_window_clearance"] < 0.02
-    assert any("clearance" in v and "0.3-0.7" in v for v in rep["violations"])
+    assert all(m["liftoff_speed"] > 0.1 for m in rep["band"].values())
+    # the shipped gait was designed with these margins: it meets them (clearance to SLSQP's 1e-4 m)
+    assert rep["min_window_clearance"] > 0.03 - 1e-4 and rep["violations"] == []
+    # asked for 5 cm over 0.3-0.7 T, its 3 cm is flagged
+    thin = check_gait(gait, GaitSpec.robust(clearance=0.05))
+    assert any("clearance" in v and "0.3-0.7" in v for v in thin["violations"])

@@ -188,7 +188,7 @@ def _write_files(d, robot, gait, ctx) -> dict:
 def hostile(robot, gait, ctx, tmp_path_factory):
     """Fill :data:`S`: the shared robot, gait, context, controllers, the gait's start and the files."""
     S.robot, S.gait, S.ctx = robot, gait, ctx
-    S.c1, S.c2 = ctx.controller(1), ctx.controller(2)
+    S.c1, S.c2 = ctx.controller(1, "robust"), ctx.controller(2, "robust")
     S.q0, S.v0, _ = gait.evaluate(0.0)
     S.paths = _write_files(tmp_path_factory.mktemp("hostile"), robot, gait, ctx)
     yield S

@@ -19,6 +19,7 @@ from biped_oc.optimization import (
     optimize,
 )
 from biped_oc.outputs import Outputs
+from biped_oc.optimization.search import FINAL_INTERVALS
 from biped_oc.stability import monodromy
 
 from conftest import SerialExecutor
@@ -84,8 +85,9 @@ def test_short_run_decreases_objective_and_resumes_from_checkpoint(tmp_path, ctx
     ck = tmp_path / "ck.json"
     ex = SerialExecutor()
     res = optimize(st, ctx, ex, checkpoint=ck)
-    start = _evaluate(ctx, st, st.start()).f
-    assert res.best["lambda_s"] <= start + 1e-9
+    # the start is a candidate: the result is never worse (both at the final resolution)
+    start = evaluate(ctx, st.parameterization(), st.objective_spec(), st.start(), FINAL_INTERVALS).f
+    assert res.best["lambda_s"] <= start + 1e-12
     assert res.history[-1]["best_f"] <= res.history[0]["gen_min"]
     assert ex.calls <= res.evaluations  # every candidate evaluated at most once (cache)
     # the checkpoint holds every evaluation; a rerun replays them without recomputing

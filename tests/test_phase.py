@@ -34,7 +34,7 @@ def phase(held):
 
 @pytest.fixture(scope="module")
 def state_ctrl(ctx):
-    return {case: ctx.controller(case, "default", phase="state", extension="hold") for case in CASES}
+    return {case: ctx.controller(case, "robust", phase="state", extension="hold") for case in CASES}
 
 
 def test_tau_is_0_and_1_at_the_ends_and_increases(phase, held):
@@ -120,7 +120,7 @@ def test_relative_degree_and_decoupling_matrix(case, state_ctrl, held):
 
 @pytest.mark.parametrize("case", CASES)
 def test_on_the_orbit_the_state_phase_is_the_time_phase(case, state_ctrl, ctx, held):
-    ct = ctx.controller(case)
+    ct = ctx.controller(case, "robust")
     for rho in (0.0, 0.2, 0.5):
         q, v = held.evaluate(rho)[:2]
         a, b = state_ctrl[case].solve(rho, q, v), ct.solve(rho, q, v)

@@ -20,7 +20,7 @@ from conftest import SerialExecutor
 
 @pytest.fixture(scope="module")
 def c2(ctx):
-    return ctx.controller(2)
+    return ctx.controller(2, "paper")  # the paper's controller (ideal world; lambda_s 0.032): the studies' machinery
 
 
 def test_jobs_pickle_with_their_context(c2):
@@ -45,7 +45,7 @@ def test_a_walk_converges_by_its_distance_or_by_its_decay(c2):
     assert converged(np.array([0.5, 1e-4])) and not converged(np.array([0.5, 0.2]))
     assert converged(np.array([0.5, 0.02])) and not converged(np.array([0.5, 0.02]), fraction=0.01)
     assert not converged(np.array([0.02])) and not converged(np.zeros(0))  # one step: only the tolerance
-    far = walk(WalkJob(c2, 0.5 * E_Q, 0.5 * E_V, 4, tol=1e-12))  # decays ~lambda_s = 0.3 per step
+    far = walk(WalkJob(c2, 0.5 * E_Q, 0.5 * E_V, 4, tol=1e-12))  # decays ~lambda_s = 0.03 per step
     assert far.ok and far.final_distance > 1e-12
     assert not walk(WalkJob(c2, 0.5 * E_Q, 0.5 * E_V, 4, tol=1e-12, fraction=1e-6)).ok
 
@@ -89,6 +89,6 @@ def test_ramp_worker(c2):
 
 def test_recorded_walk_saves_the_trajectory(c2, tmp_path):
     r = recorded_walk(RecordedWalkJob(c2, 0.1, 1, str(tmp_path / "w.npz")))
-    assert r["steps"] == 1 and not r["fell"] and r["lambda_s"] == pytest.approx(0.29, abs=0.01)
+    assert r["steps"] == 1 and not r["fell"] and r["lambda_s"] == pytest.approx(0.0323, abs=0.001)
     res = load_result(tmp_path / "w.npz")
     assert len(res.steps) == 1 and res.settings["robot"]["name"] == "paper"

@@ -1,0 +1,64 @@
+"""Ship a reproduction's gait and designs as the package defaults of its robot.
+
+    python apps/ship.py results/reproduce/paper [--keep hand_picked]
+
+Reads ``gait.json`` and ``designs.json`` of a ``biped-oc reproduce`` report folder, checks
+that they belong together and to the robot the report names (``biped_oc.context.Context``
+refuses any mismatch), and writes them to ``biped_oc/data/gaits/<robot>.json`` and
+``biped_oc/data/designs/<robot>.json``, where ``Gait.default(robot)`` and
+``Controller.from_design(robot, gait, case, which)`` find them. Design sets named with
+``--keep`` are carried over from the currently shipped file with their matrices and gains
+unchanged, re-recorded for the new gait (their note says so); the report's own sets replace
+everything else. Nothing is written unless every check passes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from biped_oc.context import Context
+from biped_oc.controller import Controller
+from biped_oc.design import DesignFile, designs_dir, shipped_designs
+from biped_oc.gait import Gait, gaits_dir
+from biped_oc.io import write_json_atomic
+from biped_oc.robots import load_robot
+from biped_oc.stability import monodromy
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("report", help="a biped-oc reproduce report folder (with results.json, gait.json, designs.json)")
+    p.add_argument("--keep", nargs="*", default=["hand_picked"], help="design sets of the shipped file to carry over")
+    args = p.parse_args(argv)
+    report = Path(args.report)
+    results = json.loads((report / "results.json").read_text())
+    robot = load_robot(results["robot"]["name"])
+    ctx = Context.load(robot, report / "gait.json", report / "designs.json")  # identity checked here
+    files = DesignFile.load(report / "designs.json")
+    try:
+        old = shipped_designs(robot)
+    except Exception:  # no designs shipped yet for this robot
+        old = None
+    for name in args.keep if old is not None else []:
+        if name not in old.sets:
+            continue
+        for case in (1, 2):
+            d = old.get(name, case).with_(gait_digest=ctx.gait.digest())
+            lam = monodromy(Controller.from_design(ctx.robot, ctx.gait, d)).lambda_s
+            files.put(d, note=f"{old.sets[name].get('note', name)}; carried over unchanged to gait "
+                              f"{ctx.gait.digest()[:12]} (lambda_s there: case {case} {lam:.4g})")
+            print(f"kept {name} case {case}: lambda_s on the new gait {lam:.4g}")
+    gait_out = gaits_dir() / f"{robot.name}.json"
+    design_out = designs_dir() / f"{robot.name}.json"
+    ctx.gait.save(gait_out)
+    files.save(design_out)
+    Context.load(robot, Gait.load(gait_out, robot), design_out)  # the shipped pair loads back
+    print(f"wrote {gait_out} (digest {ctx.gait.digest()[:12]}) and {design_out} ({', '.join(files.names())})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
