@@ -1,6 +1,6 @@
 """Ship a reproduction's gait and designs as the package defaults of its robot.
 
-    python apps/ship.py results/reproduce/paper [--keep hand_picked]
+    python apps/ship.py results/reproduce/paper [--keep hand_picked] [--data DIR]
 
 Reads ``gait.json`` and ``designs.json`` of a ``biped-oc reproduce`` report folder, checks
 that they belong together and to the robot the report names (``biped_oc.context.Context``
@@ -9,7 +9,8 @@ refuses any mismatch), and writes them to ``biped_oc/data/gaits/<robot>.json`` a
 ``Controller.from_design(robot, gait, case, which)`` find them. Design sets named with
 ``--keep`` are carried over from the currently shipped file with their matrices and gains
 unchanged, re-recorded for the new gait (their note says so); the report's own sets replace
-everything else. Nothing is written unless every check passes.
+everything else. Nothing is written unless every check passes. ``--data DIR`` writes to
+``DIR/gaits`` and ``DIR/designs`` instead of the package (a dry run, or a test).
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from pathlib import Path
 from biped_oc.context import Context
 from biped_oc.controller import Controller
 from biped_oc.design import DesignFile, designs_dir, shipped_designs
+from biped_oc.exceptions import BipedOCError
 from biped_oc.gait import Gait, gaits_dir
-from biped_oc.io import write_json_atomic
 from biped_oc.robots import load_robot
 from biped_oc.stability import monodromy
 
@@ -32,15 +33,19 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("report", help="a biped-oc reproduce report folder (with results.json, gait.json, designs.json)")
     p.add_argument("--keep", nargs="*", default=["hand_picked"], help="design sets of the shipped file to carry over")
+    p.add_argument("--data", metavar="DIR", help="write DIR/gaits/<robot>.json and DIR/designs/<robot>.json "
+                   "instead of the package's data folder")
     args = p.parse_args(argv)
     report = Path(args.report)
     results = json.loads((report / "results.json").read_text())
     robot = load_robot(results["robot"]["name"])
     ctx = Context.load(robot, report / "gait.json", report / "designs.json")  # identity checked here
     files = DesignFile.load(report / "designs.json")
-    try:
-        old = shipped_designs(robot)
-    except Exception:  # no designs shipped yet for this robot
+    gait_out = (Path(args.data) / "gaits" if args.data else gaits_dir()) / f"{robot.name}.json"
+    design_out = (Path(args.data) / "designs" if args.data else designs_dir()) / f"{robot.name}.json"
+    try:  # the sets to carry over: from the file being replaced, else from the package's
+        old = DesignFile.load(design_out) if design_out.is_file() else shipped_designs(robot)
+    except BipedOCError:  # no designs shipped yet for this robot
         old = None
     for name in args.keep if old is not None else []:
         if name not in old.sets:
@@ -51,8 +56,8 @@ def main(argv=None) -> int:
             files.put(d, note=f"{old.sets[name].get('note', name)}; carried over unchanged to gait "
                               f"{ctx.gait.digest()[:12]} (lambda_s there: case {case} {lam:.4g})")
             print(f"kept {name} case {case}: lambda_s on the new gait {lam:.4g}")
-    gait_out = gaits_dir() / f"{robot.name}.json"
-    design_out = designs_dir() / f"{robot.name}.json"
+    gait_out.parent.mkdir(parents=True, exist_ok=True)
+    design_out.parent.mkdir(parents=True, exist_ok=True)
     ctx.gait.save(gait_out)
     files.save(design_out)
     Context.load(robot, Gait.load(gait_out, robot), design_out)  # the shipped pair loads back
@@ -61,4 +66,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except BipedOCError as exc:  # a mismatched or broken report: one line, status 2
+        print(f"ship: error: {exc}", file=sys.stderr)
+        sys.exit(2)

@@ -82,3 +82,46 @@ def test_a_changed_plan_recomputes_that_stage_and_the_later_ones(first_run):
     assert resumed == ["gait", "designs"] and recomputed == ["basins", "convergence", "ramps"]
     stored = json.loads((out / "stage_basins.json").read_text())
     assert stored["plan"]["grid_steps"] == 2 and changed["plan"]["grid_steps"] == 2
+
+
+def _ship():
+    """apps/ship.py as a module (apps are scripts, not part of the package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "apps" / "ship.py"
+    spec = importlib.util.spec_from_file_location("ship", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+def test_ship_makes_a_report_the_robots_defaults_and_refuses_a_mismatch(first_run, tmp_path, robot, capsys):
+    from biped_oc.context import Context
+    from biped_oc.exceptions import IdentityError
+    from biped_oc.gait import Gait
+
+    out, _, _ = first_run
+    ship = _ship()
+    assert ship.main([str(out), "--data", str(tmp_path)]) == 0
+    gait = Gait.load(tmp_path / "gaits" / "paper.json", robot)
+    ctx = Context.load(robot, gait, tmp_path / "designs" / "paper.json")  # the pair loads back, checked
+    shipped = DesignFile.load(tmp_path / "designs" / "paper.json")
+    report = DesignFile.load(out / "designs.json")
+    assert set(report.names()) < set(shipped.names()) and "hand_picked" in shipped.names()
+    assert "carried over unchanged to gait" in shipped.sets["hand_picked"]["note"]
+    for case in (1, 2):  # the report's sets are shipped as they are
+        assert ctx.designs.get("default", case).H_Tp.tolist() == report.get("default", case).H_Tp.tolist()
+    assert "kept hand_picked case 2: lambda_s on the new gait" in capsys.readouterr().out
+    # a report whose designs belong to another gait: refused, nothing written
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for name in ("results.json", "gait.json"):
+        (bad / name).write_text((out / name).read_text())
+    d = json.loads((out / "designs.json").read_text())
+    d["gait_digest"] = "0" * 64
+    (bad / "designs.json").write_text(json.dumps(d))
+    with pytest.raises(IdentityError, match="another gait"):
+        ship.main([str(bad), "--data", str(tmp_path / "never")])
+    assert not (tmp_path / "never").exists()
