@@ -39,6 +39,12 @@ from .model import NQ
 
 PHASES = ("time", "state")
 """Phase variables: ``"time"`` (the paper's rho) and ``"state"`` (tau(q), the hip angle)."""
+LANDING_TOL = 1e-9
+"""The nominal landing tau = 1 belongs to the step: a tau within this relative distance of 1
+(tau(q) of the orbit's landing state rounds to 1 +- 1e-16) is evaluated on the gait's own last
+interval, not on the extension's first, which joins it with another third derivative (C^2
+only; the closed loop's Jacobians contain the third tau-derivative, so the monodromy at the landing needs the
+step's own)."""
 TAU_NODES = 400
 """Hermite nodes of the reference per unit of tau."""
 
@@ -141,8 +147,16 @@ class StatePhase:
         self._h = 1.0 / TAU_NODES
         taus = np.arange(n + 1) * self._h
         taus[-1] = min(taus[-1], self.tau_max)
-        D = np.array([self.derivatives_at_rho(self._rho(t)) for t in taus])  # (n+1, 4, 5)
-        tables = [_septic_hermite(D[:, :, k], self._h) for k in range(NQ)]  # per coordinate: 4 x (n, 8 - m)
+        rhos = [self._rho(t) for t in taus]
+        end = TAU_NODES if n >= TAU_NODES else None  # the node tau = 1: the landing, where the extension starts
+        self._end = end
+        if end is not None:  # the gait's own polynomials up to T (Gait.evaluate(T) is the extension's side)
+            rhos[end] = float(np.nextafter(self.gait.T, -np.inf))
+        D = np.array([self.derivatives_at_rho(r) for r in rhos])  # (n+1, 4, 5), seen from the left
+        D_right = D.copy()  # the extension joins at T with its own third derivative (C^2 only): the
+        if end is not None:  # interval after tau = 1 starts from its right limit
+            D_right[end] = self.derivatives_at_rho(self.gait.T)
+        tables = [_septic_hermite((D[:, :, k], D_right[:, :, k]), self._h) for k in range(NQ)]  # 4 x (n, 8 - m)
         self._table = np.zeros((n, 4, 8, NQ))
         for k in range(NQ):
             for m in range(4):
@@ -159,7 +173,10 @@ class StatePhase:
             return np.array([d[0] + tau * (d[1] + tau * (d[2] / 2 + tau * d[3] / 6)),
                              d[1] + tau * (d[2] + tau * d[3] / 2), d[2] + tau * d[3], d[3]])
         s = min(tau, self.tau_max) / self._h
-        i = min(int(s), self._n - 1)
+        if self._end is not None and abs(s - self._end) <= LANDING_TOL * self._end:
+            i = self._end - 1  # the landing belongs to the step (see LANDING_TOL)
+        else:
+            i = min(int(s), self._n - 1)
         return (s - i) ** self._powers @ self._table[i]
 
     def periodicity_residual(self) -> np.ndarray:

@@ -14,6 +14,7 @@ import pytest
 
 from biped_oc import StateError
 from biped_oc.controller import Controller
+from biped_oc.gait import EXTENSIONS
 from biped_oc.numdiff import jacobian
 from biped_oc.phase import StatePhase, state_phase
 from biped_oc.simulation import simulate
@@ -191,3 +192,21 @@ def test_a_gait_whose_hip_does_not_advance_is_refused(gait, monkeypatch):
     monkeypatch.setattr(StatePhase, "theta_q", lambda self, q: -forward(self, q))  # as if it moved back
     with pytest.raises(GaitError, match="does not increase along the gait"):
         StatePhase(gait)
+
+
+@pytest.mark.parametrize("robot_name", ["paper", "rabbit"])
+def test_the_extension_never_changes_the_state_phase_monodromy(robot_name):
+    """The nominal orbit lands at tau = 1 and never uses the reference beyond it, so "hold" and
+    "polynomial" give the same monodromy. RABBIT's hold extension joins its gait with a third
+    derivative 7e3 rad/s^3 away (the paper robot's: ~0): evaluated on the extension's side at the
+    landing, its monodromy lost the flow's unit eigenvalue (distance 0.21; LANDING_TOL)."""
+    from biped_oc.context import Context
+    from biped_oc.robots import load_robot
+
+    ctx = Context.load(load_robot(robot_name))
+    lams = []
+    for ext in EXTENSIONS:
+        m = monodromy(ctx.controller(1, "robust", phase="state", extension=ext, Kp=400.0))
+        assert m.unit_distance < 1e-6 and m.stable, ext
+        lams.append(m.lambda_s)
+    assert abs(lams[0] - lams[1]) < 1e-8
