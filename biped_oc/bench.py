@@ -20,14 +20,14 @@ Four measurements, each on one core, each against a baseline measured in the sam
    step.
 3. **Walks** (:func:`bench_walks`). The real-time factor (simulated / wall time) of a
    15-step walk, for the paper's IO controller in the ideal world from the gait's own
-   post-impact state and for its constrained variant (QP, post-impact correction 0.3 T)
-   in the physical world from the Fig. 2 errors, Cases 1 and 2, with simulate's default
+   post-impact state and for the shipped physical design (QP, its own K_p and post-impact
+   correction) in the physical world from the Fig. 2 errors, Cases 1 and 2, with simulate's default
    integrator and with the :data:`BASELINE` (scipy's Radau at rtol 1e-8, the former
    default): the speed-up is the ratio of their times. Accuracy of both against the
    :data:`REFERENCE` (scipy's Radau at rtol 1e-12, the same walk): the largest relative
    error of the post-impact states and the largest landing-time error.
-4. **One s* evaluation** (:func:`bench_s_star`): the basin measure of the physical QP
-   controller (Case 2; s_max 4, tol 0.25, 15-step walks) through an in-process
+4. **One s* evaluation** (:func:`bench_s_star`): the basin measure of the shipped physical
+   design (Case 2; s_max 8, tol 0.25, 15-step walks) through an in-process
    :class:`SerialExecutor`, with the default integrator, against its N walks simulated
    with scipy's Radau at the study's tolerances ("one s* = N walks x the baseline walk").
 
@@ -254,13 +254,15 @@ WALK_STEPS = 15
 BASELINE = {"method": "Radau", "rtol": SIM_RTOL, "atol": SIM_ATOL}
 #: The reference of the accuracy figures (the same walk).
 REFERENCE = {"method": "Radau", "rtol": REF_RTOL, "atol": REF_ATOL}
-#: The design of the walks, and the fields that make its constrained (physical) variant.
+#: The designs of the walks: the paper's IO controller (ideal world) and the shipped physical
+#: design (QP, its own K_p and post-impact correction; physical world).
 WALK_DESIGN = "paper"
-QP_OVERRIDES = {"controller": "qp", "correction": 0.3}
+PHYSICAL_DESIGN = "physical"
 #: The Fig. 2 multiple of the physical walks' initial error.
 QP_SCALE = 1.0
-#: s*: largest multiple, bracket tolerance, and the case (the physical QP controller).
-S_STAR_MAX, S_STAR_TOL, S_STAR_CASE = 4.0, 0.25, 2
+#: s*: largest multiple, bracket tolerance, and the case (the physical design, whose s* is
+#: about 5.3: the search then evaluates ~6 walks, most of them walking all 15 steps).
+S_STAR_MAX, S_STAR_TOL, S_STAR_CASE = 8.0, 0.25, 2
 
 
 def simulate_defaults() -> dict:
@@ -312,8 +314,8 @@ class WalkSetup:
 
 def walk_setups(ctx, cases=(1, 2)) -> list[WalkSetup]:
     """The walks of :func:`bench_walks`, per case: (a) the paper's IO controller in the ideal
-    world from the gait's own post-impact state; (b) its constrained variant (QP, post-impact
-    correction 0.3 T) in the physical world from the Fig. 2 errors times :data:`QP_SCALE`."""
+    world from the gait's own post-impact state; (b) the shipped physical design (QP, its K_p
+    and post-impact correction) in the physical world from the Fig. 2 errors times :data:`QP_SCALE`."""
     from .studies import BASIN_START_TOLERANCE, initial_state
 
     q0, v0, _ = ctx.gait.evaluate(0.0)
@@ -322,8 +324,8 @@ def walk_setups(ctx, cases=(1, 2)) -> list[WalkSetup]:
         out.append(WalkSetup(f"Case {case}, paper IO, ideal world, from the gait", case,
                              ctx.controller(case, WALK_DESIGN), q0, v0, "ideal", 0.03))
         qs, vs = initial_state(ctx.gait, QP_SCALE)
-        out.append(WalkSetup(f"Case {case}, QP + correction {QP_OVERRIDES['correction']:g} T, physical world, "
-                             f"Fig. 2 x {QP_SCALE:g}", case, ctx.controller(case, WALK_DESIGN, **QP_OVERRIDES),
+        out.append(WalkSetup(f"Case {case}, {PHYSICAL_DESIGN} design (QP), physical world, "
+                             f"Fig. 2 x {QP_SCALE:g}", case, ctx.controller(case, PHYSICAL_DESIGN),
                              qs, vs, "physical", BASIN_START_TOLERANCE))
     return out
 
@@ -414,7 +416,7 @@ def bench_s_star(ctx, repeats: int = 1, steps: int = WALK_STEPS, s_max: float = 
     from .studies import E_Q, E_V, WalkOptions, converged, s_star, step_distances
 
     log = log or (lambda m: None)
-    c = ctx.controller(case, WALK_DESIGN, **QP_OVERRIDES)
+    c = ctx.controller(case, PHYSICAL_DESIGN)
     options = WalkOptions(world=World.physical())
     base_method = {"method": BASELINE["method"], "rtol": options.rtol, "atol": options.atol}
     q0, v0, _ = c.gait.evaluate(0.0)

@@ -142,6 +142,7 @@ class Controller:
         self.n_c = NU * self.relative_degree if self.correction > 0 else 0
         #: (4, r + 1): the coefficients of w, ..., w^(r) in the imposed dynamics, per output
         self._blend_gains = np.column_stack(self._gain_list() + [np.ones(NU)])
+        self._corr_poly = None  # (c's bytes, its polynomial): see _correction_polynomial
         self.phase = phase
         self._state = state_phase(gait) if phase == "state" else None
         if self._state is not None:
@@ -228,6 +229,26 @@ class Controller:
         for j in range(self.relative_degree):
             out[_DIAG[0], NU * j + _DIAG[1]] = blocks[:, j]
         return out
+
+    def _correction_batch(self, rho: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """``(N, 4)``: ``W_c(rho_i) c`` (:meth:`correction_matrix`) at ``N`` phases at once."""
+        out = np.zeros((rho.size, NU))
+        inside = rho < self.rho_c
+        if inside.any():
+            out[inside] = (rho[inside, None] / self.rho_c) ** _POWERS6 @ self._correction_polynomial(c)
+        return out
+
+    def _correction_polynomial(self, c: np.ndarray) -> np.ndarray:
+        """``(6, 4)``: ``W_c(rho) c`` as a polynomial in ``s = rho / rho_c`` (powers 0..5, rows),
+        per output; ``c`` is constant during a step, so the last one is kept."""
+        key = c.tobytes()
+        if self._corr_poly is None or self._corr_poly[0] != key:
+            r = self.relative_degree
+            scale = self.rho_c ** -np.arange(r + 1.0)  # d/drho = (1 / rho_c) d/ds
+            block = np.array([1.0, self.rho_c])[:r]  # p_0 = H0, p_1 = rho_c H1
+            coef = np.einsum("kd,jdp,d,j,jk->pk", self._blend_gains, _BLEND[:r, : r + 1], scale, block, c.reshape(r, NU))
+            self._corr_poly = (key, coef)
+        return self._corr_poly[1]
 
     # ------------------------------------------------------------------ pieces
     def reference(self, rho: float) -> Reference:
@@ -351,9 +372,7 @@ class Controller:
         ders = self.outputs.derivatives(ref, q, v, 0.0 * q)
         phi0 = ders[1] + self.Kp * ders[0] if self.relative_degree == 1 else ders[2] + self.Kd * ders[1] + self.Kp * ders[0]
         if self.n_c and c is not None:
-            for i in range(n):
-                if rho[i] < self.rho_c:
-                    phi0[i] -= self.correction_matrix(float(rho[i])) @ c
+            phi0 -= self._correction_batch(rho, c)
         rhs[:, NQ:] = -phi0
         sol = np.array([dgesv(K[i], rhs[i])[2] for i in range(n)])
         return sol[:, :NQ], sol[:, NQ:], ["io"] * n
@@ -510,11 +529,11 @@ class ConstrainedController(Controller):
     def _feasible(self, q, v, a, u) -> bool:
         """Whether the IO law's torque and the reaction it implies are within the limits."""
         lim = self.limits
-        if np.max(np.abs(u)) > lim.torque:
+        if max(abs(u.max()), abs(u.min())) > lim.torque:
             return False
-        Jc, gc = self.robot.com_terms(q, v)
-        F = self.robot.total_mass * (Jc @ a + gc - self.robot.gravity_field())
-        Ft, Fn = self.robot.tangent @ F, self.robot.normal @ F
+        robot = self.robot
+        F = robot.total_mass * (robot.com_acceleration(q, v, a) - robot.gravity_field())
+        Ft, Fn = robot.tangent @ F, robot.normal @ F
         return Fn >= lim.normal_force and abs(Ft) <= lim.mu * Fn
 
     def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):

@@ -489,6 +489,13 @@ class Biped:
         pin.centerOfMass(m, d, q, v, np.zeros(NQ))
         return Jc, d.acom[0][_XZ]
 
+    def com_acceleration(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """The centre of mass's acceleration ``J_c a + gamma_c`` (world x, z) ``(2,)`` [m/s^2] in
+        one Pinocchio pass (no input checks): the hot paths' :meth:`com_terms` with ``a`` known."""
+        d = self._ws.data
+        pin.centerOfMass(self.model, d, q, v, a)
+        return d.acom[0][_XZ]
+
     def gravity_field(self) -> np.ndarray:
         """The uniform field the masses feel, (x, z) [m/s^2]: gravity and the COM push per unit mass."""
         return np.array([self.force / self.total_mass, -GRAVITY])

@@ -259,7 +259,7 @@ class _StepIntegrator:
 
     def plant_acceleration(self, q, v, a, u):
         """The plant's acceleration under the controller's torque ``u`` (whose model gave ``a``)."""
-        if self.limit is not None and np.max(np.abs(u)) > self.limit:
+        if self.limit is not None and max(u.max(), -u.min()) > self.limit:
             return self.plant.forward_dynamics(q, v, np.clip(u, -self.limit, self.limit))
         return a if self.same_force else self.plant.forward_dynamics(q, v, u)
 
@@ -285,8 +285,7 @@ class _StepIntegrator:
     def reaction(self, q, v, a) -> np.ndarray:
         """The plant's ground reaction (tangential, normal) [N] at acceleration ``a`` (no checks)."""
         p = self.plant
-        Jc, gc = p.com_terms(q, v)
-        F = p.total_mass * (Jc @ a + gc - p.gravity_field())
+        F = p.total_mass * (p.com_acceleration(q, v, a) - p.gravity_field())
         return np.array([p.tangent @ F, p.normal @ F])
 
     def rhs_batch(self, rho, X):
@@ -346,7 +345,7 @@ class _StepIntegrator:
 
 
 def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | str = "ideal", force: Schedule = 0.0,
-             slope: Schedule = 0.0, method: str = "Radau5", rtol: float = 1e-7, atol: float = 1e-8,
+             slope: Schedule = 0.0, method: str = "Radau5", rtol: float = 2e-7, atol: float = 2e-8,
              max_step: float = np.inf, hip_min: float | None = None, start_tolerance: float = 0.03,
              callback: Callable[[StepRecord], None] | None = None, t0: float = 0.0,
              stance_foot=(0.0, 0.0)) -> SimulationResult:
@@ -364,8 +363,10 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         method: ``"Radau5"`` (default: the project's Radau IIA, :mod:`biped_oc.integrator`, with
             events located by full steps) or a ``solve_ivp`` method ("Radau", "BDF", "LSODA",
             "DOP853", "RK45"); ``biped-oc bench`` compares them.
-        rtol, atol: integrator tolerances (the default 1e-7 / 1e-8 gives landing states within
-            1e-8 relative and landing times within 1e-8 s of a run at 1e-12, measured by
+        rtol, atol: integrator tolerances (the default 2e-7 / 2e-8 gives the IO law's landing
+            states within 5e-9 relative and its landing times within 2e-9 s of a run at 1e-12
+            over a 15-step walk; the QP's switching limits the constrained controller's to
+            ~1e-6 at any tolerance; measured by
             ``biped-oc bench``).
         max_step: largest integrator step [s].
         hip_min: fall when the hip's height over the ground drops below this [m]

@@ -83,9 +83,9 @@ def test_tables_and_json(walks, star):
     assert len(data["walks"]) == 4 and data["s_star"]["walks"] == star["walks"]
 
 
-@pytest.mark.parametrize("overrides", [{}, bench.QP_OVERRIDES])
-def test_counting_controller_keeps_the_design(ctx, overrides):
-    base = ctx.controller(2, "paper", **overrides)
+@pytest.mark.parametrize("which", [bench.WALK_DESIGN, bench.PHYSICAL_DESIGN])
+def test_counting_controller_keeps_the_design(ctx, which):
+    base = ctx.controller(2, which)
     c = bench.counting_controller(base)
     assert isinstance(c, type(base)) and c.design == base.design and c.correction == base.correction
     assert isinstance(c, ConstrainedController) == isinstance(base, ConstrainedController)

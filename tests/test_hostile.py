@@ -499,8 +499,8 @@ REPORTED_CASES = [
      lambda: simulate(S.c2, S.q0 + np.array([0.3, -0.3, 0.3, 0.4, 0.3]), S.v0 + 3.0, steps=1), _fell),
     ("far_off_state_case_1_falls",
      lambda: simulate(S.c1, S.q0 + np.array([0.3, -0.3, 0.3, 0.4, 0.3]), S.v0 + 3.0, steps=1), _fell),
-    ("push_400_N_falls", lambda: sim(force=400.0), _fell),
-    ("push_backward_400_N_falls", lambda: sim(force=-400.0), _fell),
+    ("push_400_N_falls", lambda: sim(force=400.0, steps=3), _fell),  # lands early at 0.26 s, then scuffs
+    ("push_backward_400_N_falls", lambda: sim(force=-400.0, steps=3), _fell),
     ("force_schedule_1e9_is_a_fall", lambda: sim(force=lambda k: 1e9), _invalid_environment),
     ("force_schedule_nan_is_a_fall", lambda: sim(force=lambda k: float("nan")), _invalid_environment),
     ("slope_schedule_2_rad_is_a_fall", lambda: sim(slope=lambda k: 2.0), _invalid_environment),

@@ -117,7 +117,7 @@ def test_result_fields_and_shapes(case, zero_error, robot, controllers):
     assert res.speeds().shape == (2,)
     assert res.post_impact_states().shape == (2, 10)
     assert res.peak_torque == pytest.approx(max(s.peak_torque for s in res.steps))
-    assert res.settings["steps"] == 2 and res.settings["rtol"] == 1e-7 and res.settings["outputs"]["case"] == case
+    assert res.settings["steps"] == 2 and res.settings["rtol"] == 2e-7 and res.settings["outputs"]["case"] == case
     assert res.settings["gait"] == controllers[case].gait.digest()
     # step records
     s0, s1 = res.steps

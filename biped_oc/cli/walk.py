@@ -72,6 +72,6 @@ def add_parser(sub) -> None:
     p.add_argument("--torque-limit", type=positive_float, default=100.0,
                    help="physical world: the motors' bound [N m] (default 100)")
     p.add_argument("--mu", type=positive_float, default=0.7, help="the ground's friction coefficient (default 0.7)")
-    p.add_argument("--rtol", type=positive_float, default=1e-7, help="integrator relative tolerance (default 1e-7)")
+    p.add_argument("--rtol", type=positive_float, default=2e-7, help="integrator relative tolerance (default 2e-7, with atol 2e-8)")
     p.add_argument("--out", default="results/simulate", help="output folder (default results/simulate)")
     p.set_defaults(func=run)
