@@ -264,7 +264,7 @@ def test_default_outputs_load(case):
     if case == 2:
         assert np.linalg.cond(out.H_Tv) < 1e10
     assert out.name
-    same = Outputs.load(designs_dir() / "paper.json", case)
+    same = Outputs.load(designs_dir() / "paper.json", case, "robust")  # Outputs.default: the robust set
     np.testing.assert_array_equal(same.H_Tp, out.H_Tp)
     np.testing.assert_array_equal(same.H_Tv, out.H_Tv)
 
