@@ -23,7 +23,7 @@ from pathlib import Path
 from biped_oc.context import Context
 from biped_oc.controller import Controller
 from biped_oc.design import DesignFile, designs_dir, shipped_designs
-from biped_oc.exceptions import BipedOCError
+from biped_oc.exceptions import BipedOCError, StateError
 from biped_oc.gait import Gait, gaits_dir
 from biped_oc.robots import load_robot
 from biped_oc.stability import monodromy
@@ -43,12 +43,18 @@ def main(argv=None) -> int:
     files = DesignFile.load(report / "designs.json")
     gait_out = (Path(args.data) / "gaits" if args.data else gaits_dir()) / f"{robot.name}.json"
     design_out = (Path(args.data) / "designs" if args.data else designs_dir()) / f"{robot.name}.json"
-    try:  # the sets to carry over: from the file being replaced, else from the package's
-        old = DesignFile.load(design_out) if design_out.is_file() else shipped_designs(robot)
-    except BipedOCError:  # no designs shipped yet for this robot
-        old = None
+    # the sets to carry over: from the file being replaced (a broken one is an error), else the package's
+    if design_out.is_file():
+        old = DesignFile.load(design_out)
+    else:
+        try:
+            old = shipped_designs(robot)
+        except StateError:  # no designs shipped yet for this robot: nothing to carry over
+            old = None
     for name in args.keep if old is not None else []:
         if name not in old.sets:
+            print(f"warning: --keep {name}: the replaced file has no design set {name!r} "
+                  f"(it has {', '.join(sorted(old.sets))}); nothing carried over", file=sys.stderr)
             continue
         for case in (1, 2):
             d = old.get(name, case).with_(gait_digest=ctx.gait.digest())

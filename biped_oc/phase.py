@@ -122,9 +122,15 @@ class StatePhase:
                 break
         return r
 
-    def gait_tau_derivatives(self, rho: float) -> tuple[np.ndarray, np.ndarray]:
-        """Along the gait at rho: ``(q, v, a, j)`` ``(4, 5)`` and ``(tau, dtau, ddtau, dddtau)`` ``(4,)``."""
+    def gait_tau_derivatives(self, rho: float, side: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Along the gait at rho: ``(q, v, a, j)`` ``(4, 5)`` and ``(tau, dtau, ddtau, dddtau)`` ``(4,)``.
+
+        ``side`` (``"left"`` or ``"right"``): the jerk's one-sided limit, where the extension
+        joins the step with another jerk (q, v, a are continuous there); None: as evaluated."""
         q, v, a, j = self.gait.evaluate(rho, order=3)
+        if side is not None:
+            ja = self.gait.actuated(rho, 3, right=side == "right")[3]
+            j = np.r_[self.gait.robot.unactuated_jerk(q, v, a, ja), ja]
         t, tq, t11, t111 = self.tau_derivatives(q)
         v1, a1 = v[1], a[1]
         dtau = tq @ v
@@ -132,9 +138,10 @@ class StatePhase:
         dddtau = tq @ j + 3 * t11 * v1 * a1 + t111 * v1**3
         return np.array([q, v, a, j]), np.array([t, dtau, ddtau, dddtau])
 
-    def derivatives_at_rho(self, rho: float) -> np.ndarray:
-        """``(4, 5)``: q_d and its first three tau-derivatives at the gait's phase rho."""
-        X, t = self.gait_tau_derivatives(rho)
+    def derivatives_at_rho(self, rho: float, side: str | None = None) -> np.ndarray:
+        """``(4, 5)``: q_d and its first three tau-derivatives at the gait's phase rho (``side``:
+        see :meth:`gait_tau_derivatives`)."""
+        X, t = self.gait_tau_derivatives(rho, side)
         q, v, a, j = X
         _, d1, d2, d3 = t
         q1 = v / d1
@@ -150,12 +157,11 @@ class StatePhase:
         rhos = [self._rho(t) for t in taus]
         end = TAU_NODES if n >= TAU_NODES else None  # the node tau = 1: the landing, where the extension starts
         self._end = end
-        if end is not None:  # the gait's own polynomials up to T (Gait.evaluate(T) is the extension's side)
-            rhos[end] = float(np.nextafter(self.gait.T, -np.inf))
-        D = np.array([self.derivatives_at_rho(r) for r in rhos])  # (n+1, 4, 5), seen from the left
+        D = np.array([self.derivatives_at_rho(r) for r in rhos])  # (n+1, 4, 5)
         D_right = D.copy()  # the extension joins at T with its own third derivative (C^2 only): the
-        if end is not None:  # interval after tau = 1 starts from its right limit
-            D_right[end] = self.derivatives_at_rho(self.gait.T)
+        if end is not None:  # interval before tau = 1 ends on the step's, the one after starts on the extension's
+            D[end] = self.derivatives_at_rho(self.gait.T, "left")
+            D_right[end] = self.derivatives_at_rho(self.gait.T, "right")
         tables = [_septic_hermite((D[:, :, k], D_right[:, :, k]), self._h) for k in range(NQ)]  # 4 x (n, 8 - m)
         self._table = np.zeros((n, 4, 8, NQ))
         for k in range(NQ):

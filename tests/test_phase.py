@@ -210,3 +210,22 @@ def test_the_extension_never_changes_the_state_phase_monodromy(robot_name):
         assert m.unit_distance < 1e-6 and m.stable, ext
         lams.append(m.lambda_s)
     assert abs(lams[0] - lams[1]) < 1e-8
+
+
+@pytest.mark.parametrize("T", [None, 0.5833384333333334, 0.5833335333333334])
+def test_the_landing_node_takes_each_sides_own_jerk_whatever_T_rounds_to(T, held):
+    """The hold extension joins the step at tau = 1 with another jerk (~100 rad/s^3 here). The
+    table's node there must take the step's own limit on the left and the extension's on the
+    right for any T, not whichever side T / h happens to round to (two such T: the review's)."""
+    import dataclasses
+
+    from biped_oc.gait import Gait
+
+    g = held.with_extension("polynomial")
+    p = dataclasses.replace(g.params, T=T or g.T)
+    poly = state_phase(Gait(g.robot, p, g.info, "polynomial"))
+    hold = state_phase(poly.gait.with_extension("hold"))
+    left, right = hold.derivatives_at_rho(p.T, "left"), hold.derivatives_at_rho(p.T, "right")
+    assert np.abs(right[3] - left[3]).max() > 10.0  # a real jump
+    np.testing.assert_allclose(hold.reference(1.0), poly.reference(1.0), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(hold.reference(1.0 + 1e-9)[3], right[3], rtol=0, atol=1e-4)

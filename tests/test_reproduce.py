@@ -125,3 +125,11 @@ def test_ship_makes_a_report_the_robots_defaults_and_refuses_a_mismatch(first_ru
     with pytest.raises(IdentityError, match="another gait"):
         ship.main([str(bad), "--data", str(tmp_path / "never")])
     assert not (tmp_path / "never").exists()
+    # a broken file being replaced is an error (its sets would be lost), not "nothing shipped yet"
+    from biped_oc.exceptions import FileFormatError
+
+    broken = tmp_path / "designs" / "paper.json"
+    broken.write_text(broken.read_text()[:100])
+    with pytest.raises(FileFormatError):
+        ship.main([str(out), "--data", str(tmp_path)])
+    assert broken.read_text().startswith("{") and len(broken.read_text()) == 100

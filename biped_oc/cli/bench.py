@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
     add_context(b)
     b.add_argument("--case", type=int, choices=(1, 2), default=2,
                    help="output case of the stability and one-step integrator parts (default 2; the walks "
-                        "cover both cases, s* Case 2, with the 'paper' design)")
+                        "cover both cases with the 'paper' (ideal) and 'physical' designs, s* Case 2 with 'physical')")
     b.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     b.add_argument("--repeats", type=positive_int, default=5,
                    help="timing repeats, median (default 5; the integrators and the walks use at most 3, s* one)")
