@@ -150,10 +150,10 @@ class StatePhase:
         return np.array([q, q1, q2, q3])
 
     def _build(self):
-        n = int(np.ceil(self.tau_max * TAU_NODES))
+        n = int(np.floor(self.tau_max * TAU_NODES))  # whole intervals only (the Hermite's are all h wide)
         self._h = 1.0 / TAU_NODES
         taus = np.arange(n + 1) * self._h
-        taus[-1] = min(taus[-1], self.tau_max)
+        self.tau_end = float(taus[-1])  # the table's end: tau_max less at most one interval
         rhos = [self._rho(t) for t in taus]
         end = TAU_NODES if n >= TAU_NODES else None  # the node tau = 1: the landing, where the extension starts
         self._end = end
@@ -162,14 +162,30 @@ class StatePhase:
         if end is not None:  # interval before tau = 1 ends on the step's, the one after starts on the extension's
             D[end] = self.derivatives_at_rho(self.gait.T, "left")
             D_right[end] = self.derivatives_at_rho(self.gait.T, "right")
-        tables = [_septic_hermite((D[:, :, k], D_right[:, :, k]), self._h) for k in range(NQ)]  # 4 x (n, 8 - m)
-        self._table = np.zeros((n, 4, 8, NQ))
-        for k in range(NQ):
-            for m in range(4):
-                self._table[:, m, : 8 - m, k] = tables[k][m] / self._h**m
+        self._table = _hermite_table(D, D_right, self._h)
         self._powers = np.arange(8.0)
         self._taylor0 = D[0]  # for tau < 0
         self._n = n
+        self._split = self._stop_split(D, D_right)
+
+    def _stop_split(self, D, D_right):
+        """The interval that holds the end of the hold extension's smooth stop (a second jerk
+        jump, between nodes), as two Hermite pieces split there: ``(i, tau_s, left, right)``
+        (each piece ``(width, start, table (1, 4, 8, 5))``), or None."""
+        g = self.gait
+        stop = getattr(g, "_stop", None)
+        if g.extension != "hold" or stop is None or g.T + stop >= g.rho_max:
+            return None
+        rho_s = g.T + stop
+        tau_s = self.tau(g.evaluate(rho_s)[0])
+        i = int(tau_s / self._h)
+        if i >= self._n or abs(tau_s - i * self._h) < 1e-12 or abs(tau_s - (i + 1) * self._h) < 1e-12:
+            return None
+        a, b = i * self._h, (i + 1) * self._h
+        sl, sr = self.derivatives_at_rho(rho_s, "left"), self.derivatives_at_rho(rho_s, "right")
+        left = _hermite_table(np.array([D_right[i], sl]), np.array([D_right[i], sl]), tau_s - a)
+        right = _hermite_table(np.array([sr, D[i + 1]]), np.array([sr, D[i + 1]]), b - tau_s)
+        return i, tau_s, (tau_s - a, a, left), (b - tau_s, tau_s, right)
 
     def reference(self, tau: float) -> np.ndarray:
         """``(4, 5)``: q_d, q_d', q_d'', q_d''' (derivatives in tau) at ``tau`` (no checks; tau is
@@ -178,11 +194,14 @@ class StatePhase:
             d = self._taylor0
             return np.array([d[0] + tau * (d[1] + tau * (d[2] / 2 + tau * d[3] / 6)),
                              d[1] + tau * (d[2] + tau * d[3] / 2), d[2] + tau * d[3], d[3]])
-        s = min(tau, self.tau_max) / self._h
+        s = min(tau, self.tau_end) / self._h
         if self._end is not None and abs(s - self._end) <= LANDING_TOL * self._end:
             i = self._end - 1  # the landing belongs to the step (see LANDING_TOL)
         else:
             i = min(int(s), self._n - 1)
+        if self._split is not None and i == self._split[0]:
+            width, start, table = self._split[2] if tau < self._split[1] else self._split[3]
+            return ((min(tau, self.tau_end) - start) / width) ** self._powers @ table[0]
         return (s - i) ** self._powers @ self._table[i]
 
     def periodicity_residual(self) -> np.ndarray:
@@ -230,6 +249,18 @@ class StatePhase:
                  - np.outer(d1, ddtau_q))
         dde_v = -2 * dtau * np.outer(d2, tq) - np.outer(d1, 2 * t11 * v[1] * e1)
         return e_x, de_x, (dde_q, dde_v, P)
+
+
+def _hermite_table(left, right, h: float) -> np.ndarray:
+    """``(N - 1, 4, 8, 5)``: per interval, the power coefficients (in the local variable in [0, 1])
+    of q_d and its first three tau-derivatives, from node data ``(N, 4, 5)`` seen from the left
+    and from the right of each node, nodes ``h`` apart."""
+    tables = [_septic_hermite((left[:, :, k], right[:, :, k]), h) for k in range(NQ)]  # 4 x (N - 1, 8 - m)
+    out = np.zeros((left.shape[0] - 1, 4, 8, NQ))
+    for k in range(NQ):
+        for m in range(4):
+            out[:, m, : 8 - m, k] = tables[k][m] / h**m
+    return out
 
 
 def state_phase(gait: Gait) -> StatePhase:

@@ -229,3 +229,20 @@ def test_the_landing_node_takes_each_sides_own_jerk_whatever_T_rounds_to(T, held
     assert np.abs(right[3] - left[3]).max() > 10.0  # a real jump
     np.testing.assert_allclose(hold.reference(1.0), poly.reference(1.0), rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(hold.reference(1.0 + 1e-9)[3], right[3], rtol=0, atol=1e-4)
+
+
+@pytest.mark.parametrize("robot_name", ["paper", "rabbit"])
+def test_the_table_is_exact_beyond_the_landing_up_to_its_end(robot_name):
+    """Late steps (tau > 1) use the extension re-expressed by tau: its smooth stop ends between
+    two nodes with another jerk (the table splits that interval there), and the table ends on a
+    whole interval. Against the gait's own derivatives at the matching rho: q_d'' within 1e-8."""
+    from biped_oc.context import Context
+
+    P = state_phase(Context.load(robot_name).gait.with_extension("hold"))
+    assert P._split is not None and 1.0 < P._split[1] < P.tau_end <= P.tau_max
+    ts = P._split[1]
+    for tau, side in [(ts - 1e-4, "left"), (ts - 1e-7, "left"), (ts + 1e-7, "right"), (ts + 1e-4, "right"),
+                      (1.05, None), (P.tau_end - 1e-4, None), (P.tau_end, None)]:
+        exact = P.derivatives_at_rho(P._rho(tau), side)
+        err = np.abs(P.reference(tau) - exact).max(axis=1)
+        assert err[0] < 1e-12 and err[1] < 1e-10 and err[2] < 1e-8 and err[3] < 1e-4, (tau, err)
