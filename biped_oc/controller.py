@@ -242,13 +242,15 @@ class Controller:
         """``(6, 4)``: ``W_c(rho) c`` as a polynomial in ``s = rho / rho_c`` (powers 0..5, rows),
         per output; ``c`` is constant during a step, so the last one is kept."""
         key = c.tobytes()
-        if self._corr_poly is None or self._corr_poly[0] != key:
-            r = self.relative_degree
-            scale = self.rho_c ** -np.arange(r + 1.0)  # d/drho = (1 / rho_c) d/ds
-            block = np.array([1.0, self.rho_c])[:r]  # p_0 = H0, p_1 = rho_c H1
-            coef = np.einsum("kd,jdp,d,j,jk->pk", self._blend_gains, _BLEND[:r, : r + 1], scale, block, c.reshape(r, NU))
-            self._corr_poly = (key, coef)
-        return self._corr_poly[1]
+        cached = self._corr_poly  # read once: another thread may replace it
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        r = self.relative_degree
+        scale = self.rho_c ** -np.arange(r + 1.0)  # d/drho = (1 / rho_c) d/ds
+        block = np.array([1.0, self.rho_c])[:r]  # p_0 = H0, p_1 = rho_c H1
+        coef = np.einsum("kd,jdp,d,j,jk->pk", self._blend_gains, _BLEND[:r, : r + 1], scale, block, c.reshape(r, NU))
+        self._corr_poly = (key, coef)
+        return coef
 
     # ------------------------------------------------------------------ pieces
     def reference(self, rho: float) -> Reference:

@@ -216,3 +216,17 @@ def test_the_ideal_controller_falls_in_the_physical_world(ctx, gait):
     res = simulate(ctx.controller(2, "paper"), q0 + E_Q, v0 + E_V, steps=1, world="physical", start_tolerance=0.1)
     assert res.fell and ("friction" in res.fall_reason or "normal ground force" in res.fall_reason)
     assert res.settings["world"]["name"] == "physical"
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_batched_correction_is_the_correction_matrix(case, corrected, rng):
+    """The right-hand side's per-step polynomial of W_c(rho) c (all stages at once) equals
+    correction_matrix(rho) @ c at every phase, and a new step's c replaces the cached one."""
+    c = corrected[case]
+    rho = np.r_[0.0, rng.uniform(0.0, c.rho_c, 5), c.rho_c * (1 - 1e-9), c.rho_c, 0.9 * c.gait.T]
+    for _ in range(2):  # two steps: two correction states
+        cc = rng.normal(size=c.n_c)
+        want = np.array([c.correction_matrix(float(r)) @ cc for r in rho])
+        got = c._correction_batch(rho, cc)
+        assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
+        assert np.all(got[rho >= c.rho_c] == 0.0)
