@@ -377,6 +377,9 @@ class Controller:
             phi0 -= self._correction_batch(rho, c)
         rhs[:, NQ:] = -phi0
         sol = np.array([dgesv(K[i], rhs[i])[2] for i in range(n)])
+        if not math.isfinite(sol.sum()):  # as _law: a singular solve is an error, not a NaN (raises)
+            i = int(np.flatnonzero(~np.isfinite(sol).all(axis=1))[0])
+            self._law(float(rho[i]), q[i], v[i], c, False)
         return sol[:, :NQ], sol[:, NQ:], ["io"] * n
 
     @staticmethod

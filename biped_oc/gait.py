@@ -659,12 +659,10 @@ def _cached_gait(robot: Biped, params: dict, info: dict, extension: str = "polyn
     key = (robot.digest(), robot.slope, robot.force, robot.mu, p.digest(), p.margin, threading.get_ident())
     if key not in _GAIT_CACHE:
         _GAIT_CACHE[key] = Gait(robot, p, info)
-    if extension != "polynomial":
-        return _GAIT_CACHE[key].with_extension(extension)
         while len(_GAIT_CACHE) > _GAIT_CACHE_SIZE:
             _GAIT_CACHE.popitem(last=False)
     _GAIT_CACHE.move_to_end(key)
-    return _GAIT_CACHE[key]
+    return _GAIT_CACHE[key].with_extension(extension)
 
 
 def _robot_of(recorded: dict, robot: Biped | None, source: str, allow_mismatch: bool) -> Biped:

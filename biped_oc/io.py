@@ -124,6 +124,8 @@ def read_npz(path, what: str = "NPZ file") -> dict:
             return {k: f[k] for k in f.files}
     except FileNotFoundError as exc:
         raise FileFormatError(f"{what} {path} does not exist") from exc
+    except FileFormatError:  # the single-array case above (a ValueError too): its own message
+        raise
     except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
         # numpy says "allow_pickle=False" for any file it cannot parse: never suggest unsafe loading
         raise FileFormatError(f"{what} {path} is not a readable NPZ archive (truncated, corrupt or another "

@@ -290,6 +290,7 @@ class _StepIntegrator:
 
     def rhs_batch(self, rho, X):
         """:meth:`rhs` at the integrator's three stages at once, ``(3, 10)``."""
+        self.last_rho = float(rho[0])
         q, v = X[:, :NQ], X[:, NQ:]
         a, u, _ = self.ctrl._law_batch(rho, q, v, self.c)
         if self.limit is not None or not self.same_force:
@@ -334,13 +335,13 @@ class _StepIntegrator:
             sol = Radau5(self.rhs, self.jac, self.o["rtol"], self.o["atol"], self.o["max_step"],
                          fun_batch=self.rhs_batch).solve(rho0, x0, rho1, events, stop=stop)
             if sol.status == -1:
-                raise _Fall(f"integrator failed: {sol.message}", rho0)
+                raise _Fall(f"integrator failed: {sol.message}", float(sol.t[-1]))
             return sol
         kw = {"jac": lambda r, x: self.jac(r, x)} if self.o["method"] in ("Radau", "BDF", "LSODA") else {}
         sol = solve_ivp(self.rhs, (rho0, rho1), x0, method=self.o["method"], rtol=self.o["rtol"], atol=self.o["atol"],
                         events=events, max_step=self.o["max_step"], **kw)
         if sol.status == -1:
-            raise _Fall(f"integrator failed: {sol.message}", rho0)
+            raise _Fall(f"integrator failed: {sol.message}", float(sol.t[-1]))
         return sol
 
 

@@ -448,3 +448,20 @@ def test_check_gait_reports_band_margins_and_flags_a_thin_clearance(gait):
     # asked for 5 cm over 0.3-0.7 T, its 3 cm is flagged
     thin = check_gait(gait, GaitSpec.robust(clearance=0.05))
     assert any("clearance" in v and "0.3-0.7" in v for v in thin["violations"])
+
+
+def test_the_rebuilt_gait_cache_stays_bounded(gait):
+    """Gaits rebuilt in a worker (unpickled) are cached per robot environment, at most
+    _GAIT_CACHE_SIZE of them, the most recently used kept, whatever the extension asked for."""
+    from biped_oc import gait as gait_module
+
+    gait_module._GAIT_CACHE.clear()
+    params = gait_module._parameters_dict(gait.params)
+    n = gait_module._GAIT_CACHE_SIZE + 2
+    for i in range(n):
+        robot = gait.robot.with_environment(slope=0.001 * i)
+        g = gait_module._cached_gait(robot, params, gait.info, "hold" if i % 2 else "polynomial")
+        assert g.extension == ("hold" if i % 2 else "polynomial")
+    assert len(gait_module._GAIT_CACHE) == gait_module._GAIT_CACHE_SIZE
+    assert next(reversed(gait_module._GAIT_CACHE))[1] == 0.001 * (n - 1)
+    gait_module._GAIT_CACHE.clear()

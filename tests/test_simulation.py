@@ -383,3 +383,28 @@ def test_controller_failure_mid_step_is_a_fall_with_its_time(robot, gait, monkey
         for q in gait.evaluate(np.linspace(0, gait.T, 9))[0]))
     res = simulate(c, q0, v0, steps=1)
     assert res.fell and "controller failed" in res.fall_reason and "singular" in res.fall_reason
+
+
+@pytest.mark.parametrize("method", ["Radau5", "Radau"])
+def test_a_law_that_turns_singular_inside_the_right_hand_side_is_a_fall_at_its_phase(robot, gait, monkeypatch, method):
+    """A control law whose solve turns non-finite after rho = 0.3 s (the reference made NaN there,
+    in the scalar and the batched right-hand side alike) is the same named fall at that phase
+    with either integrator: not a step-size underflow dated at the step's start."""
+    c = Controller(robot, gait, Outputs.default(2))
+    table, tables = gait.reference_table, gait.reference_tables
+
+    def nan_late(r):
+        out = table(r)
+        return out * np.nan if r > 0.3 else out
+
+    def nan_late_batch(r):
+        out = tables(r).copy()
+        out[np.asarray(r) > 0.3] = np.nan
+        return out
+
+    monkeypatch.setattr(gait, "reference_table", nan_late)
+    monkeypatch.setattr(gait, "reference_tables", nan_late_batch)
+    q0, v0, _ = gait.evaluate(0.0)
+    res = simulate(c, q0, v0, steps=1, method=method)
+    assert res.fell and "controller failed" in res.fall_reason and "singular" in res.fall_reason, res.fall_reason
+    assert 0.29 < res.fall_time < 0.32
