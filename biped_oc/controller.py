@@ -145,6 +145,7 @@ class Controller:
         self._corr_poly = None  # (c's bytes, its polynomial): see _correction_polynomial
         self.phase = phase
         self._state = state_phase(gait) if phase == "state" else None
+        self._batched = bool(outputs.batched) and self._state is None  # _law_batch in one numpy pass
         if self._state is not None:
             # Phi = sum_m C_m e^(m) and y^(k) = sum_m W_k[m] e^(m) in the tracking errors
             self._W = outputs.error_weights()
@@ -358,7 +359,7 @@ class Controller:
         """:meth:`_law` at ``N`` states at once (``rho (N,)``, ``q, v (N, 5)``), unchecked:
         ``(a (N, 5), u (N, 4), statuses)``. The numpy work is done once for all; outputs that
         are not batched fall back to one :meth:`_law` per state."""
-        if not self.outputs.batched or self._state is not None:
+        if not self._batched:
             out = [self._law(float(r), qi, vi, c, False) for r, qi, vi in zip(rho, q, v)]
             return np.array([o[0] for o in out]), np.array([o[1] for o in out]), [o[2] for o in out]
         n = rho.size
@@ -536,9 +537,7 @@ class ConstrainedController(Controller):
         lim = self.limits
         if max(abs(u.max()), abs(u.min())) > lim.torque:
             return False
-        robot = self.robot
-        F = robot.total_mass * (robot.com_acceleration(q, v, a) - robot.gravity_field())
-        Ft, Fn = robot.tangent @ F, robot.normal @ F
+        Ft, Fn = self.robot.reaction(q, v, a)
         return Fn >= lim.normal_force and abs(Ft) <= lim.mu * Fn
 
     def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
@@ -550,6 +549,8 @@ class ConstrainedController(Controller):
 
     def _law_batch(self, rho, q, v, c):
         a, u, status = super()._law_batch(rho, q, v, c)
+        if not self._batched:  # the base went state by state through this class's _law: limits applied
+            return a, u, status
         for i in range(rho.size):
             if not self._feasible(q[i], v[i], a[i], u[i]):
                 a[i], u[i], status[i] = self._qp(float(rho[i]), q[i], v[i], c, u[i])

@@ -594,8 +594,11 @@ class Biped:
         From Newton's law for the whole robot: F = m (a_com - g), where ``g`` includes
         the COM push (as a uniform field, see the module docstring).
         """
-        _, _, acom = self.com(q, v, a)
-        F = self.total_mass * (acom - self.gravity_field())
+        return self.reaction(self._q(q), self._v(v), val.vector(a, NQ, "a"))
+
+    def reaction(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """:meth:`ground_reaction` without input checks (the controllers' and the simulation's hot path)."""
+        F = self.total_mass * (self.com_acceleration(q, v, a) - self.gravity_field())
         return np.array([self.tangent @ F, self.normal @ F])
 
     def energy(self, q, v) -> tuple[float, float]:

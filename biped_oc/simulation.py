@@ -279,14 +279,8 @@ class _StepIntegrator:
     def contact_lost(self, rho, x, fx) -> bool:
         """Whether the stance foot has left the ground or slips at (x, fx): the step ends there
         (the path check then reports the fall at its first sample)."""
-        Ft, Fn = self.reaction(x[:NQ], x[NQ:], fx[NQ:])
+        Ft, Fn = self.plant.reaction(x[:NQ], x[NQ:], fx[NQ:])
         return not (Fn > 0 and abs(Ft) <= self.world.mu * Fn)
-
-    def reaction(self, q, v, a) -> np.ndarray:
-        """The plant's ground reaction (tangential, normal) [N] at acceleration ``a`` (no checks)."""
-        p = self.plant
-        F = p.total_mass * (p.com_acceleration(q, v, a) - p.gravity_field())
-        return np.array([p.tangent @ F, p.normal @ F])
 
     def rhs_batch(self, rho, X):
         """:meth:`rhs` at the integrator's three stages at once, ``(3, 10)``."""
@@ -564,7 +558,7 @@ def _samples(integ: _StepIntegrator, chunks, end=None, cut=None):
             raise f from exc
         u.append(uu)
         y.append(cl.y)
-        F.append(integ.reaction(x[:NQ], x[NQ:], a))
+        F.append(integ.plant.reaction(x[:NQ], x[NQ:], a))
         status.append(cl.status)
     return {"rho": rho, "q": X[:, :NQ], "v": X[:, NQ:], "u": np.array(u), "y": np.array(y), "F": np.array(F),
             "status": status}
