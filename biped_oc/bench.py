@@ -48,7 +48,6 @@ from __future__ import annotations
 import os
 import sys
 import time
-from concurrent.futures import Executor, Future
 from dataclasses import dataclass
 
 import numpy as np
@@ -280,19 +279,6 @@ def _integrator_label(m: dict) -> str:
     return f"{name}, rtol {m['rtol']:g}"
 
 
-class SerialExecutor(Executor):
-    """A ``concurrent.futures`` executor that runs every task in the calling process, in
-    order: a walking study on one core, without a pool's start-up and pickling costs."""
-
-    def submit(self, fn, /, *args, **kwargs):
-        f = Future()
-        try:
-            f.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # as a pool would: the error is the future's
-            f.set_exception(exc)
-        return f
-
-
 @dataclass(frozen=True)
 class WalkSetup:
     """One benchmarked walk: the controller, its initial state and the world."""
@@ -413,7 +399,7 @@ def bench_s_star(ctx, repeats: int = 1, steps: int = WALK_STEPS, s_max: float = 
     """
     from .exceptions import BipedOCError
     from .simulation import World, simulate
-    from .studies import E_Q, E_V, WalkOptions, converged, s_star, step_distances
+    from .studies import E_Q, E_V, SerialExecutor, WalkOptions, converged, s_star, step_distances
 
     log = log or (lambda m: None)
     c = ctx.controller(case, PHYSICAL_DESIGN)

@@ -14,7 +14,7 @@ pool by default, or a dask cluster's executor). The workers are the top-level fu
 from __future__ import annotations
 
 import contextlib
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -179,6 +179,24 @@ def converged(distances: np.ndarray, tol: float = CONVERGED, fraction: float = C
     of the orbit or (two steps or more) below ``fraction`` of the first one."""
     d = np.asarray(distances, dtype=float)
     return bool(d.size > 0 and (d[-1] < tol or (d.size > 1 and d[-1] < fraction * d[0])))
+
+
+class SerialExecutor(Executor):
+    """A ``concurrent.futures`` executor that runs every task in the calling process, in order,
+    and counts them (``calls``): a study on one core without a pool's start-up and pickling
+    costs (``biped-oc bench``), or a test that counts evaluations."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def submit(self, fn, /, *args, **kwargs):
+        self.calls += 1
+        f = Future()
+        try:
+            f.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # as a pool would: the error is the future's
+            f.set_exception(exc)
+        return f
 
 
 @contextlib.contextmanager

@@ -11,12 +11,11 @@ that wants several states parametrizes ``seed`` directly, which overrides the
 
 from __future__ import annotations
 
-from concurrent.futures import Executor, Future
-
 import numpy as np
 import pytest
 
 from biped_oc import Biped
+from biped_oc.studies import SerialExecutor  # noqa: F401  (the tests' executor: runs and counts in-process)
 
 #: Ranges of the random states: absolute link angles stay within +-MAX_LINK_ANGLE of
 #: the vertical so the stance leg and the torso point up and the hip is above the foot.
@@ -100,14 +99,3 @@ def draw_state(rng):
     return draw
 
 
-class SerialExecutor(Executor):
-    """Runs every task in the calling process, in order, and counts them (caching and resume tests)."""
-
-    def __init__(self):
-        self.calls = 0
-
-    def submit(self, fn, *args, **kwargs):
-        self.calls += 1
-        f = Future()
-        f.set_result(fn(*args, **kwargs))
-        return f
