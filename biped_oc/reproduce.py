@@ -266,8 +266,9 @@ class Reproduction:
                          + (f", s* ({st.world}) = {d['best']['s_star']:.3g}" if "s_star" in d["best"] else ""))
         for name, (base, over) in DERIVED.items():
             for case in (1, 2):
-                b = files.get(base, case)
-                files.put(b.with_(name=name, **over), note=f"the {base} design with {over}")
+                b = files.get(base, case)  # its record measured the base design: kept under its name
+                record = {"derived_from": base, "overrides": over, "world": WORLD[name], "base_record": b.record}
+                files.put(b.with_(name=name, record=record, **over), note=f"the {base} design with {over}")
         files.save(self.designs_path)
         self._context = None
         return out

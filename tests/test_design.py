@@ -197,3 +197,19 @@ def test_context_controller_overrides(ctx):
     c = ctx.controller(1, "paper", Kp=400.0)
     assert np.all(c.Kp == 400.0) and np.allclose(c.Kd, 40.0)
     assert c.design.name == "paper"
+
+
+@pytest.mark.parametrize("robot_name", ["paper", "rabbit"])
+def test_a_derived_designs_record_says_its_own_world_and_what_it_was_made_from(robot_name):
+    """paper_qp, paper_state and robust_state reuse another design's outputs and gains: their
+    records say so and which world they are walked in, the base's measurements kept apart."""
+    from biped_oc.reproduce import DERIVED, WORLD
+
+    f = shipped_designs(load_robot(robot_name))
+    for name, (base, over) in DERIVED.items():
+        for case in (1, 2):
+            d, b = f.get(name, case), f.get(base, case)
+            assert d.record["derived_from"] == base and d.record["overrides"] == over
+            assert d.record["world"] == WORLD[name] and d.record["base_record"] == b.record
+            assert all(getattr(d, k) == v for k, v in over.items())
+    assert f.get("paper_qp", 1).record["world"] == "physical" and f.get("paper", 1).record["world"] == "ideal"
