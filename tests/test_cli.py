@@ -136,8 +136,8 @@ def test_a_user_robot_goes_through_the_chain(capsys, tmp_path):
                        "--no-checkpoint", "--output", str(d))
     assert code == 0 and d.is_file()
     code, out, _ = run(capsys, "stability", "--robot", str(urdf), "--gait", str(g), "--design", f"{d}:paper", "--json")
-    assert code in (0, 1)  # a short search may or may not reach a stable Case 2
     rep = json.loads(out)
+    assert code == (0 if rep["case1"]["stable"] and rep["case2"]["stable"] else 1)  # a short search: either
     assert rep["case1"]["design"]["gait_digest"] == json.loads(g.read_text())["digest"]
     code, out, _ = run(capsys, "simulate", "--robot", str(urdf), "--gait", str(g), "--design", f"{d}:paper",
                        "--case", "1", "--steps", "1", "--scale", "0", "--out", str(tmp_path / "sim"))
@@ -164,7 +164,7 @@ def test_optimize_physical_state_phase_writes_a_design_that_walks_physically(cap
     assert 10.0 <= design.Kp[0] <= 1e5 and 0.0 <= design.correction <= 0.8  # searched inside their ranges
     code, out, _ = run(capsys, "simulate", "--design", f"{d}:physical_state", "--case", "1", "--world", "physical",
                        "--steps", "2", "--scale", "0.5", "--out", str(tmp_path / "sim"))
-    assert code == 0 and "walked 2 steps" in out and "physical" in out
+    assert code == 0 and "walked 2 steps" in out and "physical world (unilateral contact" in out
 
 
 def test_gait_no_design_writes_figures_by_default(capsys, tmp_path, monkeypatch):

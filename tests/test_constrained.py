@@ -96,7 +96,10 @@ def test_monodromy_with_correction_is_the_fd_step_map(case, corrected):
 
 
 def test_no_correction_changes_nothing(ctx):
-    a, b = ctx.controller(2, "robust"), ctx.controller(2, "robust", correction=0.0)
+    """The physical design's correction (0.74 T) set to 0 is the plain IO law of its outputs and gains."""
+    assert ctx.controller(2, "physical", controller="io", limits=None).n_c == 4
+    b = ctx.controller(2, "physical", controller="io", limits=None, correction=0.0)
+    a = Controller(ctx.robot, b.gait, b.outputs, b.Kp)
     assert b.n_c == 0 and b.nx == 11
     assert monodromy(a).lambda_s == monodromy(b).lambda_s
 

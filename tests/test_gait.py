@@ -415,7 +415,8 @@ def test_hold_extension_stays_in_the_joint_ranges(gait, held):
 def test_hold_extension_leaves_the_monodromy_unchanged(ctx):
     from biped_oc.stability import monodromy
 
-    a, b = ctx.controller(2), ctx.controller(2, extension="hold")
+    a, b = ctx.controller(2, "robust"), ctx.controller(2, "robust", extension="hold")
+    assert a.gait.extension == "polynomial"  # the robust design has the paper's reference beyond T
     assert b.gait.extension == "hold" and b.gait.digest() == a.gait.digest()
     assert monodromy(b).lambda_s == pytest.approx(monodromy(a).lambda_s, rel=0, abs=1e-12)
 

@@ -81,13 +81,14 @@ def test_paper_objective_is_lambda_s_and_penalizes_instability(robot, gait, ctx)
 
 
 def test_short_run_decreases_objective_and_resumes_from_checkpoint(tmp_path, ctx):
-    st = Settings(case=1, objective="paper", budget=48, seed=7, popsize=8, restarts=1, sigma0=0.2)
+    st = Settings(case=1, objective="paper", budget=48, seed=7, popsize=8, restarts=1, sigma0=0.02)
     ck = tmp_path / "ck.json"
     ex = SerialExecutor()
     res = optimize(st, ctx, ex, checkpoint=ck)
     # the start is a candidate: the result is never worse (both at the final resolution)
     start = evaluate(ctx, st.parameterization(), st.objective_spec(), st.start(), FINAL_INTERVALS).f
     assert res.best["lambda_s"] <= start + 1e-12
+    assert res.best["lambda_s"] < 0.5 * start  # it decreases (hand_picked 0.373: the search finds ~0.15)
     assert res.history[-1]["best_f"] <= res.history[0]["gen_min"]
     assert ex.calls <= res.evaluations  # every candidate evaluated at most once (cache)
     # the checkpoint holds every evaluation; a rerun replays them without recomputing
@@ -113,7 +114,7 @@ def test_an_interrupted_run_keeps_its_evaluations_and_a_replay_does_not_rewrite(
                 raise KeyboardInterrupt  # the user stops the run
             return super().submit(fn, *args, **kwargs)
 
-    st = Settings(case=1, objective="paper", budget=48, seed=7, popsize=8, restarts=1, sigma0=0.2)
+    st = Settings(case=1, objective="paper", budget=48, seed=7, popsize=8, restarts=1, sigma0=0.02)
     ck = tmp_path / "ck.json"
     with pytest.raises(KeyboardInterrupt):
         optimize(st, ctx, Interrupted(), checkpoint=ck)

@@ -124,7 +124,7 @@ def test_a_reduced_chain_from_the_command_line(capsys, tmp_path):
     capsys.readouterr()
     code = main(["stability", "--robot", "rabbit", "--design", f"{d}:paper", "--json"])
     rep = json.loads(capsys.readouterr().out)
-    assert code in (0, 1) and rep["case1"]["stable"] and rep["case1"]["design"]["robot_digest"] == load_robot("rabbit").digest()
+    assert code == (0 if rep["case2"]["stable"] else 1) and rep["case1"]["stable"] and rep["case1"]["design"]["robot_digest"] == load_robot("rabbit").digest()
     assert main(["simulate", "--robot", "rabbit", "--design", f"{d}:paper", "--case", "1", "--steps", "2",
                  "--scale", "0", "--out", str(tmp_path / "sim")]) == 0  # from the orbit: a 56-evaluation design is weak
     assert "walked 2 steps" in capsys.readouterr().out
