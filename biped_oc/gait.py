@@ -53,7 +53,7 @@ EXTENSIONS = ("polynomial", "hold")
 """What the desired trajectory is when a step runs past T (a late landing):
 
 * ``"polynomial"``: the Bezier polynomials continued (the paper says nothing; they grow fast:
-  the ankle reaches 0.73 rad at 1.25 T on the paper's gait);
+  the stance shin reaches 0.70 rad at 1.25 T on the shipped paper gait);
 * ``"hold"``: the actuated joints come to rest in ``HOLD_STOP * T`` with a smooth stop (a
   quartic matching position, rate and acceleration at T, zero rate and acceleration at the
   end: C^2) and hold that posture; the robot then falls forward over its stance leg until
