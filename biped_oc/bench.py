@@ -304,13 +304,15 @@ def walk_setups(ctx, cases=(1, 2)) -> list[WalkSetup]:
     and post-impact correction) in the physical world from the Fig. 2 errors times :data:`QP_SCALE`."""
     from .studies import BASIN_START_TOLERANCE, initial_state
 
+    from .simulation import World
+
     q0, v0, _ = ctx.gait.evaluate(0.0)
     out = []
     for case in cases:
-        out.append(WalkSetup(f"Case {case}, paper IO, ideal world, from the gait", case,
+        out.append(WalkSetup(f"Case {case}, paper IO, {World.ideal().label()}, from the gait", case,
                              ctx.controller(case, WALK_DESIGN), q0, v0, "ideal", 0.03))
         qs, vs = initial_state(ctx.gait, QP_SCALE)
-        out.append(WalkSetup(f"Case {case}, {PHYSICAL_DESIGN} design (QP), physical world, "
+        out.append(WalkSetup(f"Case {case}, {PHYSICAL_DESIGN} design (QP), {World.physical().label()}, "
                              f"Fig. 2 x {QP_SCALE:g}", case, ctx.controller(case, PHYSICAL_DESIGN),
                              qs, vs, "physical", BASIN_START_TOLERANCE))
     return out
@@ -499,7 +501,7 @@ def _complex_str(z: complex) -> str:
 def format_table(r: dict) -> str:
     lines = [f"biped-oc bench: Case {r['case']}, design {r['design']}, robot {r['robot']}, {r['cpu']}, "
              f"BLAS threads {r['threads'].get('OPENBLAS_NUM_THREADS')}, medians of {r['repeats']} repeats",
-             "", "stability analysis (step eigenvalues |lambda| > 1e-3 vs a monodromy at "
+             "", "stability analysis, ideal world (step eigenvalues |lambda| > 1e-3 vs a monodromy at "
              f"{r['reference_intervals']} intervals: {', '.join(_complex_str(z) for z in r['reference_step_eigenvalues'])})",
              f"  {'method':<44s} {'time':>12s} {'eig. error':>11s}"]
     for row in r["monodromy_rows"]:
@@ -512,7 +514,7 @@ def format_table(r: dict) -> str:
                  f"  ({r['fd_simulations']} one-step simulations, one run)")
     lines.append(f"  ratio FD / monodromy({r['intervals']}): {r['ratio']:.0f}; at equal accuracy "
                  f"(monodromy at {r['equal_accuracy_intervals']} intervals): {r['equal_accuracy_ratio']:.0f}")
-    lines += ["", f"one simulated step from a small error (rtol {SIM_RTOL:g}, atol {SIM_ATOL:g} unless said; "
+    lines += ["", f"one simulated step from a small error, ideal world (rtol {SIM_RTOL:g}, atol {SIM_ATOL:g} unless said; "
               f"errors vs Radau at rtol {REF_RTOL:g}; RHS and jac: evaluations, steps: integrator steps)",
               f"  {'method':<26s} {'time':>11s} {'RHS':>7s} {'jac':>5s} {'steps':>6s}"
               f" {'landing state':>14s} {'landing time':>13s}"]
