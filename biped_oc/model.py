@@ -674,5 +674,25 @@ class Biped:
                              f"(tolerance {foot_tolerance} m)")
 
 
+#: Robots rebuilt in this process (see Biped.__reduce__), by their arguments, the URDF file's
+#: stamp and the thread: a worker receives the robot with every task and parses its URDF once.
+_ROBOT_CACHE: dict = {}
+_ROBOT_CACHE_SIZE = 16
+
+
 def _rebuild(urdf, slope, force, mu, armature=(0.0,) * NU, name=None):
-    return Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name)
+    import threading
+
+    try:
+        st = os.stat(urdf)
+        stamp = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        stamp = None  # Biped() names the problem
+    key = (urdf, stamp, slope, force, mu, tuple(armature), name, threading.get_ident())
+    robot = _ROBOT_CACHE.get(key) if stamp is not None else None
+    if robot is None:
+        robot = Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name)
+        if len(_ROBOT_CACHE) >= _ROBOT_CACHE_SIZE:
+            _ROBOT_CACHE.pop(next(iter(_ROBOT_CACHE)))
+        _ROBOT_CACHE[key] = robot
+    return robot

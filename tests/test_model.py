@@ -241,6 +241,30 @@ def test_pickle_round_trip():
     assert clone._ws is not robot._ws
 
 
+def test_a_worker_parses_a_urdf_once_per_thread_and_again_when_the_file_changes(tmp_path):
+    """Workers receive the robot with every task: unpickling takes a cached robot (its scratch
+    buffers are its thread's) unless the environment, the thread or the URDF file differ."""
+    import os
+    import shutil
+    import threading
+
+    path = tmp_path / "biped.urdf"
+    shutil.copy(Biped.default().urdf, path)
+    robot = Biped(path)
+    blob = pickle.dumps(robot)
+    a, b = pickle.loads(blob), pickle.loads(blob)
+    assert a is b and a is not robot and a.digest() == robot.digest()
+    assert pickle.loads(pickle.dumps(robot.with_environment(force=3.0))) is not a
+    other = []
+    t = threading.Thread(target=lambda: other.append(pickle.loads(blob)))
+    t.start()
+    t.join()
+    assert other[0] is not a
+    st = os.stat(path)
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # the file changed (its stamp)
+    assert pickle.loads(blob) is not a
+
+
 def _mass_matrix_in_worker(robot, q):
     return robot.mass_matrix(q), robot.force
 
