@@ -209,6 +209,25 @@ def executor_or_pool(executor: Executor | None, workers: int):
         yield pool
 
 
+def run_concurrently(tasks, executor: Executor) -> list:
+    """Run zero-argument callables that each submit their work to ``executor`` and wait for
+    it (s* searches, optimizations), side by side; their results in order.
+
+    The callables run in threads, so that one search's waiting round leaves the workers to the
+    others; with an in-process executor (:class:`SerialExecutor`: the work would run in these
+    threads, sharing the robot's scratch buffers) they run one after the other. The callables
+    must not compute with a shared robot themselves. The first error is raised once all are done.
+    """
+    tasks = list(tasks)
+    if isinstance(executor, SerialExecutor) or len(tasks) < 2:
+        return [t() for t in tasks]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(len(tasks)) as threads:
+        futures = [threads.submit(t) for t in tasks]
+    return [f.result() for f in futures]
+
+
 # --------------------------------------------------------------------------- the basin measure s*
 @dataclass(frozen=True)
 class Basin:

@@ -168,3 +168,19 @@ def test_dask_executor_path(tmp_path, ctx):
 def test_case1_start_is_the_hand_picked_direction():
     x = case1_parameters(Outputs.default(1, "hand_picked"))
     np.testing.assert_allclose(Settings(case=1).start(0), x, rtol=0, atol=1e-15)
+
+
+def test_searches_side_by_side_find_what_they_find_alone(ctx):
+    """Two seeded searches run in threads on one pool give the results they give one after the
+    other: each CMA-ES draws from its own generator, not numpy's global one."""
+    import functools
+    from concurrent.futures import ProcessPoolExecutor
+
+    from biped_oc.studies import SerialExecutor, run_concurrently
+
+    runs = [Settings(case=1, budget=48, seed=s, intervals=40, restarts=1) for s in (3, 4)]
+    alone = [optimize(st, ctx, SerialExecutor()).best["x"] for st in runs]
+    with ProcessPoolExecutor(2) as pool:
+        together = run_concurrently([functools.partial(optimize, st, ctx, pool) for st in runs], pool)
+    assert [r.best["x"] for r in together] == alone
+    assert alone[0] != alone[1]

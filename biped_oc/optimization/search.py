@@ -9,6 +9,8 @@ values from the checkpoint instead of recomputing them.
 
 from __future__ import annotations
 
+import functools
+import threading
 import time
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, field
@@ -25,6 +27,8 @@ from ..outputs import Outputs
 from .objectives import CORRECTION_RANGE, LOG_KP_RANGE, OBJECTIVES, Candidate, Objective, Parameterization, evaluate
 from .parameterization import case2_start
 
+_IN_PROCESS = threading.Lock()
+"""Held by a search computing in this process: searches run side by side in threads share the robot's scratch buffers."""
 FINAL_INTERVALS = 160
 """Radau steps of the final re-evaluation of the best candidates (the search uses fewer)."""
 RESTART_SPREAD = 0.5
@@ -68,7 +72,7 @@ class Settings:
         top_k: robust: number of best distinct candidates whose basin s* is measured.
         basin_steps, basin_max, basin_tol: s* settings (walk length, largest s tried, bisection tolerance).
         world: where s* is measured: "ideal" (the paper's) or "physical" (contact checks, |u| <= 100 N m).
-        controller, correction, extension, phase: the design's fixed options (see
+        controller, correction, extension, phase, regulator: the design's fixed options (see
             :class:`~biped_oc.design.Design`); with ``search_gains`` K_p and the correction are
             searched too (``Kp`` and ``correction`` are then the start).
     """
@@ -96,6 +100,7 @@ class Settings:
     correction: float = 0.0
     extension: str = "polynomial"
     phase: str = "time"
+    regulator: float = 0.0
     search_gains: bool = False
 
     def validate(self) -> None:
@@ -127,7 +132,7 @@ class Settings:
 
     def parameterization(self) -> Parameterization:
         template = {"Kp": self.Kp, "correction": self.correction, "controller": self.controller,
-                    "extension": self.extension, "phase": self.phase}
+                    "extension": self.extension, "phase": self.phase, "regulator": self.regulator}
         return Parameterization(self.case, self.H_Tp, self.search_gains, tuple(template.items()))
 
     def objective_spec(self) -> Objective:
@@ -198,6 +203,12 @@ class OptimizationResult:
         d = Settings(**self.settings).parameterization().design(self.best["x"], name or self.settings["objective"])
         return d.with_(robot_digest=self.robot.get("digest"), gait_digest=self.gait_digest, record=rec)
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "OptimizationResult":
+        """From :meth:`to_dict` (the history may be left out)."""
+        return cls(d["settings"], d["best"], Settings(**d["settings"]).outputs(d["best"]["x"]), d.get("history", []),
+                   d["evaluations"], d["elapsed_s"], d["robot"], d["gait_digest"], d.get("basin"), d.get("candidates", []))
+
     def to_dict(self) -> dict:
         from ..io import versions
 
@@ -241,7 +252,7 @@ def _load_checkpoint(path: Path | None, settings: Settings, context: Context) ->
 
 
 def optimize(settings: Settings, context: Context, executor: Executor | None = None, *, checkpoint=None,
-             progress: bool = False, workers: int = 2) -> OptimizationResult:
+             progress: bool = False, position: int | None = None, workers: int = 2) -> OptimizationResult:
     """Run CMA-ES on the chosen objective (see the module docstring).
 
     Args:
@@ -251,7 +262,7 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
             ``workers``; pass a dask ``Client.get_executor()`` to scale out).
         checkpoint: JSON file updated after every generation; an existing file with the
             same settings resumes the run.
-        progress: show a progress bar.
+        progress: show a progress bar (at line ``position`` when several searches run side by side).
 
     Raises:
         OptimizationError: no stable candidate was found.
@@ -259,7 +270,7 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
     import cma
 
     from ..io import write_json_atomic
-    from ..studies import WalkOptions, executor_or_pool, s_star
+    from ..studies import WalkOptions, executor_or_pool, run_concurrently, s_star
 
     settings.validate()
     t0 = time.perf_counter()
@@ -271,11 +282,14 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=settings.budget, desc=f"optimize case {settings.case} ({settings.objective})", unit="eval")
+        bar = tqdm(total=settings.budget, desc=f"optimize case {settings.case} ({settings.objective})", unit="eval",
+                   position=position)
     history, n_eval = [], 0
 
     def run(ex, xs):
-        return list(ex.map(evaluate, [context] * len(xs), [param] * len(xs), [objective] * len(xs), xs))
+        # in chunks (fewer messages; a chunk pickles the context once), two per worker
+        return list(ex.map(evaluate, [context] * len(xs), [param] * len(xs), [objective] * len(xs), xs,
+                           chunksize=max(1, len(xs) // (2 * workers))))
 
     unsaved, last_save = 0, time.monotonic()
 
@@ -299,8 +313,11 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
             n_eval += 1
             for restart in range(settings.restarts):
                 per_run = (settings.budget - n_eval) // (settings.restarts - restart)
-                opts = {"seed": settings.seed + 1000 * restart, "verbose": -9, "maxfevals": per_run, "tolfun": 1e-12,
-                        "tolx": 1e-12}
+                seed = settings.seed + 1000 * restart
+                # its own generator (the stream cma draws from numpy's global one after seeding it):
+                # searches run side by side in threads must not share one
+                opts = {"seed": seed, "randn": np.random.RandomState(seed).randn, "verbose": -9, "maxfevals": per_run,
+                        "tolfun": 1e-12, "tolx": 1e-12}
                 if settings.popsize:
                     opts["popsize"] = settings.popsize
                 x_start = settings.start(restart)
@@ -327,16 +344,21 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
                 raise OptimizationError(
                     f"no stable candidate in {len(ranked)} evaluations (best: {ranked[0].error or ranked[0].f}); "
                     "increase the budget or change the start")
-            # the final re-evaluations at FINAL_INTERVALS run here (a few, and never from the checkpoint)
-            best = evaluate(context, param, objective, ranked[0].x, FINAL_INTERVALS).to_dict()
+            # the final re-evaluations at FINAL_INTERVALS (a few, never from the checkpoint) run in
+            # this process, one at a time: several searches may share it (run_concurrently)
+            def final(x) -> dict:
+                with _IN_PROCESS:
+                    return evaluate(context, param, objective, x, FINAL_INTERVALS).to_dict()
+
+            def measured(c) -> dict:
+                b = s_star(_controller(context, settings, c.x), ex, s_max=settings.basin_max, tol=settings.basin_tol,
+                           steps=settings.basin_steps, options=WalkOptions(world=settings.walk_world()), workers=workers)
+                return {**final(c.x), "s_star": b.s_star, "basin": b.to_dict()}
+
+            best = final(ranked[0].x)
             result_basin, candidates = None, []
             if settings.objective in ("robust", "physical"):
-                for c in _distinct(ranked, settings.top_k):
-                    ctrl = _controller(context, settings, c.x)
-                    b = s_star(ctrl, ex, s_max=settings.basin_max, tol=settings.basin_tol, steps=settings.basin_steps,
-                               options=WalkOptions(world=settings.walk_world()), workers=workers)
-                    candidates.append({**evaluate(context, param, objective, c.x, FINAL_INTERVALS).to_dict(),
-                                       "s_star": b.s_star, "basin": b.to_dict()})
+                candidates = run_concurrently([functools.partial(measured, c) for c in _distinct(ranked, settings.top_k)], ex)
                 candidates.sort(key=lambda c: (-c["s_star"], c["f"]))
                 best = candidates[0]
                 result_basin = best["basin"]
