@@ -24,6 +24,8 @@ periodicity residual to ~1e-11, and the final gait is checked densely (2000 phas
 
 from __future__ import annotations
 
+import functools
+
 import time
 from dataclasses import asdict, dataclass
 
@@ -200,6 +202,12 @@ class _Problem:
         self.path_idx = np.union1d(np.arange(0, N + 1, spec.path_every), [N // 2])
         self._cache_z = self._jac_z = None
         self._cache = self._jac = None
+        self.executor, self.workers = None, 1  # where the Jacobian's shifted problems run (design_gait)
+
+    def __getstate__(self):  # a worker gets the problem, not this process's caches and executor
+        state = dict(self.__dict__)
+        state.update(_cache_z=None, _jac_z=None, _cache=None, _jac=None, executor=None)
+        return state
 
     def params(self, z) -> GaitParameters:
         return GaitParameters.from_vector(z, self.spec.degree, self.T)
@@ -273,12 +281,15 @@ class _Problem:
         keys = list(f0)
         sizes = np.cumsum([0] + [np.size(f0[k]) for k in keys])
 
-        def stacked(zz):
-            p = self.params(zz)
-            out = self._evaluate(p, *self.shoot(p))
-            return np.concatenate([np.atleast_1d(out[k]) for k in keys])
+        def values(points):  # the shifted problems, in halves on the executor's workers
+            chunks = np.array_split(np.arange(len(points)), self.workers)
+            parts = self.executor.map(_stacked_values, [self] * len(chunks), [[points[i] for i in c] for c in chunks],
+                                      [keys] * len(chunks))
+            return [v for part in parts for v in part]
 
-        J = forward_jacobian(stacked, np.asarray(z, dtype=float), h, f0=np.concatenate([np.atleast_1d(f0[k]) for k in keys]))
+        J = forward_jacobian(functools.partial(_stacked, self, keys), np.asarray(z, dtype=float), h,
+                             f0=np.concatenate([np.atleast_1d(f0[k]) for k in keys]),
+                             values=values if self.executor is not None else None)
         rows = {k: J[sizes[i]:sizes[i + 1]] for i, k in enumerate(keys)}
         self._jac_z, self._jac = np.array(z, copy=True), rows
         return rows
@@ -333,6 +344,18 @@ class _Problem:
             p.alpha[3],  # swing knee never hyperextends: q4 >= 0
         ]
         return {"cost": cost, "eq": eq, "ineq": ineq}
+
+
+def _stacked(prob: _Problem, keys, z) -> np.ndarray:
+    """The problem's values (cost, eq, ineq) at ``z``, stacked in the order ``keys``."""
+    p = prob.params(z)
+    out = prob._evaluate(p, *prob.shoot(p))
+    return np.concatenate([np.atleast_1d(out[k]) for k in keys])
+
+
+def _stacked_values(prob: _Problem, zs, keys) -> list:
+    """Worker: :func:`_stacked` at several points."""
+    return [_stacked(prob, keys, z) for z in zs]
 
 
 def landing_margins(robot: Biped, q, v) -> tuple[float, float, float, float]:
@@ -460,7 +483,7 @@ class DesignResult:
 
 
 def design_gait(robot: Biped | None = None, spec: GaitSpec | None = None, *, progress: bool = False,
-                start: GaitParameters | None = None) -> DesignResult:
+                start: GaitParameters | None = None, executor=None, workers: int = 2) -> DesignResult:
     """Design a periodic gait (see module docstring). Raises :class:`GaitError` on failure.
 
     Args:
@@ -468,6 +491,8 @@ def design_gait(robot: Biped | None = None, spec: GaitSpec | None = None, *, pro
         spec: the request (default :class:`GaitSpec()`).
         progress: show a progress bar of the SLSQP iterations.
         start: initial guess (default :func:`initial_guess`).
+        executor: where the finite-difference Jacobian's shifted problems run, in ``workers``
+            parts (a process pool: the same numbers, bit for bit, sooner); None: here.
     """
     from .io import versions
 
@@ -479,6 +504,10 @@ def design_gait(robot: Biped | None = None, spec: GaitSpec | None = None, *, pro
     spec.validate(robot)
     t0 = time.perf_counter()
     prob = _Problem(robot, spec)
+    from .studies import SerialExecutor
+
+    if executor is not None and not isinstance(executor, SerialExecutor):
+        prob.executor, prob.workers = executor, val.integer(workers, "workers", 1)
     p0 = start or initial_guess(robot, spec)
     if p0.alpha.shape[1] != spec.degree + 1:
         raise GaitError(f"start has degree {p0.alpha.shape[1] - 1}, spec asks for {spec.degree}")

@@ -42,13 +42,17 @@ def jacobian(f: Callable[[np.ndarray], np.ndarray], x, h: float = DEFAULT_STEP, 
     return np.stack(cols, axis=-1)
 
 
-def forward_jacobian(f: Callable[[np.ndarray], np.ndarray], x, h: float = 1e-7, f0=None) -> np.ndarray:
-    """Forward-difference Jacobian ``(m, n)`` with the absolute step ``h`` (``f0 = f(x)`` if known)."""
+def forward_jacobian(f: Callable[[np.ndarray], np.ndarray], x, h: float = 1e-7, f0=None, *, values=None) -> np.ndarray:
+    """Forward-difference Jacobian ``(m, n)`` with the absolute step ``h`` (``f0 = f(x)`` if known).
+
+    ``values(points)``, if given, returns ``f`` at each of the ``n`` shifted points (e.g. on a
+    process pool); by default they are evaluated here, one after the other.
+    """
     x = np.asarray(x, dtype=float)
     f0 = np.atleast_1d(np.asarray(f(x) if f0 is None else f0, dtype=float))
+    points = [x + h * e for e in np.eye(x.size)]
+    fs = values(points) if values is not None else [f(xi) for xi in points]
     J = np.empty((f0.size, x.size))
-    for i in range(x.size):
-        xi = x.copy()
-        xi[i] += h
-        J[:, i] = (np.atleast_1d(np.asarray(f(xi), dtype=float)) - f0) / h
+    for i, fi in enumerate(fs):
+        J[:, i] = (np.atleast_1d(np.asarray(fi, dtype=float)) - f0) / h
     return J

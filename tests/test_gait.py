@@ -286,6 +286,24 @@ def test_load_missing_file(tmp_path):
 
 
 # --------------------------------------------------------------------------- design
+def test_the_design_jacobian_on_a_pool_is_the_serial_one_bit_for_bit(robot):
+    """design_gait(executor=pool) splits the finite-difference Jacobian over the workers: the same
+    numbers, so the same SLSQP path and gait."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from biped_oc.gait_design import _Problem, initial_guess
+
+    spec = GaitSpec(nodes=40, path_every=4)
+    serial, pooled = _Problem(robot, spec), _Problem(robot, spec)
+    z = initial_guess(robot, spec).vector()
+    want = serial.jacobian(z)
+    with ProcessPoolExecutor(2) as pool:
+        pooled.executor, pooled.workers = pool, 2
+        got = pooled.jacobian(z)
+    assert set(got) == set(want) and all(np.array_equal(got[k], want[k]) for k in want)
+    assert np.abs(want["eq"]).max() > 0
+
+
 @pytest.mark.slow
 def test_design_reaches_a_valid_gait(robot):
     """A reduced problem (60 RK4 nodes, path constraints every 3): ~25 s."""

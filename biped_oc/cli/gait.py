@@ -63,7 +63,13 @@ def run(args) -> int:
     robot = load_robot(args.robot, mu=args.mu)
     if design:
         spec = _spec_from_args(args)
-        result = design_gait(robot, spec, progress=True)
+        import contextlib
+
+        from ..studies import executor_or_pool
+
+        # the finite-difference Jacobian's shifted problems, split over the workers
+        with executor_or_pool(None, args.workers) if args.workers > 1 else contextlib.nullcontext() as pool:
+            result = design_gait(robot, spec, progress=True, executor=pool, workers=args.workers)
         gait, report = result.gait, result.report
         source = f"designed for {robot.name} (SLSQP {report['slsqp_iterations']} iterations)"
     else:
@@ -105,6 +111,8 @@ def add_parser(sub) -> None:
     g.add_argument("--clearance", type=nonnegative_float, default=0.03,
                    help="swing-foot height at mid-step, minimum [m] (default 0.03)")
     g.add_argument("--nodes", type=positive_int, default=200, help="RK4 nodes of the shooting (default 200)")
+    g.add_argument("--workers", type=positive_int, default=2,
+                   help="processes for the finite-difference Jacobian (default 2; 1: this process only)")
     g.add_argument("--output", metavar="FILE", help="gait file to write (default gait.json when designing; "
                    "with --no-design/--input nothing is written unless given)")
     g.add_argument("--figures", metavar="DIR", default=DEFAULT_FIGURES,
