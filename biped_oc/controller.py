@@ -28,6 +28,12 @@ Two extensions beyond the paper, both selected by the design (:mod:`biped_oc.des
   value, slope and curvature at rho_c). The outputs then start on their target and no
   ``K_p``-sized torque spike corrects an impact error in microseconds. ``c`` is part of the
   state (constant during a step, reset at the impact): the monodromy includes it.
+* **Speed regulation** (``regulator > 0``, :class:`SpeedRegulator`). A time-based reference
+  keeps its pace whatever the robot's speed: a backward push or an uphill slope slows the
+  hip until it stalls. At the start of each step the post-impact hip rate is compared with
+  the gait's and the torso leans forward by ``delta = k (dtheta*+ - dtheta+)`` (clipped to
+  ``LEAN_LIMIT``) over the step, with a profile vanishing to second order at both ends (the
+  landing posture is the gait's). ``delta`` is one more entry of the correction state ``c``.
 * **Constrained control** (:class:`ConstrainedController`). When the IO-linearizing torque
   would exceed the torque bound or push the stance foot out of its friction cone (or lift
   it), a small QP finds the torque whose output dynamics are closest to the imposed ones
@@ -46,6 +52,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.polynomial.polynomial as npoly
 from scipy.linalg.lapack import dgesv
 
 from . import _validation as val
@@ -89,6 +96,65 @@ def blend(s: float, order: int = 3) -> np.ndarray:
     return _BLEND[:, : order + 1] @ (s ** _POWERS6)
 
 
+LEAN_LIMIT = 0.3
+"""Largest torso lean of the speed regulator [rad]."""
+LEAN_DIRECTION = np.array([0.0, 0.0, 1.0, -1.0, 0.0])
+"""The regulator's offset of the reference, per radian of lean: the stance hip (torso forward)
+and the swing hip back by as much (the swing thigh's absolute angle is kept)."""
+#: The lean profile b = (1 - u^4)^3, u = 2 rho / T - 1 in [-1, 1]: a plateau (1 at mid-step, mean
+#: 0.66) whose value, slope and curvature are 0 at both ends, as power-series coefficients in u
+#: (1 - 3 u^4 + 3 u^8 - u^12: small, so that the ends cancel to rounding) and their derivatives.
+_LEAN = _derivative_table(npoly.polypow(npoly.polysub([1.0], npoly.polypow([0.0, 1.0], 4)), 3), 5)
+_LEAN_POWERS = np.arange(float(_LEAN.shape[1]))
+
+
+class SpeedRegulator:
+    """Event-based speed regulation: a torso lean chosen at each step's start (see the module
+    docstring).
+
+    The lean ``delta = k (rate* - rate+)`` [rad] (``rate`` the hip's angular rate about the stance
+    foot, :class:`~biped_oc.phase.HipAngle`; ``*`` the gait's post-impact value) offsets the
+    reference by ``delta b(rho / T) LEAN_DIRECTION``; with outputs linear in the tracking errors
+    (eq. 6: ``Phi = sum_m C_m e^(m)``) the imposed dynamics gain ``-delta G b^(0..2)(rho)``, with
+    ``G[:, m] = C_m LEAN_DIRECTION``.
+
+    Args:
+        gain: k [s] (lean per rad/s of missing hip rate).
+        gait: the desired gait (its period T and post-impact state).
+        C: the imposed dynamics' error weights ``[C_0, C_1, C_2]`` (4, 5) each.
+    """
+
+    def __init__(self, gain: float, gait: Gait, C):
+        from .phase import HipAngle
+
+        self.gain = val.scalar(gain, "regulator gain [s]", 0.0)
+        self.T = gait.T
+        self.hip = HipAngle(gait.robot.l_shin, gait.robot.l_thigh)
+        q, v = gait.evaluate(0.0)[:2]
+        self.rate_nominal = self.hip.rate(q, v)
+        self.G = np.column_stack([Cm @ LEAN_DIRECTION for Cm in C])  # (4, 3)
+
+    def lean(self, q, v) -> float:
+        """The step's lean [rad] from its post-impact state."""
+        return float(np.clip(self.gain * (self.rate_nominal - self.hip.rate(q, v)), -LEAN_LIMIT, LEAN_LIMIT))
+
+    def lean_jacobian(self, q, v) -> np.ndarray:
+        """``d delta / d(q, v)``, shape ``(10,)`` (zero where the lean is clipped)."""
+        if abs(self.gain * (self.rate_nominal - self.hip.rate(q, v))) >= LEAN_LIMIT:
+            return np.zeros(2 * NQ)
+        return -self.gain * self.hip.rate_jacobian(q, v)
+
+    def profile(self, rho, shift: int = 0) -> np.ndarray:
+        """``(..., 3)``: the rho-derivatives of orders shift..shift+2 of the profile (0 outside [0, T))."""
+        u = 2.0 * np.asarray(rho, dtype=float) / self.T - 1.0
+        vals = (u[..., None] ** _LEAN_POWERS) @ _LEAN[shift: shift + 3].T * (2.0 / self.T) ** np.arange(shift, shift + 3.0)
+        return np.where((np.abs(u) < 1.0)[..., None] | (u == -1.0)[..., None], vals, 0.0)
+
+    def column(self, rho, shift: int = 0) -> np.ndarray:
+        """``(..., 4)``: the lean's column of the correction matrix, ``G b^(shift..shift+2)(rho)``."""
+        return self.profile(rho, shift) @ self.G.T
+
+
 @dataclass(frozen=True)
 class ClosedLoop:
     """Closed-loop quantities at one state: acceleration a (5,), torque u (4,), outputs y, dy (4,)
@@ -118,7 +184,7 @@ class Controller:
     """
 
     def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None, *,
-                 correction: float = 0.0, phase: str = "time"):
+                 correction: float = 0.0, phase: str = "time", regulator: float = 0.0):
         from .phase import PHASES, state_phase
 
         if phase not in PHASES:
@@ -138,19 +204,31 @@ class Controller:
         self.relative_degree = outputs.relative_degree
         self.correction = val.scalar(correction, "correction (fraction of T)", -1e-15, 1.0 + 1e-15)
         self.rho_c = self.correction * gait.T
-        #: size of the correction state c (0 without correction)
-        self.n_c = NU * self.relative_degree if self.correction > 0 else 0
+        self._n_b = NU * self.relative_degree if self.correction > 0 else 0  # the blend's part of c
+        self.regulator = None
+        if val.scalar(regulator, "regulator gain [s]", -1e-15) > 0:
+            if not hasattr(outputs, "error_weights"):
+                raise StateError("the speed regulator needs outputs linear in the tracking errors (Outputs, eq. 6); "
+                                 f"{type(outputs).__name__} has none")
+        #: size of the correction state c: the blend's (y(0+)[, dy(0+)]) and the regulator's lean
+        self.n_c = self._n_b
+        #: c acts on phases below this [s] (the blend's rho_c; the whole step with a regulator)
+        self.c_end = self.rho_c
         #: (4, r + 1): the coefficients of w, ..., w^(r) in the imposed dynamics, per output
         self._blend_gains = np.column_stack(self._gain_list() + [np.ones(NU)])
         self._corr_poly = None  # (c's bytes, its polynomial): see _correction_polynomial
         self.phase = phase
         self._state = state_phase(gait) if phase == "state" else None
         self._batched = bool(outputs.batched) and self._state is None  # _law_batch in one numpy pass
-        if self._state is not None:
+        if hasattr(outputs, "error_weights"):
             # Phi = sum_m C_m e^(m) and y^(k) = sum_m W_k[m] e^(m) in the tracking errors
             self._W = outputs.error_weights()
             self._C = [self._W[-1][m] + sum(K[:, None] * W[m] for K, W in zip(self._gain_list(), self._W[:-1]))
                        for m in range(3)]
+        if regulator > 0:
+            self.regulator = SpeedRegulator(regulator, gait, self._C)
+            self.n_c += 1
+            self.c_end = max(self.rho_c, gait.T)
         self.design: Design | None = None
 
     @classmethod
@@ -168,7 +246,8 @@ class Controller:
         design = case if isinstance(case, Design) else resolve(which, case, robot)
         design.check(robot, gait, allow_mismatch=allow_mismatch)
         gait = gait.with_extension(design.extension)
-        kw = dict(Kp=design.Kp, Kd=design.Kd, correction=design.correction, phase=design.phase)
+        kw = dict(Kp=design.Kp, Kd=design.Kd, correction=design.correction, phase=design.phase,
+                  regulator=design.regulator)
         if design.controller == "qp":
             c = ConstrainedController(robot, gait, design.outputs(), limits=design.limits, **kw)
         else:
@@ -178,9 +257,10 @@ class Controller:
 
     def __repr__(self) -> str:
         kd = f", Kd={self.Kd[0]:g}" if self.relative_degree == 2 else ""
-        cor = f", correction={self.correction:g} T" if self.n_c else ""
+        cor = f", correction={self.correction:g} T" if self._n_b else ""
+        reg = f", regulator={self.regulator.gain:g} s" if self.regulator else ""
         ph = ", state phase" if self._state is not None else ""
-        return f"{type(self).__name__}({self.outputs!r}, Kp={self.Kp[0]:g}{kd}{cor}{ph})"
+        return f"{type(self).__name__}({self.outputs!r}, Kp={self.Kp[0]:g}{kd}{cor}{reg}{ph})"
 
     @property
     def step_time_limit(self) -> float:
@@ -191,24 +271,30 @@ class Controller:
     # ------------------------------------------------------------------ post-impact correction
     def correction_coefficients(self, q, v) -> np.ndarray:
         """The correction state ``c`` of a step that starts at (q, v), shape ``(n_c,)``: the
-        outputs' values (and rates, Case 1) at phase 0; empty without correction."""
-        if not self.n_c:
-            return np.zeros(0)
+        outputs' values (and rates, Case 1) at phase 0, then the regulator's lean; empty without either."""
         q, v = np.asarray(q, float), np.asarray(v, float)
-        ders = self.outputs.derivatives(self._reference_at(0.0, q, v, _ZERO), q, v, _ZERO)
-        return np.concatenate(ders[: self.relative_degree])
+        parts = []
+        if self._n_b:
+            ders = self.outputs.derivatives(self._reference_at(0.0, q, v, _ZERO), q, v, _ZERO)
+            parts += ders[: self.relative_degree]
+        if self.regulator:
+            parts.append([self.regulator.lean(q, v)])
+        return np.concatenate(parts) if parts else np.zeros(0)
 
     def correction_jacobian(self, q, v) -> np.ndarray:
         """``dc/d(q, v)`` at (q, v), shape ``(n_c, 10)``, through the output protocol."""
-        if not self.n_c:
-            return np.zeros((0, 2 * NQ))
         q, v = np.asarray(q, float), np.asarray(v, float)
-        if self._state is not None:
+        rows = [np.zeros((0, 2 * NQ))]
+        if self._n_b and self._state is not None:
             E = self._state.error_jacobians(q, v, _ZERO)
-            return np.vstack([np.hstack([sum(W[m] @ E[m][0] for m in range(3)), sum(W[m] @ E[m][1] for m in range(3))])
-                              for W in self._W[: self.relative_degree]])
-        jac = self.outputs.jacobians(self.reference(0.0), q, v, _ZERO)
-        return np.vstack([np.hstack([J.q, J.v]) for J in jac[: self.relative_degree]])
+            rows += [np.hstack([sum(W[m] @ E[m][0] for m in range(3)), sum(W[m] @ E[m][1] for m in range(3))])
+                     for W in self._W[: self.relative_degree]]
+        elif self._n_b:
+            jac = self.outputs.jacobians(self.reference(0.0), q, v, _ZERO)
+            rows += [np.hstack([J.q, J.v]) for J in jac[: self.relative_degree]]
+        if self.regulator:
+            rows.append(self.regulator.lean_jacobian(q, v)[None])
+        return np.vstack(rows)
 
     def _blend_rows(self, rho: float, shift: int = 0) -> np.ndarray:
         """``(r + 1, r)``: the rho-derivatives of orders shift..shift+r (rows) of the blend
@@ -221,22 +307,26 @@ class Controller:
 
     def correction_matrix(self, rho: float, shift: int = 0) -> np.ndarray:
         """``W_c`` ``(4, n_c)``: the correction's part of the imposed dynamics is ``W_c c``
-        (``shift = 1``: its rho-derivative). ``W = w^(r) + sum_k K_k w^(k)`` with ``w = sum_j p_j(rho) c_j``."""
-        if not self.n_c or rho >= self.rho_c:
-            return np.zeros((NU, self.n_c))
-        rows = self._blend_rows(rho, shift)  # (r + 1, r): derivative order x block
-        blocks = self._blend_gains @ rows  # (4, r): sum_k K_k p_j^(k) + p_j^(r), per output
+        (``shift = 1``: its rho-derivative). ``W = w^(r) + sum_k K_k w^(k)`` with ``w = sum_j p_j(rho) c_j``
+        for the blend; the regulator's lean (last entry of ``c``) has the column :meth:`SpeedRegulator.column`."""
         out = np.zeros((NU, self.n_c))
-        for j in range(self.relative_degree):
-            out[_DIAG[0], NU * j + _DIAG[1]] = blocks[:, j]
+        if self._n_b and rho < self.rho_c:
+            rows = self._blend_rows(rho, shift)  # (r + 1, r): derivative order x block
+            blocks = self._blend_gains @ rows  # (4, r): sum_k K_k p_j^(k) + p_j^(r), per output
+            for j in range(self.relative_degree):
+                out[_DIAG[0], NU * j + _DIAG[1]] = blocks[:, j]
+        if self.regulator:
+            out[:, -1] = self.regulator.column(rho, shift)
         return out
 
     def _correction_batch(self, rho: np.ndarray, c: np.ndarray) -> np.ndarray:
         """``(N, 4)``: ``W_c(rho_i) c`` (:meth:`correction_matrix`) at ``N`` phases at once."""
         out = np.zeros((rho.size, NU))
         inside = rho < self.rho_c
-        if inside.any():
-            out[inside] = (rho[inside, None] / self.rho_c) ** _POWERS6 @ self._correction_polynomial(c)
+        if self._n_b and inside.any():
+            out[inside] = (rho[inside, None] / self.rho_c) ** _POWERS6 @ self._correction_polynomial(c[: self._n_b])
+        if self.regulator:
+            out += self.regulator.column(rho) * c[-1]
         return out
 
     def _correction_polynomial(self, c: np.ndarray) -> np.ndarray:
@@ -281,7 +371,7 @@ class Controller:
         e, de, P, cc, R, dtau, tq, t11 = self._state.errors(q, v)
         C0, C1, C2 = self._C
         phi0 = C0 @ e + C1 @ de - C2 @ cc
-        if self.n_c and c is not None and rho < self.rho_c:
+        if self.n_c and c is not None and rho < self.c_end:
             phi0 = phi0 - self.correction_matrix(rho) @ c
         return M, h, C2 @ P, phi0, None
 
@@ -296,7 +386,7 @@ class Controller:
             phi = ders[1] + self.Kp * ders[0]
         else:
             phi = ders[2] + self.Kd * ders[1] + self.Kp * ders[0]
-        if self.n_c and c is not None and ref.rho < self.rho_c:
+        if self.n_c and c is not None and ref.rho < self.c_end:
             phi = phi - self.correction_matrix(ref.rho) @ c
         return phi
 
@@ -396,7 +486,12 @@ class Controller:
         The right-hand side of the simulation calls this (not :meth:`solve`): one CRBA, one
         RNEA, the reference from its precomputed table and one 9 x 9 LAPACK solve.
         """
-        M, h, Y, phi0, ref = self._io_terms(rho, q, v, c)
+        return self._law_with_terms(rho, q, v, c, check)[:5]
+
+    def _law_with_terms(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
+        """:meth:`_law` and the IO terms it solved with: ``(a, u, status, cond, ref, terms)``."""
+        terms = self._io_terms(rho, q, v, c)
+        M, h, Y, phi0, ref = terms
         K = np.zeros((NQ + NU, NQ + NU))
         K[:NQ, :NQ] = M
         K[:NQ, NQ:] = -B
@@ -409,7 +504,7 @@ class Controller:
                 f"q = {np.array2string(q, precision=4)}, v = {np.array2string(v, precision=4)}",
                 cond=cond, where=f"rho={float(rho)}",
             )
-        return sol[:NQ], sol[NQ:], "io", cond, ref
+        return sol[:NQ], sol[NQ:], "io", cond, ref, terms
 
     def torque(self, rho, q, v, c=None) -> np.ndarray:
         """Control input u, shape ``(4,)`` [N m]."""
@@ -514,9 +609,11 @@ class ConstrainedController(Controller):
     """
 
     def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None, *,
-                 correction: float = 0.0, phase: str = "time", limits: ControlLimits | None = None):
-        super().__init__(robot, gait, outputs, Kp, Kd, correction=correction, phase=phase)
+                 correction: float = 0.0, phase: str = "time", regulator: float = 0.0,
+                 limits: ControlLimits | None = None):
+        super().__init__(robot, gait, outputs, Kp, Kd, correction=correction, phase=phase, regulator=regulator)
         self.limits = limits or ControlLimits()
+        self._ground_axes = np.vstack([robot.tangent, robot.normal])
 
     def __repr__(self) -> str:
         lim = self.limits
@@ -529,7 +626,7 @@ class ConstrainedController(Controller):
         m = robot.total_mass
         Fu = m * (Jc @ MinvB)
         F0 = m * (gc - Jc @ Minvh - robot.gravity_field())
-        T = np.vstack([robot.tangent, robot.normal])
+        T = self._ground_axes  # rows: tangent, normal
         return T @ Fu, T @ F0
 
     def _feasible(self, q, v, a, u) -> bool:
@@ -541,10 +638,10 @@ class ConstrainedController(Controller):
         return Fn >= lim.normal_force and abs(Ft) <= lim.mu * Fn
 
     def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
-        a, u, status, cond, ref = super()._law(rho, q, v, c, check)
+        a, u, status, cond, ref, terms = self._law_with_terms(rho, q, v, c, check)
         if self._feasible(q, v, a, u):
             return a, u, status, cond, ref
-        a, u, status = self._qp(rho, q, v, c, u)
+        a, u, status = self._qp(rho, q, v, c, u, terms)
         return a, u, status, cond, ref
 
     def _law_batch(self, rho, q, v, c):
@@ -556,18 +653,21 @@ class ConstrainedController(Controller):
                 a[i], u[i], status[i] = self._qp(float(rho[i]), q[i], v[i], c, u[i])
         return a, u, status
 
-    def _qp(self, rho, q, v, c, u_io):
+    def _qp(self, rho, q, v, c, u_io, terms=None):
         from .qp import solve_box_qp
 
         lim = self.limits
-        M, h, Y, phi0, _ = self._io_terms(rho, q, v, c)
+        M, h, Y, phi0, _ = self._io_terms(rho, q, v, c) if terms is None else terms
         X = np.linalg.solve(M, np.column_stack([B, h]))
         MinvB, Minvh = X[:, :NU], X[:, NU]
         D = Y @ MinvB
         b = phi0 - Y @ Minvh
         Fu, F0 = self._contact_rows(q, v, MinvB, Minvh)
         # rows: F_n >= F_min;  F_t - mu F_n <= 0;  -F_t - mu F_n <= 0
-        A = np.vstack([Fu[1], Fu[0] - lim.mu * Fu[1], -Fu[0] - lim.mu * Fu[1]])
+        A = np.empty((3, NU))
+        A[0] = Fu[1]
+        A[1] = Fu[0] - lim.mu * Fu[1]
+        A[2] = -Fu[0] - lim.mu * Fu[1]
         lo = np.array([lim.normal_force - F0[1], -np.inf, -np.inf])
         hi = np.array([np.inf, -(F0[0] - lim.mu * F0[1]), F0[0] + lim.mu * F0[1]])
         status = "qp"

@@ -108,6 +108,9 @@ class Design:
             the Bezier polynomials continued, or ``"hold"``, a smooth stop).
         phase: the phase variable of the reference (:data:`biped_oc.phase.PHASES`): ``"time"``,
             the paper's rho (eq. 16), or ``"state"``, the hip angle tau(q).
+        regulator: the gain k [s] of the event-based speed regulator (0: none, the paper's
+            controller): each step leans the torso by ``k`` times the post-impact hip rate's
+            shortfall (:class:`biped_oc.controller.SpeedRegulator`).
         limits: the constrained controller's :class:`ControlLimits` (None for ``"io"``).
         robot_digest, gait_digest: what it was made for (None: not recorded, not checked).
         record: how it was made and what it measured (free-form, JSON-able).
@@ -124,6 +127,7 @@ class Design:
     limits: ControlLimits | None = None
     extension: str = "polynomial"
     phase: str = "time"
+    regulator: float = 0.0
     robot_digest: str | None = None
     gait_digest: str | None = None
     record: dict = field(default_factory=dict)
@@ -142,6 +146,7 @@ class Design:
                 raise StateError("Kd is a Case 1 gain (relative degree 2); Case 2 imposes dy/dt = -Kp y (eq. 14)")
             object.__setattr__(self, "Kd", gains(self.Kd, "Kd"))
         object.__setattr__(self, "correction", val.scalar(self.correction, "correction (fraction of T)", -1e-15, 1.0 + 1e-15))
+        object.__setattr__(self, "regulator", val.scalar(self.regulator, "regulator gain [s]", -1e-15))
         if self.controller not in CONTROLLERS:
             raise StateError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
         if isinstance(self.limits, dict):
@@ -210,7 +215,7 @@ class Design:
             "H_Tv": None if self.H_Tv is None else self.H_Tv.tolist(),
             "Kp": self.Kp.tolist(), "Kd": None if self.Kd is None else self.Kd.tolist(),
             "correction": self.correction, "controller": self.controller, "extension": self.extension,
-            "phase": self.phase,
+            "phase": self.phase, **({"regulator": self.regulator} if self.regulator else {}),
             "limits": None if self.limits is None else self.limits.to_dict(),
             "robot_digest": self.robot_digest, "gait_digest": self.gait_digest, "record": self.record,
         }
@@ -222,7 +227,7 @@ class Design:
             raise FileFormatError(f"a design entry must be an object with H_Tp, got {type(d).__name__}")
         H_Tv = d.get("H_Tv")
         known = {"name", "case", "H_Tp", "H_Tv", "Kp", "Kd", "correction", "controller", "limits", "extension",
-                 "phase", "robot_digest", "gait_digest", "record"}
+                 "phase", "regulator", "robot_digest", "gait_digest", "record"}
         record = dict(d.get("record") or {}, **{k: v for k, v in d.items() if k not in known})
         H_Tv_arr = None if H_Tv is None else np.array(H_Tv, dtype=float)
         case = d.get("case", 2 if H_Tv_arr is not None and np.any(H_Tv_arr) else 1)
@@ -232,7 +237,7 @@ class Design:
             name=name or d.get("name", ""), case=int(case), H_Tp=np.array(d["H_Tp"], dtype=float), H_Tv=H_Tv_arr,
             Kp=d.get("Kp", DEFAULT_KP), Kd=d.get("Kd"), correction=d.get("correction", 0.0),
             controller=d.get("controller", "io"), limits=d.get("limits"), extension=d.get("extension", "polynomial"),
-            phase=d.get("phase", "time"),
+            phase=d.get("phase", "time"), regulator=d.get("regulator", 0.0),
             robot_digest=d.get("robot_digest") or robot_digest,
             gait_digest=d.get("gait_digest") or gait_digest, record=record,
         )

@@ -37,6 +37,8 @@ from .exceptions import GaitError
 from .gait import Gait, _septic_hermite
 from .model import NQ
 
+_EYE = np.eye(NQ)
+_EYE.flags.writeable = False
 PHASES = ("time", "state")
 """Phase variables: ``"time"`` (the paper's rho) and ``"state"`` (tau(q), the hip angle)."""
 LANDING_TOL = 1e-9
@@ -47,6 +49,44 @@ only; the closed loop's Jacobians contain the third tau-derivative, so the monod
 step's own)."""
 TAU_NODES = 400
 """Hermite nodes of the reference per unit of tau."""
+
+
+class HipAngle:
+    """The angle of the hip about the stance foot from the vertical [rad], positive forward:
+    ``theta(q) = q0 + phi(q1)``, ``phi(q1) = atan2(l2 sin q1, l1 + l2 cos q1)`` (shin l1, thigh l2 [m]),
+    and its rate ``theta_q(q) v`` [rad/s]."""
+
+    def __init__(self, l1: float, l2: float):
+        self.l1, self.l2 = float(l1), float(l2)
+
+    def phi(self, q1: float) -> tuple[float, float, float, float]:
+        """phi(q1) and its first three derivatives."""
+        l1, l2 = self.l1, self.l2
+        s, c = np.sin(q1), np.cos(q1)
+        D = l1 * l1 + l2 * l2 + 2 * l1 * l2 * c
+        k = l1 * l2 * (l2 * l2 - l1 * l1)
+        return (float(np.arctan2(l2 * s, l1 + l2 * c)), (l2 * l2 + l1 * l2 * c) / D, k * s / D**2,
+                k * (c * D + 4 * l1 * l2 * s * s) / D**3)
+
+    def theta(self, q) -> float:
+        return float(q[0]) + self.phi(float(q[1]))[0]
+
+    def theta_q(self, q) -> np.ndarray:
+        """``d theta / dq``, shape ``(5,)``."""
+        g = np.zeros(NQ)
+        g[0], g[1] = 1.0, self.phi(float(q[1]))[1]
+        return g
+
+    def rate(self, q, v) -> float:
+        """``d theta / dt = theta_q(q) v`` [rad/s]."""
+        return float(self.theta_q(q) @ v)
+
+    def rate_jacobian(self, q, v) -> np.ndarray:
+        """``d rate / d(q, v)``, shape ``(10,)``."""
+        g = np.zeros(2 * NQ)
+        g[1] = self.phi(float(q[1]))[2] * float(v[1])
+        g[NQ:] = self.theta_q(q)
+        return g
 
 
 class StatePhase:
@@ -63,6 +103,7 @@ class StatePhase:
         self.gait = gait
         robot = gait.robot
         self.l1, self.l2 = robot.l_shin, robot.l_thigh
+        self.hip = HipAngle(self.l1, self.l2)
         q0 = gait.evaluate(0.0)[0]
         qT = gait.evaluate(gait.T)[0]
         self.theta_plus, self.theta_minus = self.theta(q0), self.theta(qT)
@@ -79,22 +120,15 @@ class StatePhase:
 
     # ------------------------------------------------------------------ theta(q) and its derivatives
     def _phi(self, q1: float) -> tuple[float, float, float, float]:
-        """phi(q1) = atan2(l2 s, l1 + l2 c) and its first three derivatives."""
-        l1, l2 = self.l1, self.l2
-        s, c = np.sin(q1), np.cos(q1)
-        D = l1 * l1 + l2 * l2 + 2 * l1 * l2 * c
-        k = l1 * l2 * (l2 * l2 - l1 * l1)
-        return (float(np.arctan2(l2 * s, l1 + l2 * c)), (l2 * l2 + l1 * l2 * c) / D, k * s / D**2,
-                k * (c * D + 4 * l1 * l2 * s * s) / D**3)
+        """phi(q1) = atan2(l2 s, l1 + l2 c) and its first three derivatives (:class:`HipAngle`)."""
+        return self.hip.phi(q1)
 
     def theta(self, q) -> float:
         """Angle of the hip about the stance foot from the vertical [rad], positive forward."""
-        return float(q[0]) + self._phi(float(q[1]))[0]
+        return self.hip.theta(q)
 
     def theta_q(self, q) -> np.ndarray:
-        g = np.zeros(NQ)
-        g[0], g[1] = 1.0, self._phi(float(q[1]))[1]
-        return g
+        return self.hip.theta_q(q)
 
     def tau(self, q) -> float:
         """The phase tau(q) (0 at the gait's post-impact state, 1 at its landing)."""
@@ -226,7 +260,7 @@ class StatePhase:
         dtau = tq @ v
         e = q - R[0]
         de = v - R[1] * dtau
-        P = np.eye(NQ) - np.outer(R[1], tq)
+        P = _EYE - R[1][:, None] * tq  # I - q_d' tau_q (the outer product)
         c = R[2] * dtau * dtau + R[1] * (t11 * v[1] * v[1])
         return e, de, P, c, R, dtau, tq, t11
 

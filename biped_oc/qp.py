@@ -31,10 +31,12 @@ def solve_box_qp(H: np.ndarray, f: np.ndarray, box: float, A: np.ndarray, lo: np
     """``min 1/2 x'Hx + f'x`` s.t. ``|x_i| <= box`` and ``lo <= A x <= hi`` (``A`` rows soft if ``soft``)."""
     import daqp
 
-    n = H.shape[0]
-    bu = np.r_[np.full(n, box), np.minimum(hi, _INF)]
-    bl = np.r_[np.full(n, -box), np.maximum(lo, -_INF)]
-    sense = np.zeros(n + A.shape[0], dtype=np.int32)
+    n, m = H.shape[0], A.shape[0]
+    bu, bl = np.empty(n + m), np.empty(n + m)
+    bu[:n], bl[:n] = box, -box
+    np.minimum(hi, _INF, out=bu[n:])
+    np.maximum(lo, -_INF, out=bl[n:])
+    sense = np.zeros(n + m, dtype=np.int32)
     if soft:
         sense[n:] = _SOFT
     x, _, flag, _ = daqp.solve(np.ascontiguousarray(H), np.ascontiguousarray(f), np.ascontiguousarray(A), bu, bl, sense)

@@ -35,6 +35,12 @@ def corrected(ctx):
     return {case: ctx.controller(case, "robust", correction=0.3) for case in CASES}
 
 
+@pytest.fixture(scope="module")
+def regulated(ctx):
+    """The robust designs with a correction of 0.3 T and the regulator (k = 3 s): both parts of c."""
+    return {case: ctx.controller(case, "robust", correction=0.3, regulator=3.0) for case in CASES}
+
+
 # --------------------------------------------------------------------------- the blend
 def test_blend_polynomials():
     b0, b1 = blend(0.0), blend(1.0)
@@ -82,17 +88,20 @@ def test_corrected_vector_field_jacobian_matches_finite_differences(case, correc
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", CASES)
-def test_monodromy_with_correction_is_the_fd_step_map(case, corrected):
-    """The correction's dependence on the post-impact state is in the monodromy (eq. 21 extended)."""
-    c = corrected[case]
+@pytest.mark.parametrize("which", ["corrected", "regulated"])
+def test_monodromy_with_correction_is_the_fd_step_map(case, which, corrected, request):
+    """The correction's dependence on the post-impact state is in the monodromy (eq. 21 extended),
+    and the speed regulator's lean with it (measured: 4.5e-7 / 1.7e-7 of the largest entry)."""
+    c = request.getfixturevalue(which)[case]
     m = monodromy(c, 320)
     rtol, method = {1: (1e-11, "DOP853"), 2: (1e-10, "Radau")}[case]  # Case 1 is not stiff (poles at -200 1/s)
     DP = step_map_jacobian_fd(c, eps=1e-5, rtol=rtol, atol=rtol / 10, method=method)
     assert np.abs(DP - m.step_map).max() < 1e-5 * np.abs(DP).max()
     ev = np.sort(np.abs(np.linalg.eigvals(DP)))[::-1]
     assert np.max(np.abs(ev[:4] - np.abs(m.step_eigenvalues[:4]))) < 1e-4
-    # the correction changes the closed loop: lambda_s differs from the uncorrected design's
-    assert abs(m.lambda_s - monodromy(Controller(c.robot, c.gait, c.outputs, c.Kp)).lambda_s) > 1e-2
+    # the correction (the lean) changes the closed loop: lambda_s differs from the design's without it
+    without = Controller(c.robot, c.gait, c.outputs, c.Kp) if which == "corrected" else corrected[case]
+    assert abs(m.lambda_s - monodromy(without).lambda_s) > 1e-2
 
 
 def test_no_correction_changes_nothing(ctx):
@@ -233,3 +242,100 @@ def test_the_batched_correction_is_the_correction_matrix(case, corrected, rng):
         got = c._correction_batch(rho, cc)
         assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
         assert np.all(got[rho >= c.rho_c] == 0.0)
+
+
+# --------------------------------------------------------------------------- the speed regulator
+def test_the_lean_profile_is_a_c2_plateau(regulated):
+    reg = regulated[2].regulator
+    T = reg.T
+    ends = reg.profile(np.array([0.0, T * 1e-6, T * (1 - 1e-6), T, 1.5 * T, -0.1]))
+    assert np.abs(ends).max() < 1e-2  # value, slope and curvature vanish at both ends (b'' ~ 9e3 (1 - s)), and outside
+    assert np.all(ends[[0, 3, 4, 5]] == 0.0)
+    assert reg.profile(0.5 * T)[0] == pytest.approx(1.0, abs=1e-12)
+    assert reg.profile(0.25 * T)[0] > 0.8  # a plateau: 0.82 a quarter of the way
+    rho = np.array([0.2 * T])
+    for shift in (0, 1):  # each column is the rho-derivative of the one before
+        fd = jacobian(lambda r: reg.profile(r, shift)[0, :2], rho)[:, 0]
+        np.testing.assert_allclose(fd, reg.profile(rho, shift)[0, 1:], rtol=1e-7)
+
+
+def test_the_lean_is_zero_on_the_orbit_forward_when_slow_and_clipped(regulated, gait):
+    from biped_oc.controller import LEAN_LIMIT
+
+    reg = regulated[2].regulator
+    q0, v0 = gait.evaluate(0.0)[:2]
+    assert abs(reg.lean(q0, v0)) < 1e-12
+    assert reg.lean(q0, 0.95 * v0) > 0 > reg.lean(q0, 1.05 * v0)  # slow: lean forward
+    assert reg.lean(q0, 0.2 * v0) == LEAN_LIMIT and reg.lean(q0, 3.0 * v0) == -LEAN_LIMIT
+    assert not reg.lean_jacobian(q0, 0.2 * v0).any()  # clipped: no dependence
+    x = np.r_[q0 + 0.01, 0.97 * v0]
+    fd = jacobian(lambda z: np.array([reg.lean(z[:5], z[5:])]), x)[0]
+    np.testing.assert_allclose(reg.lean_jacobian(x[:5], x[5:]), fd, rtol=1e-7, atol=1e-9)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_regulated_correction_state_and_its_jacobians(case, regulated, gait, rng):
+    """c = (blend part, lean): its Jacobian and the closed loop's against finite differences."""
+    c = regulated[case]
+    assert c.n_c == 4 * c.relative_degree + 1 and c.c_end == c.gait.T
+    q, v = gait.evaluate(0.0)[:2]
+    x = np.r_[q + 0.01 * rng.normal(size=5), v + 0.05 * rng.normal(size=5)]
+    fd = jacobian(lambda z: c.correction_coefficients(z[:5], z[5:]), x)
+    assert np.abs(c.correction_jacobian(x[:5], x[5:]) - fd).max() < 1e-7 * max(1.0, np.abs(fd).max())
+    rho = 0.3
+    q, v = gait.evaluate(rho)[:2]
+    xe = np.r_[rho, q + 0.02 * rng.normal(size=5), v + 0.1 * rng.normal(size=5), 0.1 * rng.normal(size=c.n_c)]
+    fd = jacobian(c.vector_field, xe)
+    assert np.abs(c.vector_field_jacobian(xe) - fd).max() < 1e-6 * max(1.0, np.abs(fd).max())
+    rho = np.r_[0.0, rng.uniform(0.0, c.gait.T, 6), c.gait.T, 1.1 * c.gait.T]
+    cc = rng.normal(size=c.n_c)
+    want = np.array([c.correction_matrix(float(r)) @ cc for r in rho])
+    assert np.abs(c._correction_batch(rho, cc) - want).max() <= 1e-11 * np.abs(want).max()
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_lean_offsets_the_stance_hip_reference(case, regulated, gait):
+    """After the blend (rho > rho_c) the outputs are the lean's offset of the reference exactly:
+    y = delta (Y_p d b + Y_v d b') (Case 2), delta Y_p d b (Case 1); ideal world, a slow start."""
+    from biped_oc.controller import LEAN_DIRECTION
+
+    c = regulated[case]
+    q0, v0 = gait.evaluate(0.0)[:2]
+    res = simulate(c, q0, 0.97 * v0, steps=1, start_tolerance=0.1, rtol=1e-10, atol=1e-11)
+    assert not res.fell
+    delta = c.correction_coefficients(q0, 0.97 * v0)[-1]
+    assert delta > 0.01
+    late = (res.rho > c.rho_c) & (res.step == 0)
+    b = c.regulator.profile(res.rho[late])
+    o = c.outputs
+    want = delta * (np.outer(b[:, 0], o.Yp @ LEAN_DIRECTION)
+                    + (np.outer(b[:, 1], o.Yv @ LEAN_DIRECTION) if case == 2 else 0.0))
+    assert np.abs(want).max() > 1e-3
+    assert np.abs(res.y[late] - want).max() < 1e-5 * np.abs(want).max()
+
+
+def test_the_regulator_is_validated(ctx):
+    from biped_oc.design import Design
+
+    with pytest.raises(StateError, match="regulator"):
+        ctx.controller(2, "robust", regulator=-1.0)
+    with pytest.raises(StateError, match="regulator"):
+        Design("x", 1, np.eye(5), regulator=float("nan"))
+    d = ctx.design(2, "robust")
+    assert "regulator" not in d.to_dict()  # the paper's controller: files unchanged
+    back = Design.from_dict(d.with_(regulator=2.5).to_dict())
+    assert back.regulator == 2.5 and "regulator" not in back.record
+
+
+@pytest.mark.slow
+def test_the_backward_push_limit_is_the_gaits_not_the_motors_or_the_ground(capsys):
+    """apps/ramp_limits.py: the physical Case 2 design falls on the backward-push ramp at the
+    same force with the design's limits, with ten times the torque and friction 5, and in the
+    ideal world (README, table C)."""
+    from test_controller import load_app
+
+    assert load_app("ramp_limits").main(["--design", "physical", "--case", "2", "--kind", "force", "--rate", "-0.5"]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "falls at" in ln]
+    values = {ln.split("falls at")[1].split()[0] for ln in lines}
+    assert len(lines) == 3 and len(values) == 1, lines
+    assert -10.0 < float(values.pop()) < -5.0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import add_context, add_executor, context, executor, positive_float, positive_int
+from .common import add_context, add_executor, context, executor, nonnegative_float, positive_float, positive_int
 
 
 def run(args) -> int:
@@ -18,6 +18,8 @@ def run(args) -> int:
     fixed = {"phase": args.phase} if args.phase != "time" else {}
     if args.kp is not None:
         fixed["Kp"] = args.kp
+    if args.regulator:
+        fixed["regulator"] = args.regulator
     with executor(args) as ex:
         H_Tp = None
         if 2 in args.case and 1 not in args.case:
@@ -63,6 +65,9 @@ def add_parser(sub) -> None:
                    help="phase of the reference: the paper's time rho, or the state phase tau(q) (default time)")
     p.add_argument("--kp", type=positive_float, default=None,
                    help="K_p of the designs (physical: the search's start; default 40000, physical 400)")
+    p.add_argument("--regulator", type=nonnegative_float, default=0.0,
+                   help="gain k [s] of the event-based speed regulator (torso lean per rad/s of missing hip rate; "
+                        "default 0: none)")
     p.add_argument("--name", default=None,
                    help="design name in the file (default the objective, with _state for the state phase)")
     p.add_argument("--case", type=int, nargs="+", choices=[1, 2], default=[1, 2], help="cases to optimize (default 1 2)")
