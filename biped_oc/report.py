@@ -22,6 +22,7 @@ FAMILY_LABELS = {
     "paper_qp": "paper design made physical by the QP (K_p = 40000)",
     "paper_state": "paper design, state phase",
     "robust_state": "robust design, state phase",
+    "physical_lean": "physical design with the speed regulator (torso lean)",
 }
 RAMP_KEYS = ("force +", "force -", "slope +", "slope -")
 
@@ -70,7 +71,7 @@ def design_rows(results: dict, designs) -> list[dict]:
 
     files = DesignFile.load(Path(results["gait"]["path"]).parent / "designs.json")
     rows = []
-    for name in designs:
+    for name in (n for n in designs if n in files.sets):  # a derived design may not have been made
         for case in (1, 2):
             d = files.get(name, case)
             w = _walk(results, name, case) or {}
@@ -78,6 +79,7 @@ def design_rows(results: dict, designs) -> list[dict]:
             rows.append({
                 "key": name, "case": case, "label": label(name, case), "world": w.get("world"),
                 "controller": d.controller, "phase": d.phase, "Kp": float(d.Kp[0]), "correction": d.correction,
+                "regulator": d.regulator,
                 "lambda_s": w.get("lambda_s", rec.get("lambda_s")),
                 "eigenvalues": rec.get("monodromy_moduli", [])[:8],
                 "s_ideal": _s_star(results, name, case, "ideal"), "s_physical": _s_star(results, name, case, "physical"),
@@ -105,41 +107,61 @@ def _ramp_cells(r: dict) -> str:
 
 
 # --------------------------------------------------------------------------- figures
-def _figures(outdir: Path, results: dict, gait, log) -> dict:
-    from .plotting import (figure_basin_maps, figure_contact, figure_ramps, figure_walk_angles, figure_walk_steps,
-                           plot_gait, save_figures)
+FIGURE_WALKS = {"ideal": ("paper", "robust"), "physical": ("physical", "paper_qp")}
+"""The designs whose Fig. 2 walks are plotted, by the world they walk in."""
+
+
+def _walk_figures(outdir: Path, results: dict, gait, world: str, name: str) -> list[str]:
+    """The Fig. 2 / Fig. 3 figures (and the contact figures, physical world) of one design's
+    walks, saved; their file names (a worker of the report)."""
+    from .plotting import figure_contact, figure_walk_angles, figure_walk_steps, save_figures
     from .simulation import load_result
 
+    figs, res, lambdas = {}, {}, {}
+    for case in (1, 2):
+        w = _walk(results, name, case)
+        if w and Path(w["npz"]).exists():
+            res[f"Case {case}"] = load_result(w["npz"])
+            lambdas[f"Case {case}"] = w["lambda_s"]
+    if not res:
+        return []
+    figs[f"fig2_convergence_{name}"] = figure_walk_steps(
+        res, gait, f"Fig. 2 analogue ({FAMILY_LABELS[name]}, {world} world): walk from the Fig. 2 errors", lambdas)
+    for lab, r in res.items():
+        if not r.t.size:
+            continue
+        c = lab[-1]
+        figs[f"fig2_angles_{name}_case{c}"] = figure_walk_angles(
+            r, gait, f"{lab}, {FAMILY_LABELS[name]} ({world} world): joint angles vs desired gait")
+        figs[f"fig3_last_two_steps_{name}_case{c}"] = figure_walk_angles(
+            r.select(r.step >= max(r.step.max() - 1, 0)), gait,
+            f"Fig. 3 analogue: last two steps, {lab}, {FAMILY_LABELS[name]} ({world} world)")
+        if world == "physical":
+            wd = results["worlds"]["physical"]
+            figs[f"contact_{name}_case{c}"] = figure_contact(
+                r, f"{lab}, {FAMILY_LABELS[name]}: torques and ground reaction of the Fig. 2 walk ({wd['label']})",
+                wd["torque_limit"], wd["mu"])
+    return [p.name for p in save_figures(figs, outdir / "figures")]
+
+
+def submit_walk_figures(executor, outdir: Path, results: dict, gait) -> list:
+    """Futures of every design's walk figures (:func:`_walk_figures`), drawn on ``executor``:
+    ``results`` needs only its ``convergence`` and ``worlds`` parts."""
+    return [executor.submit(_walk_figures, Path(outdir), results, gait, world, name)
+            for world, names in FIGURE_WALKS.items() for name in names]
+
+
+def _figures(outdir: Path, results: dict, gait, log, executor=None, walks=None) -> dict:
+    """Every figure of the report, saved; the walks' figures on ``executor`` (default: here;
+    ``walks``: their futures, submitted earlier) while this process draws the gait, the basin
+    maps and the ramps."""
+    from .plotting import figure_basin_maps, figure_ramps, plot_gait, save_figures
+    from .studies import SerialExecutor
+
+    if walks is None:
+        walks = submit_walk_figures(executor or SerialExecutor(), outdir, results, gait)
     figs = {}
     paths = {"gait": [p.name for p in plot_gait(gait, outdir / "figures")]}
-    worlds = results["worlds"]
-    groups = {"ideal": ("paper", "robust"), "physical": ("physical", "paper_qp")}
-    for world, names in groups.items():
-        for name in names:
-            res, lambdas = {}, {}
-            for case in (1, 2):
-                w = _walk(results, name, case)
-                if w and Path(w["npz"]).exists():
-                    res[f"Case {case}"] = load_result(w["npz"])
-                    lambdas[f"Case {case}"] = w["lambda_s"]
-            if not res:
-                continue
-            figs[f"fig2_convergence_{name}"] = figure_walk_steps(
-                res, gait, f"Fig. 2 analogue ({FAMILY_LABELS[name]}, {world} world): walk from the Fig. 2 errors", lambdas)
-            for lab, r in res.items():
-                if not r.t.size:
-                    continue
-                c = lab[-1]
-                figs[f"fig2_angles_{name}_case{c}"] = figure_walk_angles(
-                    r, gait, f"{lab}, {FAMILY_LABELS[name]} ({world} world): joint angles vs desired gait")
-                figs[f"fig3_last_two_steps_{name}_case{c}"] = figure_walk_angles(
-                    r.select(r.step >= max(r.step.max() - 1, 0)), gait,
-                    f"Fig. 3 analogue: last two steps, {lab}, {FAMILY_LABELS[name]} ({world} world)")
-                if world == "physical":
-                    wd = worlds["physical"]
-                    figs[f"contact_{name}_case{c}"] = figure_contact(
-                        r, f"{lab}, {FAMILY_LABELS[name]}: torques and ground reaction of the Fig. 2 walk ({wd['label']})",
-                        wd["torque_limit"], wd["mu"])
     bas = results["basins"]
     maps = {f"{label(k.rsplit('_case', 1)[0], int(k[-1]))} ({v['world']} world)": np.array(v["ok"])
             for k, v in bas["maps"].items()}
@@ -150,7 +172,8 @@ def _figures(outdir: Path, results: dict, gait, log) -> dict:
         curves.setdefault((r["world"], r["kind"], int(np.sign(r["rate"]))), []).append(
             (label(r["design"], r["case"]), r["speeds"], r["fell"]))
     figs["fig4_ramps"] = figure_ramps(curves, {"force": "0.5 N", "slope": "1 deg"}, rows=("ideal", "physical"))
-    paths["report"] = [p.name for p in save_figures(figs, outdir / "figures")]
+    mine = [p.name for p in save_figures(figs, outdir / "figures")]
+    paths["report"] = [n for f in walks for n in f.result()] + mine
     return paths
 
 
@@ -179,12 +202,15 @@ def _table(header: list, rows: list[str]) -> str:
     return "<table><tr>" + "".join(f"<th>{h}</th>" for h in header) + "</tr>" + "".join(rows) + "</table>"
 
 
-def write_report(outdir, results: dict, context, log=print, overview: bool = False) -> Path:
+def write_report(outdir, results: dict, context, log=print, overview: bool = False, executor=None,
+                 walk_figures=None) -> Path:
     """Write figures, the tables and ``index.html`` into ``outdir`` (``context``: the run's robot
     and gait); with ``overview``, also ``index.html`` one folder up, linking every robot's
-    report found there (the layout ``results/reproduce/<robot>/``)."""
+    report found there (the layout ``results/reproduce/<robot>/``). ``executor``: where the
+    walks' figures are drawn (default: here), or ``walk_figures``: their futures
+    (:func:`submit_walk_figures`, e.g. as soon as the walks were made)."""
     outdir = Path(outdir)
-    figs = _figures(outdir, results, context.gait, log)
+    figs = _figures(outdir, results, context.gait, log, executor, walk_figures)
     anims = _animations(outdir, results, context.gait, log)
     g = results["gait"]["report"]
     paper = results["paper"]
@@ -204,11 +230,12 @@ def write_report(outdir, results: dict, context, log=print, overview: bool = Fal
     # B: ideal and physical side by side
     all_rows = design_rows(results, tuple(n for n in results.get("design_order", FAMILY_LABELS)))
     b_rows = [f"<tr><td>{r['label']}</td><td>{r['world']}</td><td>{r['controller']}</td><td>{r['phase']}</td>"
-              f"<td>{_fmt(r['Kp'])}</td><td>{_fmt(r['correction'])}</td><td>{_fmt(r['lambda_s'], 4)}</td>"
+              f"<td>{_fmt(r['Kp'])}</td><td>{_fmt(r['correction'])}</td><td>{_fmt(r['regulator'])}</td>"
+              f"<td>{_fmt(r['lambda_s'], 4)}</td>"
               f"<td>{_fmt(r['s_ideal'])}</td><td><b>{_fmt(r['s_physical'])}</b></td><td>{_fmt(r['fig2'])}</td>"
               f"<td>{_fmt(r['peak_torque'])}</td><td>{_fmt(r['min_normal_force'])}</td>"
               f"<td>{_fmt(r['max_friction_ratio'])}</td></tr>" for r in all_rows]
-    table_b = _table(["design", "walked in", "controller", "phase", "K_p", "correction [T]", "lambda_s", "s* ideal",
+    table_b = _table(["design", "walked in", "controller", "phase", "K_p", "correction [T]", "regulator k [s]", "lambda_s", "s* ideal",
                       "s* physical", "Fig. 2 walk", "peak |u| [N m]", "min F_n [N]", "max |F_t/F_n|"], b_rows)
     # C: ramps
     c_rows = [f"<tr><td>{r['label']}</td><td>{r['world']}</td>{_ramp_cells(r)}</tr>" for r in all_rows if r["ramps"]]

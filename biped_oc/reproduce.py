@@ -9,10 +9,12 @@ interrupted run resumes; ``fresh=True`` recomputes):
    for each design family of :data:`DESIGN_RUNS`: the paper's objective and the robust one
    (ideal world, the paper's controller), the physical objective (physical world, the
    constrained controller, K_p and the post-impact correction searched) with the time phase
-   and with the state phase. The derived designs of :data:`DERIVED` reuse their output
-   matrices with other options. Written as a design file ``designs.json`` (usable as
-   ``--design`` with ``--gait gait.json``).
-3. ``basins``: s* of every design in the ideal and the physical world, and basin maps.
+   and with the state phase; the four families run side by side on the executor. The
+   design file ``designs.json`` (usable as ``--design`` with ``--gait gait.json``) is written
+   from this stage's record on every run, with the derived designs of :data:`DERIVED`
+   (their output matrices with other options: cheap, so a resumed run gets the current set).
+3. ``basins``: s* of every design in the ideal and the physical world (those the designs
+   stage measured are taken from its record), and basin maps.
 4. ``convergence``: the Fig. 2 walk of every design in its world (the distance to the orbit
    per step against ``lambda_s^k``, the last two steps: Fig. 3).
 5. ``ramps``: a COM force growing 0.5 N per step, a slope growing +-1 deg per step, both
@@ -20,9 +22,13 @@ interrupted run resumes; ``fresh=True`` recomputes):
    their worlds.
 6. the report: PNG figures, ``results.json``, ``index.html`` (with the walk animations).
 
+Stages 3-5 depend on the designs only and run side by side, every s* search and basin map
+of them too (:func:`~biped_oc.studies.run_concurrently`): a search waiting for its round
+leaves the workers to the others.
+
 The robot is the run's one input besides the plan (``--robot NAME|FILE.urdf``); every
 stage record stores the plan fields it uses and the robot's digest, and a stage made with
-other ones is recomputed with all later stages. Walks and evaluations run through a
+other ones (or, for stages 3-5, with other design sets) is recomputed with all later stages. Walks and evaluations run through a
 ``concurrent.futures.Executor`` (local processes or a dask cluster), each given the context.
 Every number the report shows says its world: *ideal* (stance foot glued, unlimited torque,
 as in the paper) or *physical* (unilateral contact with friction 0.7, |u| <= 100 N m).
@@ -30,9 +36,11 @@ as in the paper) or *physical* (unilateral contact with friction 0.7, |u| <= 100
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import shutil
+import threading
 import time
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
@@ -45,10 +53,18 @@ from .design import DesignFile
 from .io import read_json, versions, write_json_atomic
 from .model import Biped
 from .optimization import Settings, optimize
+from .optimization.search import OptimizationResult
 from .simulation import World
 from .studies import (DEG, RampJob, RecordedWalkJob, WalkOptions, basin_map, executor_or_pool, ramp, recorded_walk,
-                      s_star)
+                      run_concurrently, s_star)
 
+LEAN_GAINS = (3.0, 2.0, 1.0, 0.5)
+"""Candidate gains k [s] of the speed regulator of the ``physical_lean`` design, largest first."""
+LEAN_TOLERANCE = 0.025
+"""The ``physical_lean`` gain is the largest of :data:`LEAN_GAINS` that keeps ``lambda_s`` of both
+cases within this of the physical design's (the lean must not cost convergence); no such gain,
+no ``physical_lean`` design (RABBIT: every k > 0 raises lambda_s). On the paper's robot this
+picks k = 3 s, the best of k = 2, 3, 4 on the physical ramps (README)."""
 PAPER = {
     "case1": {"eigenvalues": [1.00, 0.95, 0.72, 0, 0, 0, 0, 0, 0, 0], "lambda_s": 0.95},
     "case2": {"eigenvalues": [1.00, 0.57, 0.5, 0.5, 0.48, 0.48, 0.0012, 0, 0, 0], "lambda_s": 0.57},
@@ -65,14 +81,17 @@ DERIVED = {
     "paper_qp": ("paper", {"controller": "qp", "extension": "hold"}),
     "paper_state": ("paper", {"phase": "state", "extension": "hold"}),
     "robust_state": ("robust", {"phase": "state", "extension": "hold"}),
+    "physical_lean": ("physical", {"regulator": "LEAN_GAINS"}),
 }
 """Designs made of another's outputs and gains with other options: the paper's design made
-physical by the constrained controller (K_p = 40000 kept), and the state-phase versions."""
+physical by the constrained controller (K_p = 40000 kept), the state-phase versions, and the
+physical design with the event-based speed regulator (:class:`~biped_oc.controller.SpeedRegulator`,
+its gain chosen by :func:`lean_gain`)."""
 WORLD = {"paper": "ideal", "robust": "ideal", "paper_state": "ideal", "robust_state": "ideal",
-         "physical": "physical", "physical_state": "physical", "paper_qp": "physical"}
+         "physical": "physical", "physical_state": "physical", "paper_qp": "physical", "physical_lean": "physical"}
 """The world each design is walked in (for the Fig. 2 walk and the ramps)."""
 ALIASES = {"default": "physical", "default_state": "physical_state"}
-RAMP_DESIGNS = ("paper", "robust", "robust_state", "physical", "physical_state", "paper_qp")
+RAMP_DESIGNS = ("paper", "robust", "robust_state", "physical", "physical_state", "paper_qp", "physical_lean")
 RAMPS = (("force", 0.5), ("force", -0.5), ("slope", DEG), ("slope", -DEG))
 """The Fig. 4 experiments: (kind, growth per step) in [N] and [rad]."""
 OBJECTIVE_LABEL = {"paper": "paper objective", "robust": "robust objective", "physical": "physical objective"}
@@ -154,6 +173,7 @@ class Reproduction:
         self.timing = {}
         self._dirty = fresh  # once a stage is recomputed, every later stage is too
         self._context: Context | None = None
+        self._lock = threading.RLock()
         if fresh:
             shutil.rmtree(self.out / "checkpoints", ignore_errors=True)
 
@@ -168,48 +188,82 @@ class Reproduction:
     @property
     def context(self) -> Context:
         """The run's context (robot, the designed gait, the designs once made)."""
-        if self._context is None:
-            designs = self.designs_path if self.designs_path.exists() else None
-            self._context = Context.load(self.robot, self.gait_path, designs)
-        return self._context
+        with self._lock:  # the walking studies ask for it from their threads
+            if self._context is None:
+                designs = self.designs_path if self.designs_path.exists() else None
+                self._context = Context.load(self.robot, self.gait_path, designs)
+            return self._context
 
-    def _stage(self, name: str, fn):
-        path = self.out / f"stage_{name}.json"
+    def _key(self, name: str) -> dict:
         plan = asdict(self.plan)
         key = {"plan": {k: _jsonable(plan[k]) for k in STAGE_FIELDS[name]}, "robot": self.robot.identity()}
+        if name in ("basins", "convergence", "ramps"):  # walked designs are the code's: other ones, other results
+            key["designs"] = json.loads(json.dumps({"derived": DERIVED, "worlds": WORLD, "ramped": RAMP_DESIGNS}))
+        return key
+
+    def _stored(self, name: str):
+        """The stage's stored data if it was made with this plan and robot and no earlier stage
+        was recomputed; else None (and every later stage is recomputed too)."""
+        path = self.out / f"stage_{name}.json"
         if path.exists() and not self._dirty:
             stored = read_json(path, "stage record")
-            if {"plan": stored.get("plan"), "robot": stored.get("robot")} == key:
+            if {k: stored.get(k) for k in self._key(name)} == self._key(name):
                 self.log(f"[{name}] done before: {path.name} (resume)")
                 self.timing[name] = stored["elapsed_s"]
                 return stored["data"]
-            self.log(f"[{name}] was made with another plan or robot: recomputing it and the later stages")
+            self.log(f"[{name}] was made with another plan, robot or design set: recomputing it and the later stages")
         self._dirty = True
         self._context = None
-        self.log(f"[{name}] running ...")
+        return None
+
+    def _timed(self, name: str, fn):
         t0 = time.perf_counter()
         res = fn()
         self.timing[name] = time.perf_counter() - t0
-        write_json_atomic(path, {"elapsed_s": self.timing[name], **key, "data": res})
+        path = self.out / f"stage_{name}.json"
+        write_json_atomic(path, {"elapsed_s": self.timing[name], **self._key(name), "data": res})
         self.log(f"[{name}] done in {self.timing[name]:.0f} s")
         return json.loads(path.read_text())["data"]
 
+    def _stages(self, stages: dict) -> list:
+        """Run the stages ``name -> fn`` (in order of dependence: a recomputed one recomputes the
+        later ones); those that run, run side by side on the executor (they must depend on earlier
+        stages only), each recording its own wall time."""
+        out = {name: self._stored(name) for name in stages}
+        todo = [name for name in stages if out[name] is None]
+        for name in todo:
+            self.log(f"[{name}] running ...")
+        out.update(zip(todo, run_concurrently([functools.partial(self._timed, n, stages[n]) for n in todo], self.ex)))
+        return [out[name] for name in stages]
+
     def run(self) -> dict:
+        t0 = time.perf_counter()
         with executor_or_pool(self.ex, self.workers) as ex:
             self.ex = ex
-            gait = self._stage("gait", self.gait)
-            designs = self._stage("designs", self.designs)
-            basins = self._stage("basins", self.basins)
-            conv = self._stage("convergence", self.convergence)
-            ramps = self._stage("ramps", self.ramps)
-        results = {"plan": asdict(self.plan), "robot": self.robot.identity(), "gait": gait, "designs": designs,
-                   "basins": basins, "convergence": conv, "ramps": ramps, "paper": PAPER, "worlds": {
-                       "ideal": World.ideal().to_dict(), "physical": World.physical().to_dict()},
-                   "timing_s": self.timing, "versions": versions()}
-        write_json_atomic(self.out / "results.json", results)
-        from .report import write_report
+            (gait,) = self._stages({"gait": self.gait})
+            (designs,) = self._stages({"designs": self.designs})
+            self._write_designs(designs)
+            from .report import submit_walk_figures, write_report
 
-        write_report(self.out, results, self.context, log=self.log, overview=self.overview)
+            worlds = {"ideal": World.ideal().to_dict(), "physical": World.physical().to_dict()}
+            figures = []
+
+            def convergence():  # the walks' figures are drawn while the other studies run
+                conv = self.convergence()
+                figures.extend(submit_walk_figures(ex, self.out, {"convergence": conv, "worlds": worlds}, self.context.gait))
+                return conv
+
+            # the walking studies depend on the designs only: they share the workers
+            basins, conv, ramps = self._stages({"basins": functools.partial(self.basins, designs),
+                                                "convergence": convergence, "ramps": self.ramps})
+            results = {"plan": asdict(self.plan), "robot": self.robot.identity(), "gait": gait, "designs": designs,
+                       "basins": basins, "convergence": conv, "ramps": ramps, "paper": PAPER, "worlds": worlds,
+                       "timing_s": self.timing, "versions": versions()}
+            write_json_atomic(self.out / "results.json", results)
+            write_report(self.out, results, self.context, log=self.log, overview=self.overview, executor=ex,
+                         walk_figures=figures or None)
+        self.log(f"reproduction done in {time.perf_counter() - t0:.0f} s (stages {', '.join(f'{k} {v:.0f} s' for k, v in self.timing.items())}"
+                 "; the walking studies run side by side)")
         return results
 
     # -- 1
@@ -230,7 +284,7 @@ class Reproduction:
 
             raise StateError(f"plan.gait must be 'design' or 'shipped', got {self.plan.gait!r}")
         spec = GaitSpec.robust(nodes=self.plan.gait_nodes, path_every=4 if self.plan.gait_nodes >= 100 else 3)
-        res = design_gait(self.robot, spec, progress=True)
+        res = design_gait(self.robot, spec, progress=True, executor=self.ex, workers=self.workers)
         res.gait.save(self.gait_path)
         return {"report": res.report, "digest": res.gait.digest(), "path": str(self.gait_path), "source": "designed"}
 
@@ -242,70 +296,107 @@ class Reproduction:
         return Settings.of(objective, case=case, budget=int(budget), seed=p.seed, restarts=p.restarts, H_Tp=H_Tp,
                            top_k=p.top_k, basin_max=p.basin_max, basin_tol=p.basin_tol, basin_steps=p.walk_steps, **options)
 
+    def _family(self, family: str, position: int) -> list:
+        """The two-step optimization of one design family: [Case 1 record, Case 2 record]."""
+        ctx, H_Tp, out = self.context, None, []
+        for case in (1, 2):
+            st = self._settings(family, case, H_Tp)
+            # named by gait and settings: a changed plan starts a new search, a rerun resumes its own
+            key = hashlib.sha256(json.dumps([ctx.gait.digest(), asdict(st)], sort_keys=True, default=list).encode())
+            ckpt = self.out / "checkpoints" / f"{family}_case{case}_{key.hexdigest()[:12]}.json"
+            r = optimize(st, ctx, self.ex, checkpoint=ckpt, progress=True, position=position, workers=self.workers)
+            if case == 1:
+                H_Tp = r.outputs.H_Tp.tolist()
+            d = r.to_dict()
+            d.pop("history")
+            self.log(f"  {family} case {case}: lambda_s = {d['best']['lambda_s']:.4g}"
+                     + (f", s* ({st.world}) = {d['best']['s_star']:.3g}" if "s_star" in d["best"] else ""))
+            out.append(d)
+        return out
+
     def designs(self) -> dict:
-        ctx = self.context
+        """Every family of :data:`DESIGN_RUNS`, side by side on the executor."""
         out = {}
-        files = DesignFile(robot=self.robot.identity(), gait_digest=ctx.gait.digest(), aliases=dict(ALIASES),
+        runs = run_concurrently([functools.partial(self._family, f, i) for i, f in enumerate(DESIGN_RUNS)], self.ex)
+        for family, results in zip(DESIGN_RUNS, runs):
+            for case, d in enumerate(results, start=1):
+                out[f"{family}_case{case}"] = d
+        return out
+
+    def _write_designs(self, designs: dict) -> None:
+        """The run's design file ``designs.json``: the optimized families (from the designs stage's
+        record) and the :data:`DERIVED` ones (cheap, so made on every run: a resumed run with other
+        derived designs gets them)."""
+        files = DesignFile(robot=self.robot.identity(), gait_digest=self.context.gait.digest(), aliases=dict(ALIASES),
                            source=f"design file {self.designs_path}")
         for family in DESIGN_RUNS:
-            H_Tp = None
             for case in (1, 2):
-                st = self._settings(family, case, H_Tp)
-                # named by gait and settings: a changed plan starts a new search, a rerun resumes its own
-                key = hashlib.sha256(json.dumps([ctx.gait.digest(), asdict(st)], sort_keys=True, default=list).encode())
-                ckpt = self.out / "checkpoints" / f"{family}_case{case}_{key.hexdigest()[:12]}.json"
-                r = optimize(st, ctx, self.ex, checkpoint=ckpt, progress=True, workers=self.workers)
-                if case == 1:
-                    H_Tp = r.outputs.H_Tp.tolist()
-                d = r.to_dict()
-                d.pop("history")
-                out[f"{family}_case{case}"] = d
-                files.put(r.design(family), note=f"biped-oc reproduce: {OBJECTIVE_LABEL[st.objective]}, "
-                                                 f"{st.world} world, {st.phase} phase, two-step")
-                self.log(f"  {family} case {case}: lambda_s = {d['best']['lambda_s']:.4g}"
-                         + (f", s* ({st.world}) = {d['best']['s_star']:.3g}" if "s_star" in d["best"] else ""))
+                r = OptimizationResult.from_dict(designs[f"{family}_case{case}"])
+                st = r.settings
+                files.put(r.design(family), note=f"biped-oc reproduce: {OBJECTIVE_LABEL[st['objective']]}, "
+                                                 f"{st.get('world', 'ideal')} world, {st.get('phase', 'time')} phase, two-step")
         for name, (base, over) in DERIVED.items():
+            if over.get("regulator") == "LEAN_GAINS":
+                k, measured = lean_gain(self.robot, self.context.gait, files.get(base, 1), files.get(base, 2))
+                self.log(f"  {name}: lambda_s with the lean gain k [s]: {measured}; chosen: {k}")
+                if k is None:
+                    continue
+                over = {**over, "regulator": k}
             for case in (1, 2):
                 b = files.get(base, case)  # its record measured the base design: kept under its name
                 record = {"derived_from": base, "overrides": over, "world": WORLD[name], "base_record": b.record}
                 files.put(b.with_(name=name, record=record, **over), note=f"the {base} design with {over}")
         files.save(self.designs_path)
         self._context = None
-        return out
+
+    def _made(self, name: str) -> bool:
+        """Whether the run's design file has the design (a derived one may not be made)."""
+        return name in self.context.designs.sets
 
     def _controller(self, name: str, case: int):
-        return self.context.controller(case, name)
+        ctx = self.context
+        with self._lock:
+            return ctx.controller(case, name)
 
     # -- 3
-    def basins(self) -> dict:
+    def basins(self, designs: dict) -> dict:
+        """s* of every design in its worlds (those the designs stage measured are taken from its
+        record: same search, same controller) and the basin maps; every search and map runs side
+        by side on the executor."""
         p = self.plan
-        out = {"s_star": {}, "maps": {}}
-        for name in WORLD:
-            worlds = ("ideal", "physical") if name not in ("paper_qp",) else ("physical",)
-            for world in worlds:
+        measured = {f"{key}_{d['settings']['world']}": d["basin"] for key, d in designs.items() if d.get("basin")}
+        searches = {}
+        for name in filter(self._made, WORLD):
+            for world in (("ideal", "physical") if WORLD[name] == "ideal" or name in DESIGN_RUNS else ("physical",)):
                 for case in (1, 2):
-                    b = s_star(self._controller(name, case), self.ex, s_max=p.basin_max, tol=p.basin_tol,
-                               steps=p.walk_steps, options=walk_options(world), workers=self.workers)
-                    out["s_star"][f"{name}_case{case}_{world}"] = b.to_dict()
-            self.log(f"  s* of {name}: " + ", ".join(f"{k.split('_')[-1]} case {k.split('case')[1][0]} {v['s_star']:.3g}"
-                                                     for k, v in out["s_star"].items() if k.startswith(name + "_case")))
+                    key = f"{name}_case{case}_{world}"
+                    if key not in measured:
+                        searches[key] = functools.partial(
+                            s_star, self._controller(name, case), self.ex, s_max=p.basin_max, tol=p.basin_tol,
+                            steps=p.walk_steps, options=walk_options(world), workers=self.workers)
         a = np.linspace(0.0, p.grid_a, p.grid)
         b = np.linspace(-p.grid_b, p.grid_b, p.grid)
-        out.update({"a": a.tolist(), "b": b.tolist(), "direction_a": "Fig. 2 errors (q and v)",
-                    "direction_b": "unactuated angle q0 [rad]"})
-        for name in ("robust", "physical"):
-            for case in (1, 2):
-                key = f"{name}_case{case}"
-                m = basin_map(self._controller(name, case), a, b, p.grid_steps, self.ex, options=walk_options(WORLD[name]),
-                              workers=self.workers)
-                out["maps"][key] = {"ok": m["ok"], "reasons": m["reasons"], "world": WORLD[name]}
-        return out
+        maps = {f"{name}_case{case}": functools.partial(
+                    basin_map, self._controller(name, case), a, b, p.grid_steps, self.ex,
+                    options=walk_options(WORLD[name]), workers=self.workers)
+                for name in ("robust", "physical") for case in (1, 2)}
+        res = dict(zip([*searches, *maps], run_concurrently([*searches.values(), *maps.values()], self.ex)))
+        s = {key: (measured[key] if key in measured else res[key].to_dict())
+             for key in (f"{name}_case{case}_{world}" for name in WORLD for world in ("ideal", "physical")
+                         for case in (1, 2)) if key in measured or key in searches}
+        for name in filter(self._made, WORLD):
+            self.log(f"  s* of {name}: " + ", ".join(f"{k.split('_')[-1]} case {k.split('case')[1][0]} {v['s_star']:.3g}"
+                                                     for k, v in s.items() if k.startswith(name + "_case")))
+        return {"s_star": s, "maps": {key: {"ok": res[key]["ok"], "reasons": res[key]["reasons"],
+                                             "world": WORLD[key.rsplit("_case", 1)[0]]} for key in maps},
+                "a": a.tolist(), "b": b.tolist(), "direction_a": "Fig. 2 errors (q and v)",
+                "direction_b": "unactuated angle q0 [rad]"}
 
     # -- 4
     def convergence(self) -> dict:
         p = self.plan
         jobs = []
-        for name, world in WORLD.items():
+        for name, world in ((n, w) for n, w in WORLD.items() if self._made(n)):
             for case in (1, 2):
                 npz = str(self.out / f"walk_{name}_case{case}.npz")
                 opts = WalkOptions(world=walk_options(world).world, rtol=1e-7, atol=1e-8)
@@ -318,7 +409,7 @@ class Reproduction:
     def ramps(self) -> dict:
         p = self.plan
         jobs = []
-        for name in RAMP_DESIGNS:
+        for name in filter(self._made, RAMP_DESIGNS):
             for case in (1, 2):
                 opts = WalkOptions(world=walk_options(WORLD[name]).world, rtol=1e-7, atol=1e-8, start_tolerance=0.03)
                 for kind, rate in RAMPS:
@@ -326,6 +417,25 @@ class Reproduction:
         res = list(self.ex.map(ramp, [j for *_, j in jobs]))
         return {"runs": [{"design": name, "case": case, "world": WORLD[name], **r.to_dict()}
                          for (name, case, _), r in zip(jobs, res)]}
+
+
+def lean_gain(robot: Biped, gait, case1, case2) -> tuple[float | None, dict]:
+    """The ``physical_lean`` gain (:data:`LEAN_TOLERANCE`) for the physical designs ``case1``,
+    ``case2``, and the ``lambda_s`` it measured, by gain (0: without the lean)."""
+    from .controller import Controller
+    from .stability import monodromy
+
+    def lam(k):
+        return [round(float(monodromy(Controller.from_design(robot, gait, d.with_(regulator=k))).lambda_s), 4)
+                for d in (case1, case2)]
+
+    base, measured = lam(0.0), {}
+    measured[0.0] = base
+    for k in LEAN_GAINS:
+        measured[k] = lam(k)
+        if all(m <= b + LEAN_TOLERANCE for m, b in zip(measured[k], base)):
+            return k, measured
+    return None, measured
 
 
 def _jsonable(x):

@@ -205,8 +205,17 @@ def test_a_derived_designs_record_says_its_own_world_and_what_it_was_made_from(r
     records say so and which world they are walked in, the base's measurements kept apart."""
     from biped_oc.reproduce import DERIVED, WORLD
 
-    f = shipped_designs(load_robot(robot_name))
+    from biped_oc.reproduce import lean_gain
+
+    robot = load_robot(robot_name)
+    f = shipped_designs(robot)
     for name, (base, over) in DERIVED.items():
+        if over.get("regulator") == "LEAN_GAINS":  # the gain the rule picks, or no design
+            k, _ = lean_gain(robot, Gait.default(robot), f.get(base, 1), f.get(base, 2))
+            assert (name in f.sets) == (k is not None)
+            if k is None:
+                continue
+            over = {**over, "regulator": k}
         for case in (1, 2):
             d, b = f.get(name, case), f.get(base, case)
             assert d.record["derived_from"] == base and d.record["overrides"] == over

@@ -98,7 +98,10 @@ def test_the_monodromy_is_the_fd_step_map(case, rctx, fd_maps):
 
 
 def test_every_design_family_is_shipped(rctx):
-    for family in list(DESIGN_RUNS) + list(DERIVED):
+    """Every family, and every derived design but physical_lean: no lean gain keeps RABBIT's
+    lambda_s (reproduce.lean_gain; tests/test_design.py checks the rule on the shipped files)."""
+    assert "physical_lean" not in rctx.designs.sets
+    for family in list(DESIGN_RUNS) + [d for d in DERIVED if d != "physical_lean"]:
         for case in (1, 2):
             d = rctx.design(case, family)
             assert d.gait_digest == rctx.gait.digest()

@@ -37,9 +37,11 @@ def test_report_files(first_run, gait):
     assert results["gait"]["digest"] == gait.digest() and results["robot"]["name"] == "paper"
     families = [f for f in DESIGN_RUNS] + [f for f in DERIVED]
     assert set(results["designs"]) == {f"{f}_case{c}" for f in DESIGN_RUNS for c in (1, 2)}
-    assert len(results["ramps"]["runs"]) == len(RAMP_DESIGNS) * 2 * 4
+    made = DesignFile.load(out / "designs.json").sets  # physical_lean only if a lean gain passes its rule
+    assert set(made) >= set(DESIGN_RUNS) | (set(DERIVED) - {"physical_lean"})
+    assert len(results["ramps"]["runs"]) == len([d for d in RAMP_DESIGNS if d in made]) * 2 * 4
     # every design has s* in its world (the paper's QP-made design only in the physical one)
-    assert {f"{f}_case{c}_{WORLD[f]}" for f in families for c in (1, 2)} <= set(results["basins"]["s_star"])
+    assert {f"{f}_case{c}_{WORLD[f]}" for f in families if f in made for c in (1, 2)} <= set(results["basins"]["s_star"])
     assert {w["world"] for w in results["convergence"]["walks"]} == {"ideal", "physical"}
     html = (out / "index.html").read_text()
     assert "Case 2, robust objective" in html and "physical" in html and "state phase" in html
@@ -133,3 +135,25 @@ def test_ship_makes_a_report_the_robots_defaults_and_refuses_a_mismatch(first_ru
     with pytest.raises(FileFormatError):
         ship.main([str(out), "--data", str(tmp_path)])
     assert broken.read_text().startswith("{") and len(broken.read_text()) == 100
+
+
+def _submit_and_wait(ex, x):
+    return ex.submit(pow, x, 2).result()
+
+
+def test_run_concurrently_keeps_order_and_errors_and_runs_in_process_work_in_order():
+    """Searches side by side: results in task order, the first error raised once all are done;
+    with an in-process executor the tasks run one after the other in the calling thread."""
+    import functools
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from biped_oc.studies import SerialExecutor, run_concurrently
+
+    with ThreadPoolExecutor(2) as ex:
+        assert run_concurrently([functools.partial(_submit_and_wait, ex, x) for x in range(6)], ex) == [0, 1, 4, 9, 16, 25]
+        with pytest.raises(TypeError):
+            run_concurrently([functools.partial(_submit_and_wait, ex, x) for x in (1, "a", 3)], ex)
+    serial, seen = SerialExecutor(), []
+    run_concurrently([lambda i=i: seen.append((i, threading.get_ident())) for i in range(3)], serial)
+    assert seen == [(i, threading.get_ident()) for i in range(3)]
