@@ -167,6 +167,22 @@ def test_optimize_physical_state_phase_writes_a_design_that_walks_physically(cap
     assert code == 0 and "walked 2 steps" in out and "physical world (unilateral contact" in out
 
 
+def test_optimize_with_the_speed_regulator_writes_it_into_the_design(capsys, tmp_path):
+    """--regulator K: the searched designs carry the regulator (its lean in the monodromy the
+    objective measures), and the design file's controller has it."""
+    from biped_oc.context import Context
+    from biped_oc.design import DesignFile
+
+    d = tmp_path / "designs.json"
+    code, out, _ = run(capsys, "optimize", "--regulator", "2.5", "--case", "1", "--budget", "6", "--workers", "1",
+                       "--no-checkpoint", "--output", str(d))
+    assert code == 0 and "Case 1 (paper, ideal world): lambda_s = " in out
+    design = DesignFile.load(d).get("paper", 1)
+    assert design.regulator == 2.5
+    ctrl = Context.load("paper").controller(1, design)
+    assert ctrl.regulator.gain == 2.5 and ctrl.n_c == 1 and "regulator=2.5 s" in repr(ctrl)
+
+
 def test_gait_no_design_writes_figures_by_default(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, out, _ = run(capsys, "gait", "--no-design")
