@@ -207,6 +207,9 @@ class Controller:
         self._n_b = NU * self.relative_degree if self.correction > 0 else 0  # the blend's part of c
         self.regulator = None
         if val.scalar(regulator, "regulator gain [s]", -1e-15) > 0:
+            if phase == "state":  # its lean is a profile in time over [0, T]; a state-phase step may last 3 T
+                raise StateError("the speed regulator works with the time phase; the state phase has its own "
+                                 "pace (the reference follows the hip): use regulator=0 with phase='state'")
             if not hasattr(outputs, "error_weights"):
                 raise StateError("the speed regulator needs outputs linear in the tracking errors (Outputs, eq. 6); "
                                  f"{type(outputs).__name__} has none")

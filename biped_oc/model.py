@@ -277,8 +277,15 @@ def _captured_fd2(out: list[str]):
             out.append(tmp.read().decode(errors="replace").strip())
 
 
+def _stamp(path) -> tuple:
+    """(mtime_ns, size) of a file: a cache of what was parsed from it must know when it changed."""
+    st = os.stat(path)
+    return st.st_mtime_ns, st.st_size
+
+
 @functools.lru_cache(maxsize=8)
-def _load(path: str) -> pin.Model:
+def _load(path: str, stamp: tuple = ()) -> pin.Model:
+    """The URDF's Pinocchio model (cached by path and ``stamp``, :func:`_stamp`)."""
     parser: list[str] = []
     try:
         with _captured_fd2(parser):
@@ -342,7 +349,7 @@ class Biped:
         if np.any(self.armature < 0):
             raise ModelError(f"armature must be >= 0, got {self.armature}")
         self.name = str(name) if name else self.urdf.stem
-        model = pin.Model(_load(str(self.urdf)))
+        model = pin.Model(_load(str(self.urdf), _stamp(self.urdf)))
         model.armature = np.r_[0.0, self.armature]
         self.total_mass = float(sum(model.inertias[i].mass for i in range(1, model.njoints)))
         model.gravity = pin.Motion(np.array([self.force / self.total_mass, 0.0, -GRAVITY]), np.zeros(3))
@@ -678,21 +685,22 @@ class Biped:
 #: stamp and the thread: a worker receives the robot with every task and parses its URDF once.
 _ROBOT_CACHE: dict = {}
 _ROBOT_CACHE_SIZE = 16
+_ROBOT_CACHE_LOCK = __import__("threading").Lock()
 
 
 def _rebuild(urdf, slope, force, mu, armature=(0.0,) * NU, name=None):
     import threading
 
     try:
-        st = os.stat(urdf)
-        stamp = (st.st_mtime_ns, st.st_size)
+        stamp = _stamp(urdf)
     except OSError:
         stamp = None  # Biped() names the problem
     key = (urdf, stamp, slope, force, mu, tuple(armature), name, threading.get_ident())
     robot = _ROBOT_CACHE.get(key) if stamp is not None else None
     if robot is None:
         robot = Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name)
-        if len(_ROBOT_CACHE) >= _ROBOT_CACHE_SIZE:
-            _ROBOT_CACHE.pop(next(iter(_ROBOT_CACHE)))
-        _ROBOT_CACHE[key] = robot
+        with _ROBOT_CACHE_LOCK:  # threads of one worker (dask) unpickle side by side
+            while len(_ROBOT_CACHE) >= _ROBOT_CACHE_SIZE:
+                _ROBOT_CACHE.pop(next(iter(_ROBOT_CACHE)), None)
+            _ROBOT_CACHE[key] = robot
     return robot

@@ -197,9 +197,22 @@ class Reproduction:
     def _key(self, name: str) -> dict:
         plan = asdict(self.plan)
         key = {"plan": {k: _jsonable(plan[k]) for k in STAGE_FIELDS[name]}, "robot": self.robot.identity()}
-        if name in ("basins", "convergence", "ramps"):  # walked designs are the code's: other ones, other results
-            key["designs"] = json.loads(json.dumps({"derived": DERIVED, "worlds": WORLD, "ramped": RAMP_DESIGNS}))
+        if name == "designs":  # the families searched
+            key["runs"] = json.loads(json.dumps(DESIGN_RUNS))
+        if name in ("basins", "convergence", "ramps"):  # other walked designs, other results
+            key["designs"] = {"walked": json.loads(json.dumps({"worlds": WORLD, "ramped": RAMP_DESIGNS})),
+                              "digest": self._designs_digest()}
         return key
+
+    def _designs_digest(self) -> str | None:
+        """SHA-256 of the run's design file's designs without their records (what is walked:
+        a derived design's resolved options, e.g. the chosen lean gain, included)."""
+        if not self.designs_path.exists():
+            return None
+        files = DesignFile.load(self.designs_path)
+        body = {n: {c: {k: v for k, v in d.to_dict().items() if k != "record"} for c, d in sorted(e.items())
+                    if c.startswith("case")} for n, e in sorted(files.sets.items())}
+        return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
     def _stored(self, name: str):
         """The stage's stored data if it was made with this plan and robot and no earlier stage
@@ -258,11 +271,11 @@ class Reproduction:
                                                 "convergence": convergence, "ramps": self.ramps})
             results = {"plan": asdict(self.plan), "robot": self.robot.identity(), "gait": gait, "designs": designs,
                        "basins": basins, "convergence": conv, "ramps": ramps, "paper": PAPER, "worlds": worlds,
-                       "timing_s": self.timing, "versions": versions()}
+                       "timing_s": {k: self.timing[k] for k in STAGE_FIELDS if k in self.timing}, "versions": versions()}
             write_json_atomic(self.out / "results.json", results)
             write_report(self.out, results, self.context, log=self.log, overview=self.overview, executor=ex,
                          walk_figures=figures or None)
-        self.log(f"reproduction done in {time.perf_counter() - t0:.0f} s (stages {', '.join(f'{k} {v:.0f} s' for k, v in self.timing.items())}"
+        self.log(f"reproduction done in {time.perf_counter() - t0:.0f} s (stages {', '.join(f'{k} {v:.0f} s' for k, v in results['timing_s'].items())}"
                  "; the walking studies run side by side)")
         return results
 

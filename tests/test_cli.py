@@ -176,8 +176,8 @@ def test_optimize_with_the_speed_regulator_writes_it_into_the_design(capsys, tmp
     d = tmp_path / "designs.json"
     code, out, _ = run(capsys, "optimize", "--regulator", "2.5", "--case", "1", "--budget", "6", "--workers", "1",
                        "--no-checkpoint", "--output", str(d))
-    assert code == 0 and "Case 1 (paper, ideal world): lambda_s = " in out
-    design = DesignFile.load(d).get("paper", 1)
+    assert code == 0 and "Case 1 (paper_lean, ideal world): lambda_s = " in out
+    design = DesignFile.load(d).get("paper_lean", 1)
     assert design.regulator == 2.5
     ctrl = Context.load("paper").controller(1, design)
     assert ctrl.regulator.gain == 2.5 and ctrl.n_c == 1 and "regulator=2.5 s" in repr(ctrl)

@@ -314,6 +314,19 @@ def test_the_lean_offsets_the_stance_hip_reference(case, regulated, gait):
     assert np.abs(res.y[late] - want).max() < 1e-5 * np.abs(want).max()
 
 
+def test_a_regulated_controller_goes_through_pickle(regulated, gait, rng):
+    """Workers get the controller with every task: the regulator (its nominal rate and G) comes along."""
+    import pickle
+
+    c = regulated[2]
+    back = pickle.loads(pickle.dumps(c))
+    q, v = gait.evaluate(0.2)[:2]
+    xe = np.r_[0.2, q, 0.98 * v, rng.normal(size=c.n_c)]
+    np.testing.assert_array_equal(back.vector_field(xe), c.vector_field(xe))
+    q0, v0 = gait.evaluate(0.0)[:2]
+    assert back.regulator.lean(q0, 0.95 * v0) == c.regulator.lean(q0, 0.95 * v0) > 0
+
+
 def test_the_regulator_is_validated(ctx):
     from biped_oc.design import Design
 
@@ -321,6 +334,8 @@ def test_the_regulator_is_validated(ctx):
         ctx.controller(2, "robust", regulator=-1.0)
     with pytest.raises(StateError, match="regulator"):
         Design("x", 1, np.eye(5), regulator=float("nan"))
+    with pytest.raises(StateError, match="speed regulator works with the time phase"):
+        ctx.controller(2, "robust", regulator=1.0, phase="state")
     d = ctx.design(2, "robust")
     assert "regulator" not in d.to_dict()  # the paper's controller: files unchanged
     back = Design.from_dict(d.with_(regulator=2.5).to_dict())

@@ -260,9 +260,14 @@ def test_a_worker_parses_a_urdf_once_per_thread_and_again_when_the_file_changes(
     t.start()
     t.join()
     assert other[0] is not a
+    text = path.read_text()
+    heavier = text.replace('<mass value="10.0"', '<mass value="11.0"', 1)  # the torso, 10 -> 11 kg
+    assert heavier != text
+    path.write_text(heavier)
     st = os.stat(path)
-    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # the file changed (its stamp)
-    assert pickle.loads(blob) is not a
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # a new stamp even within the clock's tick
+    c = pickle.loads(blob)
+    assert c is not a and c.total_mass == pytest.approx(a.total_mass + 1.0)  # parsed again, not an old model
 
 
 def _mass_matrix_in_worker(robot, q):

@@ -66,6 +66,23 @@ def test_the_overview_links_every_robots_report(tmp_path):
 
 
 @pytest.mark.slow
+def test_side_by_side_on_a_pool_finds_what_the_serial_run_finds(first_run, tmp_path):
+    """The threaded paths (families, searches, the three studies and the early walk figures side
+    by side on a process pool) give the serial run's designs, s* and ramps."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    _, serial, _ = first_run
+    with ProcessPoolExecutor(2) as pool:
+        pooled = Reproduction(tmp_path / "pooled", Plan(**TINY), pool, log=lambda *_: None).run()
+    assert pooled["designs"].keys() == serial["designs"].keys()
+    assert all(pooled["designs"][k]["best"]["x"] == serial["designs"][k]["best"]["x"] for k in serial["designs"])
+    assert {k: v["s_star"] for k, v in pooled["basins"]["s_star"].items()} == \
+        {k: v["s_star"] for k, v in serial["basins"]["s_star"].items()}
+    assert [r["value_at_fall"] for r in pooled["ramps"]["runs"]] == [r["value_at_fall"] for r in serial["ramps"]["runs"]]
+    assert (tmp_path / "pooled" / "figures" / "fig2_convergence_physical.png").is_file()
+
+
+@pytest.mark.slow
 def test_a_rerun_resumes_every_stage(first_run):
     out, results, _ = first_run
     logs = []

@@ -14,7 +14,7 @@ def run(args) -> int:
     out = Path(args.output)
     ckpt_dir = out.parent / (out.stem + ".checkpoints")
     ctx = context(args)
-    name = args.name or args.objective + ("_state" if args.phase == "state" else "")
+    name = args.name or args.objective + ("_state" if args.phase == "state" else "") + ("_lean" if args.regulator else "")
     fixed = {"phase": args.phase} if args.phase != "time" else {}
     if args.kp is not None:
         fixed["Kp"] = args.kp
@@ -69,7 +69,7 @@ def add_parser(sub) -> None:
                    help="gain k [s] of the event-based speed regulator (torso lean per rad/s of missing hip rate; "
                         "default 0: none)")
     p.add_argument("--name", default=None,
-                   help="design name in the file (default the objective, with _state for the state phase)")
+                   help="design name in the file (default the objective, with _state for the state phase, _lean with a regulator)")
     p.add_argument("--case", type=int, nargs="+", choices=[1, 2], default=[1, 2], help="cases to optimize (default 1 2)")
     p.add_argument("--budget", type=positive_int, nargs="+", default=[2000, 3000],
                    help="objective evaluations: one number, or Case 1 and Case 2 (default 2000 3000)")

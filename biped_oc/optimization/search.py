@@ -351,8 +351,10 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
                     return evaluate(context, param, objective, x, FINAL_INTERVALS).to_dict()
 
             def measured(c) -> dict:
-                b = s_star(_controller(context, settings, c.x), ex, s_max=settings.basin_max, tol=settings.basin_tol,
-                           steps=settings.basin_steps, options=WalkOptions(world=settings.walk_world()), workers=workers)
+                with _IN_PROCESS:  # building it may compute with the shared robot (a gait variant, a state phase)
+                    ctrl = _controller(context, settings, c.x)
+                b = s_star(ctrl, ex, s_max=settings.basin_max, tol=settings.basin_tol, steps=settings.basin_steps,
+                           options=WalkOptions(world=settings.walk_world()), workers=workers)
                 return {**final(c.x), "s_star": b.s_star, "basin": b.to_dict()}
 
             best = final(ranked[0].x)
