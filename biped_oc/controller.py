@@ -134,13 +134,16 @@ class SpeedRegulator:
         self.rate_nominal = self.hip.rate(q, v)
         self.G = np.column_stack([Cm @ LEAN_DIRECTION for Cm in C])  # (4, 3)
 
+    def _unclipped(self, q, v) -> float:
+        return self.gain * (self.rate_nominal - self.hip.rate(q, v))
+
     def lean(self, q, v) -> float:
         """The step's lean [rad] from its post-impact state."""
-        return float(np.clip(self.gain * (self.rate_nominal - self.hip.rate(q, v)), -LEAN_LIMIT, LEAN_LIMIT))
+        return float(np.clip(self._unclipped(q, v), -LEAN_LIMIT, LEAN_LIMIT))
 
     def lean_jacobian(self, q, v) -> np.ndarray:
         """``d delta / d(q, v)``, shape ``(10,)`` (zero where the lean is clipped)."""
-        if abs(self.gain * (self.rate_nominal - self.hip.rate(q, v))) >= LEAN_LIMIT:
+        if abs(self._unclipped(q, v)) >= LEAN_LIMIT:
             return np.zeros(2 * NQ)
         return -self.gain * self.hip.rate_jacobian(q, v)
 
@@ -148,7 +151,7 @@ class SpeedRegulator:
         """``(..., 3)``: the rho-derivatives of orders shift..shift+2 of the profile (0 outside [0, T))."""
         u = 2.0 * np.asarray(rho, dtype=float) / self.T - 1.0
         vals = (u[..., None] ** _LEAN_POWERS) @ _LEAN[shift: shift + 3].T * (2.0 / self.T) ** np.arange(shift, shift + 3.0)
-        return np.where((np.abs(u) < 1.0)[..., None] | (u == -1.0)[..., None], vals, 0.0)
+        return np.where(((u >= -1.0) & (u < 1.0))[..., None], vals, 0.0)
 
     def column(self, rho, shift: int = 0) -> np.ndarray:
         """``(..., 4)``: the lean's column of the correction matrix, ``G b^(shift..shift+2)(rho)``."""
@@ -205,8 +208,8 @@ class Controller:
         self.correction = val.scalar(correction, "correction (fraction of T)", -1e-15, 1.0 + 1e-15)
         self.rho_c = self.correction * gait.T
         self._n_b = NU * self.relative_degree if self.correction > 0 else 0  # the blend's part of c
-        self.regulator = None
-        if val.scalar(regulator, "regulator gain [s]", -1e-15) > 0:
+        regulator = val.scalar(regulator, "regulator gain [s]", -1e-15)
+        if regulator > 0:
             if phase == "state":  # its lean is a profile in time over [0, T]; a state-phase step may last 3 T
                 raise StateError("the speed regulator works with the time phase; the state phase has its own "
                                  "pace (the reference follows the hip): use regulator=0 with phase='state'")
@@ -223,13 +226,14 @@ class Controller:
         self.phase = phase
         self._state = state_phase(gait) if phase == "state" else None
         self._batched = bool(outputs.batched) and self._state is None  # _law_batch in one numpy pass
-        if hasattr(outputs, "error_weights"):
+        if self._state is not None or regulator > 0:
             # Phi = sum_m C_m e^(m) and y^(k) = sum_m W_k[m] e^(m) in the tracking errors
             self._W = outputs.error_weights()
             self._C = [self._W[-1][m] + sum(K[:, None] * W[m] for K, W in zip(self._gain_list(), self._W[:-1]))
                        for m in range(3)]
-        if regulator > 0:
-            self.regulator = SpeedRegulator(regulator, gait, self._C)
+        #: the speed regulator (None: the paper's controller)
+        self.regulator = SpeedRegulator(regulator, gait, self._C) if regulator > 0 else None
+        if self.regulator:
             self.n_c += 1
             self.c_end = max(self.rho_c, gait.T)
         self.design: Design | None = None

@@ -281,7 +281,7 @@ class _Problem:
         keys = list(f0)
         sizes = np.cumsum([0] + [np.size(f0[k]) for k in keys])
 
-        def values(points):  # the shifted problems, in halves on the executor's workers
+        def values(points):  # the shifted problems, one part per worker of the executor
             chunks = np.array_split(np.arange(len(points)), self.workers)
             parts = self.executor.map(_stacked_values, [self] * len(chunks), [[points[i] for i in c] for c in chunks],
                                       [keys] * len(chunks))
@@ -504,9 +504,7 @@ def design_gait(robot: Biped | None = None, spec: GaitSpec | None = None, *, pro
     spec.validate(robot)
     t0 = time.perf_counter()
     prob = _Problem(robot, spec)
-    from .studies import SerialExecutor
-
-    if executor is not None and not isinstance(executor, SerialExecutor):
+    if executor is not None:
         prob.executor, prob.workers = executor, val.integer(workers, "workers", 1)
     p0 = start or initial_guess(robot, spec)
     if p0.alpha.shape[1] != spec.degree + 1:

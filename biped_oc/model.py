@@ -33,6 +33,7 @@ import json
 import os
 import sys
 import tempfile
+import threading
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -681,26 +682,17 @@ class Biped:
                              f"(tolerance {foot_tolerance} m)")
 
 
-#: Robots rebuilt in this process (see Biped.__reduce__), by their arguments, the URDF file's
-#: stamp and the thread: a worker receives the robot with every task and parses its URDF once.
-_ROBOT_CACHE: dict = {}
-_ROBOT_CACHE_SIZE = 16
-_ROBOT_CACHE_LOCK = __import__("threading").Lock()
-
-
 def _rebuild(urdf, slope, force, mu, armature=(0.0,) * NU, name=None):
-    import threading
-
+    """A robot unpickled in this process (see Biped.__reduce__): a worker receives the robot with
+    every task, so it is taken from a cache keyed by its arguments, the URDF file's stamp and the
+    thread (a robot's scratch buffers are its thread's), and the URDF is parsed once."""
     try:
         stamp = _stamp(urdf)
-    except OSError:
-        stamp = None  # Biped() names the problem
-    key = (urdf, stamp, slope, force, mu, tuple(armature), name, threading.get_ident())
-    robot = _ROBOT_CACHE.get(key) if stamp is not None else None
-    if robot is None:
-        robot = Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name)
-        with _ROBOT_CACHE_LOCK:  # threads of one worker (dask) unpickle side by side
-            while len(_ROBOT_CACHE) >= _ROBOT_CACHE_SIZE:
-                _ROBOT_CACHE.pop(next(iter(_ROBOT_CACHE)), None)
-            _ROBOT_CACHE[key] = robot
-    return robot
+    except OSError:  # Biped() names the problem
+        return Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name)
+    return _cached_robot(urdf, stamp, slope, force, mu, tuple(armature), name, threading.get_ident())
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_robot(urdf, stamp, slope, force, mu, armature, name, thread) -> "Biped":
+    return Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name)

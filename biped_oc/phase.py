@@ -102,15 +102,14 @@ class StatePhase:
     def __init__(self, gait: Gait):
         self.gait = gait
         robot = gait.robot
-        self.l1, self.l2 = robot.l_shin, robot.l_thigh
-        self.hip = HipAngle(self.l1, self.l2)
+        self.hip = HipAngle(robot.l_shin, robot.l_thigh)
         q0 = gait.evaluate(0.0)[0]
         qT = gait.evaluate(gait.T)[0]
         self.theta_plus, self.theta_minus = self.theta(q0), self.theta(qT)
         self.dtheta = self.theta_minus - self.theta_plus
         rho = np.linspace(0.0, gait.rho_max, 2001)
         q, v = gait.evaluate(rho)[:2]
-        rate = np.array([self.theta_q(qi) @ vi for qi, vi in zip(q, v)])
+        rate = np.array([self.hip.rate(qi, vi) for qi, vi in zip(q, v)])
         if not (self.dtheta > 0 and np.all(rate > 0)):
             raise GaitError(f"the hip angle about the stance foot does not increase along the gait (its least rate "
                             f"{rate.min():.3g} rad/s, range {self.dtheta:.3g} rad): it cannot be the phase variable")
@@ -119,10 +118,6 @@ class StatePhase:
         self._build()
 
     # ------------------------------------------------------------------ theta(q) and its derivatives
-    def _phi(self, q1: float) -> tuple[float, float, float, float]:
-        """phi(q1) = atan2(l2 s, l1 + l2 c) and its first three derivatives (:class:`HipAngle`)."""
-        return self.hip.phi(q1)
-
     def theta(self, q) -> float:
         """Angle of the hip about the stance foot from the vertical [rad], positive forward."""
         return self.hip.theta(q)
@@ -137,7 +132,7 @@ class StatePhase:
     def tau_derivatives(self, q) -> tuple[float, np.ndarray, float, float]:
         """``(tau, tau_q (5,), tau_11, tau_111)``: tau depends on q0 linearly and on q1 through phi,
         so its Hessian has the single entry tau_11 = d^2 tau / dq1^2 (and likewise the third)."""
-        phi, d1, d2, d3 = self._phi(float(q[1]))
+        phi, d1, d2, d3 = self.hip.phi(float(q[1]))
         g = np.zeros(NQ)
         g[0], g[1] = 1.0 / self.dtheta, d1 / self.dtheta
         return (float(q[0]) + phi - self.theta_plus) / self.dtheta, g, d2 / self.dtheta, d3 / self.dtheta
@@ -207,8 +202,8 @@ class StatePhase:
         jump, between nodes), as two Hermite pieces split there: ``(i, tau_s, left, right)``
         (each piece ``(width, start, table (1, 4, 8, 5))``), or None."""
         g = self.gait
-        stop = getattr(g, "_stop", None)
-        if g.extension != "hold" or stop is None or g.T + stop >= g.rho_max:
+        stop = g._stop
+        if g.extension != "hold" or g.T + stop >= g.rho_max:
             return None
         rho_s = g.T + stop
         tau_s = self.tau(g.evaluate(rho_s)[0])

@@ -219,8 +219,8 @@ class Reproduction:
         was recomputed; else None (and every later stage is recomputed too)."""
         path = self.out / f"stage_{name}.json"
         if path.exists() and not self._dirty:
-            stored = read_json(path, "stage record")
-            if {k: stored.get(k) for k in self._key(name)} == self._key(name):
+            stored, key = read_json(path, "stage record"), self._key(name)
+            if {k: stored.get(k) for k in key} == key:
                 self.log(f"[{name}] done before: {path.name} (resume)")
                 self.timing[name] = stored["elapsed_s"]
                 return stored["data"]
@@ -367,9 +367,8 @@ class Reproduction:
         return name in self.context.designs.sets
 
     def _controller(self, name: str, case: int):
-        ctx = self.context
-        with self._lock:
-            return ctx.controller(case, name)
+        with self._lock:  # built from the studies' threads
+            return self.context.controller(case, name)
 
     # -- 3
     def basins(self, designs: dict) -> dict:
@@ -378,11 +377,11 @@ class Reproduction:
         by side on the executor."""
         p = self.plan
         measured = {f"{key}_{d['settings']['world']}": d["basin"] for key, d in designs.items() if d.get("basin")}
-        searches = {}
+        keys, searches = [], {}  # every (design, case, world) in report order; those still to measure
         for name in filter(self._made, WORLD):
             for world in (("ideal", "physical") if WORLD[name] == "ideal" or name in DESIGN_RUNS else ("physical",)):
                 for case in (1, 2):
-                    key = f"{name}_case{case}_{world}"
+                    keys.append(key := f"{name}_case{case}_{world}")
                     if key not in measured:
                         searches[key] = functools.partial(
                             s_star, self._controller(name, case), self.ex, s_max=p.basin_max, tol=p.basin_tol,
@@ -394,9 +393,7 @@ class Reproduction:
                     options=walk_options(WORLD[name]), workers=self.workers)
                 for name in ("robust", "physical") for case in (1, 2)}
         res = dict(zip([*searches, *maps], run_concurrently([*searches.values(), *maps.values()], self.ex)))
-        s = {key: (measured[key] if key in measured else res[key].to_dict())
-             for key in (f"{name}_case{case}_{world}" for name in WORLD for world in ("ideal", "physical")
-                         for case in (1, 2)) if key in measured or key in searches}
+        s = {key: measured[key] if key in measured else res[key].to_dict() for key in keys}
         for name in filter(self._made, WORLD):
             self.log(f"  s* of {name}: " + ", ".join(f"{k.split('_')[-1]} case {k.split('case')[1][0]} {v['s_star']:.3g}"
                                                      for k, v in s.items() if k.startswith(name + "_case")))
@@ -442,8 +439,8 @@ def lean_gain(robot: Biped, gait, case1, case2) -> tuple[float | None, dict]:
         return [round(float(monodromy(Controller.from_design(robot, gait, d.with_(regulator=k))).lambda_s), 4)
                 for d in (case1, case2)]
 
-    base, measured = lam(0.0), {}
-    measured[0.0] = base
+    measured = {0.0: lam(0.0)}
+    base = measured[0.0]
     for k in LEAN_GAINS:
         measured[k] = lam(k)
         if all(m <= b + LEAN_TOLERANCE for m, b in zip(measured[k], base)):

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from biped_oc import Biped
-from biped_oc.studies import SerialExecutor  # noqa: F401  (the tests' executor: runs and counts in-process)
 
 #: Ranges of the random states: absolute link angles stay within +-MAX_LINK_ANGLE of
 #: the vertical so the stance leg and the torso point up and the hip is above the foot.

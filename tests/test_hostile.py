@@ -58,9 +58,7 @@ from biped_oc.optimization import Settings, evaluate, optimize
 from biped_oc.optimization.objectives import PENALTY_INVALID, Objective, Parameterization
 from biped_oc.simulation import World, load_result, simulate
 from biped_oc.stability import monodromy
-from biped_oc.studies import E_Q, E_V, RampJob, WalkJob, fig2_walk, ramp, s_star, walk
-
-from conftest import SerialExecutor
+from biped_oc.studies import E_Q, E_V, RampJob, SerialExecutor, WalkJob, fig2_walk, ramp, s_star, walk
 
 CASE_SECONDS = 5.0
 """A case that takes longer than this failed even if it ended the right way (the 20 s timeout of

@@ -21,8 +21,7 @@ from biped_oc.optimization import (
 from biped_oc.outputs import Outputs
 from biped_oc.optimization.search import FINAL_INTERVALS
 from biped_oc.stability import monodromy
-
-from conftest import SerialExecutor
+from biped_oc.studies import SerialExecutor
 
 
 def test_case1_parameterization_round_trip():
@@ -176,7 +175,7 @@ def test_searches_side_by_side_find_what_they_find_alone(ctx):
     import functools
     from concurrent.futures import ProcessPoolExecutor
 
-    from biped_oc.studies import SerialExecutor, run_concurrently
+    from biped_oc.studies import run_concurrently
 
     runs = [Settings(case=1, budget=48, seed=s, intervals=40, restarts=1) for s in (3, 4)]
     alone = [optimize(st, ctx, SerialExecutor()).best["x"] for st in runs]

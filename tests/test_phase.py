@@ -188,8 +188,10 @@ def test_user_outputs_need_the_time_phase(robot, gait):
 def test_a_gait_whose_hip_does_not_advance_is_refused(gait, monkeypatch):
     from biped_oc.exceptions import GaitError
 
-    forward = StatePhase.theta_q
-    monkeypatch.setattr(StatePhase, "theta_q", lambda self, q: -forward(self, q))  # as if it moved back
+    from biped_oc.phase import HipAngle
+
+    forward = HipAngle.rate
+    monkeypatch.setattr(HipAngle, "rate", lambda self, q, v: -forward(self, q, v))  # as if it moved back
     with pytest.raises(GaitError, match="does not increase along the gait"):
         StatePhase(gait)
 

@@ -12,10 +12,8 @@ import pytest
 
 from biped_oc import StateError
 from biped_oc.simulation import load_result
-from biped_oc.studies import (E_Q, E_V, Basin, RampJob, RecordedWalkJob, WalkJob, WalkOptions, WalkOutcome, basin_map,
-                              converged, ramp, recorded_walk, s_star, walk)
-
-from conftest import SerialExecutor
+from biped_oc.studies import (E_Q, E_V, Basin, RampJob, RecordedWalkJob, SerialExecutor, WalkJob, WalkOptions,
+                              WalkOutcome, basin_map, converged, ramp, recorded_walk, s_star, walk)
 
 
 @pytest.fixture(scope="module")
