@@ -108,7 +108,8 @@ def test_no_correction_changes_nothing(ctx):
     """The physical design's correction (0.74 T) set to 0 is the plain IO law of its outputs and gains."""
     assert ctx.controller(2, "physical", controller="io", limits=None).n_c == 4
     b = ctx.controller(2, "physical", controller="io", limits=None, correction=0.0)
-    a = Controller(ctx.robot, b.gait, b.outputs, b.Kp)
+    d = ctx.design(2, "physical")  # the plain law built from the design file's own matrices and gain
+    a = Controller(ctx.robot, ctx.gait.with_extension(d.extension), d.outputs(), d.Kp)
     assert b.n_c == 0 and b.nx == 11
     assert monodromy(a).lambda_s == monodromy(b).lambda_s
 
@@ -231,17 +232,21 @@ def test_the_ideal_controller_falls_in_the_physical_world(ctx, gait):
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_the_batched_correction_is_the_correction_matrix(case, corrected, rng):
+@pytest.mark.parametrize("which, rtol", [("corrected", 1e-12), ("regulated", 1e-11)])
+def test_the_batched_correction_is_the_correction_matrix(case, which, rtol, request, rng):
     """The right-hand side's per-step polynomial of W_c(rho) c (all stages at once) equals
-    correction_matrix(rho) @ c at every phase, and a new step's c replaces the cached one."""
-    c = corrected[case]
-    rho = np.r_[0.0, rng.uniform(0.0, c.rho_c, 5), c.rho_c * (1 - 1e-9), c.rho_c, 0.9 * c.gait.T]
+    correction_matrix(rho) @ c at every phase, and a new step's c replaces the cached one
+    (with the regulator: its lean's column over the whole step too)."""
+    c = request.getfixturevalue(which)[case]
+    T = c.gait.T
+    rho = np.r_[0.0, rng.uniform(0.0, c.rho_c, 5), c.rho_c * (1 - 1e-9), c.rho_c, 0.9 * T,
+                rng.uniform(0.0, c.c_end, 3), c.c_end, 1.1 * T]
     for _ in range(2):  # two steps: two correction states
         cc = rng.normal(size=c.n_c)
         want = np.array([c.correction_matrix(float(r)) @ cc for r in rho])
         got = c._correction_batch(rho, cc)
-        assert np.abs(got - want).max() <= 1e-12 * np.abs(want).max()
-        assert np.all(got[rho >= c.rho_c] == 0.0)
+        assert np.abs(got - want).max() <= rtol * np.abs(want).max()
+        assert np.all(got[rho >= c.c_end] == 0.0)
 
 
 # --------------------------------------------------------------------------- the speed regulator
@@ -287,10 +292,6 @@ def test_the_regulated_correction_state_and_its_jacobians(case, regulated, gait,
     xe = np.r_[rho, q + 0.02 * rng.normal(size=5), v + 0.1 * rng.normal(size=5), 0.1 * rng.normal(size=c.n_c)]
     fd = jacobian(c.vector_field, xe)
     assert np.abs(c.vector_field_jacobian(xe) - fd).max() < 1e-6 * max(1.0, np.abs(fd).max())
-    rho = np.r_[0.0, rng.uniform(0.0, c.gait.T, 6), c.gait.T, 1.1 * c.gait.T]
-    cc = rng.normal(size=c.n_c)
-    want = np.array([c.correction_matrix(float(r)) @ cc for r in rho])
-    assert np.abs(c._correction_batch(rho, cc) - want).max() <= 1e-11 * np.abs(want).max()
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -353,4 +354,4 @@ def test_the_backward_push_limit_is_the_gaits_not_the_motors_or_the_ground(capsy
     lines = [ln for ln in capsys.readouterr().out.splitlines() if "falls at" in ln]
     values = {ln.split("falls at")[1].split()[0] for ln in lines}
     assert len(lines) == 3 and len(values) == 1, lines
-    assert -10.0 < float(values.pop()) < -5.0
+    assert float(values.pop()) == -7.5  # README, table C (the ramp's resolution: 0.5 N)

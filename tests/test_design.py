@@ -203,9 +203,7 @@ def test_context_controller_overrides(ctx):
 def test_a_derived_designs_record_says_its_own_world_and_what_it_was_made_from(robot_name):
     """paper_qp, paper_state and robust_state reuse another design's outputs and gains: their
     records say so and which world they are walked in, the base's measurements kept apart."""
-    from biped_oc.reproduce import DERIVED, WORLD
-
-    from biped_oc.reproduce import lean_gain
+    from biped_oc.reproduce import DERIVED, WORLD, lean_gain
 
     robot = load_robot(robot_name)
     f = shipped_designs(robot)

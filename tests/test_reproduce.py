@@ -12,8 +12,7 @@ import pytest
 
 from biped_oc.design import DesignFile
 from biped_oc.reproduce import DERIVED, DESIGN_RUNS, RAMP_DESIGNS, STAGE_FIELDS, WORLD, Plan, Reproduction
-
-from conftest import SerialExecutor
+from biped_oc.studies import SerialExecutor
 
 TINY = dict(gait="shipped", budget_paper=(16, 16), budget_robust=(16, 16), budget_physical=(8, 8), restarts=1, top_k=1,
             basin_max=0.5, basin_tol=0.5, walk_steps=2, grid=2, grid_steps=1, ramp_steps=2)
@@ -28,7 +27,7 @@ def first_run(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_report_files(first_run, gait):
+def test_report_files(first_run, robot, gait):
     out, results, logs = first_run
     for name in ("index.html", "table.md", "results.json", "gait.json", "designs.json"):
         assert (out / name).is_file(), name
@@ -37,8 +36,13 @@ def test_report_files(first_run, gait):
     assert results["gait"]["digest"] == gait.digest() and results["robot"]["name"] == "paper"
     families = [f for f in DESIGN_RUNS] + [f for f in DERIVED]
     assert set(results["designs"]) == {f"{f}_case{c}" for f in DESIGN_RUNS for c in (1, 2)}
-    made = DesignFile.load(out / "designs.json").sets  # physical_lean only if a lean gain passes its rule
+    from biped_oc.reproduce import lean_gain
+
+    files = DesignFile.load(out / "designs.json")
+    made = files.sets  # physical_lean only if a lean gain passes its rule
     assert set(made) >= set(DESIGN_RUNS) | (set(DERIVED) - {"physical_lean"})
+    k, _ = lean_gain(robot, gait, files.get("physical", 1), files.get("physical", 2))
+    assert ("physical_lean" in made) == (k is not None)
     assert len(results["ramps"]["runs"]) == len([d for d in RAMP_DESIGNS if d in made]) * 2 * 4
     # every design has s* in its world (the paper's QP-made design only in the physical one)
     assert {f"{f}_case{c}_{WORLD[f]}" for f in families if f in made for c in (1, 2)} <= set(results["basins"]["s_star"])
@@ -76,9 +80,11 @@ def test_side_by_side_on_a_pool_finds_what_the_serial_run_finds(first_run, tmp_p
         pooled = Reproduction(tmp_path / "pooled", Plan(**TINY), pool, log=lambda *_: None).run()
     assert pooled["designs"].keys() == serial["designs"].keys()
     assert all(pooled["designs"][k]["best"]["x"] == serial["designs"][k]["best"]["x"] for k in serial["designs"])
-    assert {k: v["s_star"] for k, v in pooled["basins"]["s_star"].items()} == \
-        {k: v["s_star"] for k, v in serial["basins"]["s_star"].items()}
+    # every s* search's trials (scales, outcomes, steps walked, peak torques) and every ramp
+    assert pooled["basins"]["s_star"] == serial["basins"]["s_star"]
     assert [r["value_at_fall"] for r in pooled["ramps"]["runs"]] == [r["value_at_fall"] for r in serial["ramps"]["runs"]]
+    trials = [t for v in serial["basins"]["s_star"].values() for t in v["trials"]]
+    assert any(t["steps"] > 0 for t in trials) and any(t["peak_torque"] > 0 for t in trials)  # walks, not nothing
     assert (tmp_path / "pooled" / "figures" / "fig2_convergence_physical.png").is_file()
 
 
@@ -165,7 +171,7 @@ def test_run_concurrently_keeps_order_and_errors_and_runs_in_process_work_in_ord
     import threading
     from concurrent.futures import ThreadPoolExecutor
 
-    from biped_oc.studies import SerialExecutor, run_concurrently
+    from biped_oc.studies import run_concurrently
 
     with ThreadPoolExecutor(2) as ex:
         assert run_concurrently([functools.partial(_submit_and_wait, ex, x) for x in range(6)], ex) == [0, 1, 4, 9, 16, 25]
