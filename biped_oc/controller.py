@@ -407,8 +407,9 @@ class Controller:
         :meth:`~biped_oc.outputs.OutputFunction.jacobians_batch` (time phase) or the state
         phase's error Jacobians."""
         if self._state is not None:
-            parts = [self._residual_jacobian_at(float(r), qi, vi, ai) for r, qi, vi, ai in zip(ref.rho, q, v, a)]
-            return tuple(np.array([p[k] for p in parts]) for k in range(4))
+            E = self._state.error_jacobians_batch(q, v, a)  # (e, de, dde) x (q, v, a), (N, 5, 5) each
+            P_q, P_v, P_a = (sum(self._C[m] @ E[m, k] for m in range(3)) for k in range(3))
+            return np.zeros((len(ref.rho), NU)), P_q, P_v, P_a
         return self._residual_partials(self.outputs.jacobians_batch(ref, q, v, a))
 
     def _residual_jacobian_at(self, rho: float, q, v, a):

@@ -196,6 +196,7 @@ class StatePhase:
         self._taylor0 = D[0]  # for tau < 0
         self._n = n
         self._split = self._stop_split(D, D_right)
+        self._jac_batch = None  # (the states' bytes, error_jacobians_batch of them)
 
     def _stop_split(self, D, D_right):
         """The interval that holds the end of the hold extension's smooth stop (a second jerk
@@ -278,6 +279,23 @@ class StatePhase:
                  - np.outer(d1, ddtau_q))
         dde_v = -2 * dtau * np.outer(d2, tq) - np.outer(d1, 2 * t11 * v[1] * e1)
         return e_x, de_x, (dde_q, dde_v, P)
+
+
+    def error_jacobians_batch(self, q, v, a) -> np.ndarray:
+        """:meth:`error_jacobians` at ``N`` states ``q, v, a (N, 5)``, stacked ``(3, 3, N, 5, 5)``
+        ((e, de, dde) x (d/dq, d/dv, d/da)): each point's are exactly the one-point method's.
+
+        The monodromy asks for them on the orbit's fixed grid for every candidate output
+        function (they depend on the gait only), so the last batch is kept."""
+        key = (np.asarray(q, float).tobytes(), np.asarray(v, float).tobytes(), np.asarray(a, float).tobytes())
+        cached = self._jac_batch  # read once: another thread may replace it
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        E = np.array([self.error_jacobians(qi, vi, ai) for qi, vi, ai in zip(q, v, a)])  # (N, 3, 3, 5, 5)
+        E = np.ascontiguousarray(E.transpose(1, 2, 0, 3, 4))
+        E.flags.writeable = False
+        self._jac_batch = (key, E)
+        return E
 
 
 def _hermite_table(left, right, h: float) -> np.ndarray:

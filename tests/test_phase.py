@@ -84,6 +84,34 @@ def test_error_jacobians_match_finite_differences(phase, held, rng):
     assert np.max(np.abs(an - fd)) < 1e-6 * np.max(np.abs(fd))
 
 
+def test_batched_error_jacobians_are_the_pointwise_ones_and_kept_for_the_same_states(phase, held, rng):
+    """The monodromy's grid asks for the same states with every candidate output function: the
+    batch is each point's own (bit for bit) and is computed once per set of states."""
+    q, v, a = held.evaluate(np.linspace(0.0, held.T, 7))
+    a = a + rng.normal(size=a.shape)
+    E = phase.error_jacobians_batch(q, v, a)
+    assert E.shape == (3, 3, 7, 5, 5) and not E.flags.writeable
+    for i in range(7):
+        one = phase.error_jacobians(q[i], v[i], a[i])
+        assert all(np.array_equal(E[m, k, i], one[m][k]) for m in range(3) for k in range(3))
+    assert phase.error_jacobians_batch(q.copy(), v.copy(), a.copy()) is E
+    other = phase.error_jacobians_batch(q, v, a + 1.0)
+    assert other is not E and not np.array_equal(other[2, 0], E[2, 0])
+
+
+def test_the_state_phase_residual_jacobian_batch_is_the_pointwise_one(state_ctrl, held):
+    """The batched partials of Phi (the monodromy's) equal one state's at a time."""
+    from biped_oc.outputs import Reference
+
+    for c in state_ctrl.values():
+        rho = np.linspace(0.0, held.T, 5)
+        q, v, a, j = held.evaluate(rho, order=3)
+        batch = c.output_residual_jacobian_batch(Reference(rho, q, v, a, j), q, v, a)
+        for i in range(5):
+            one = c._residual_jacobian_at(float(rho[i]), q[i], v[i], a[i])
+            assert all(np.array_equal(b[i], o) for b, o in zip(batch, one))
+
+
 def test_below_zero_and_beyond_the_table_the_reference_is_defined(phase):
     """The Taylor cubic below tau = 0 continues q_d, q_d', q_d'' (C^2); beyond the table: finite."""
     below, above = phase.reference(-1e-9), phase.reference(0.0)
