@@ -52,6 +52,11 @@ JAC_REFRESH = 4
 """A fresh Jacobian after a step whose Newton iteration needed more than this many iterations
 (else the last one serves: the closed loop's stiff part barely moves along a step, and the
 typical 3 iterations come from its nonlinearity, which a fresh Jacobian does not remove)."""
+STALL_STEPS, STALL_FRACTION = 1000, 1e-4
+"""A stalled integration fails: when the last ``STALL_STEPS`` accepted steps together advanced
+less than ``STALL_FRACTION`` of the span. A right-hand side that switches back and forth (a
+contact mode or a constraint chattering) can hold the step near 1e-10 s without ever
+underflowing, and would otherwise run for hours; a smooth walk step takes a few hundred steps."""
 
 
 @dataclass
@@ -226,6 +231,11 @@ class Radau5:
             g_old = g_new
             fx = f_new
             fs.append(fx)
+            if len(ts) > STALL_STEPS and t - ts[-1 - STALL_STEPS] < STALL_FRACTION * (t_end - t0):
+                status, message = -1, (f"the step size collapsed at t = {t:.6g}: the last {STALL_STEPS} steps advanced "
+                                       f"{t - ts[-1 - STALL_STEPS]:.3g} in all (a right-hand side switching back and "
+                                       "forth, e.g. a contact mode or a constraint chattering)")
+                break
             if stop is not None and stop(t, x, fx):
                 status, message = 2, "stopped by the caller's condition"
                 break
