@@ -120,8 +120,8 @@ def zero_dynamics(robot: Biped, y, qa, dqa, ddqa) -> np.ndarray:
     ``(4,)``) and the unactuated state ``y = (q0, dq0/dt)``. The only copy of this equation:
     the gait's integrator, the gait design's shooting and its exact polish call it.
     """
-    q = np.r_[y[0], qa]
-    v = np.r_[y[1], dqa]
+    q, v = np.empty(NQ), np.empty(NQ)  # (y0, qa) and (y1, dqa); not np.r_, which costs 8 us a call here
+    q[0], q[1:], v[0], v[1:] = y[0], qa, y[1], dqa
     return np.array([y[1], robot.unactuated_acceleration(q, v, ddqa)])
 
 

@@ -244,20 +244,26 @@ class _Problem:
         An = [p.alpha @ b for b in self._Bn]  # (4, N+1) each
         Am = [p.alpha @ b for b in self._Bm]  # (4, N)
         robot = self.robot
+        nodes, mids = [np.ascontiguousarray(A.T) for A in An], [np.ascontiguousarray(A.T) for A in Am]  # rows: nodes
+        qb, vb = np.empty(NQ), np.empty(NQ)
 
-        def f(y, A, i):
-            return zero_dynamics(robot, y, A[0][:, i], A[1][:, i], A[2][:, i])
+        def f(y0, y1, A, i):
+            """zero_dynamics (gait.py) in scalars: (dq0/dt, d2q0/dt2) with the actuated joints at row i of A."""
+            qb[0], qb[1:], vb[0], vb[1:] = y0, A[0][i], y1, A[1][i]
+            return y1, robot.unactuated_acceleration(qb, vb, A[2][i])
 
-        y = np.array([p.q0, p.dq0])
-        ys = [y]
+        # RK4 in scalars (the same operations as on 2-vectors, in the same order: the same numbers;
+        # numpy's per-call overhead on 2-vectors was most of the shooting's time)
+        y0, y1 = p.q0, p.dq0
+        ys = [(y0, y1)]
         for i in range(self.n_ext):
-            k1 = f(y, An, i)
-            k2 = f(y + h / 2 * k1, Am, i)
-            k3 = f(y + h / 2 * k2, Am, i)
-            k4 = f(y + h * k3, An, i + 1)
-            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            ys.append(y)
-        ys = np.array(ys)
+            a0, a1 = f(y0, y1, nodes, i)
+            b0, b1 = f(y0 + h / 2 * a0, y1 + h / 2 * a1, mids, i)
+            c0, c1 = f(y0 + h / 2 * b0, y1 + h / 2 * b1, mids, i)
+            d0, d1 = f(y0 + h * c0, y1 + h * c1, nodes, i + 1)
+            y0, y1 = y0 + h / 6 * (a0 + 2 * b0 + 2 * c0 + d0), y1 + h / 6 * (a1 + 2 * b1 + 2 * c1 + d1)
+            ys.append((y0, y1))
+        ys = np.array(ys, dtype=float)
         q = np.column_stack([ys[:, 0], An[0].T])
         v = np.column_stack([ys[:, 1], An[1].T])
         a0 = np.array([robot.unactuated_acceleration(q[i], v[i], An[2][:, i]) for i in self.path_idx])
@@ -303,10 +309,10 @@ class _Problem:
         q_band, v_band = q[self.band_idx], v[self.band_idx]
         q, v = q[: N + 1], v[: N + 1]
         u, F, hsw = [], [], []
-        for i in idx:
-            u.append(robot.inverse_dynamics(q[i], v[i], a[i])[1:])
-            F.append(robot.ground_reaction(q[i], v[i], a[i]))
-            hsw.append(robot.swing_foot_height(q[i]))
+        for i in idx:  # the robot's unchecked paths: the shooting's arrays are finite floats of shape (5,)
+            u.append(robot.rnea(q[i], v[i], a[i])[1:])
+            F.append(robot.reaction(q[i], v[i], a[i]))
+            hsw.append(float(robot.normal @ robot.swing_foot_unchecked(q[i])[0]))
         u, F, hsw = np.array(u), np.array(F), np.array(hsw)
         cost = np.trapezoid(np.sum(u**2, axis=1), self.rho[idx]) / self.T / spec.torque_limit**2
         # end of step: foot on the ground at the requested step length, periodic through the impact

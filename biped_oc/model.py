@@ -436,7 +436,7 @@ class Biped:
 
     def inverse_dynamics(self, q, v, a) -> np.ndarray:
         """Generalized forces M a + h, shape ``(5,)`` [N m] (RNEA)."""
-        return pin.rnea(self.model, self._ws.data, self._q(q), self._v(v), val.vector(a, NQ, "a")).copy()
+        return self.rnea(self._q(q), self._v(v), val.vector(a, NQ, "a"))
 
     def inverse_dynamics_derivatives(self, q, v, a):
         """Derivatives of RNEA: ``(dtau_dq, dtau_dv, M)``, each ``(5, 5)``."""
@@ -470,6 +470,10 @@ class Biped:
         d = self._ws.data
         M = symmetric(pin.crba(self.model, d, q))
         return M, pin.nonLinearEffects(self.model, d, q, v).copy()
+
+    def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """:meth:`inverse_dynamics` without input checks, a new array ``(5,)`` [N m]."""
+        return pin.rnea(self.model, self._ws.data, q, v, a).copy()
 
     def terms_batch(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`terms` at ``N`` states, ``(N, 5, 5)`` and ``(N, 5)`` (no input checks)."""
@@ -526,7 +530,9 @@ class Biped:
         This is the right-hand side of the gait's one-dimensional zero dynamics.
         """
         d = self._ws.data
-        tau0 = pin.rnea(self.model, d, q, v, np.r_[0.0, qdd_a])[0]
+        a = np.zeros(NQ)
+        a[1:] = qdd_a
+        tau0 = pin.rnea(self.model, d, q, v, a)[0]
         return -tau0 / pin.crba(self.model, d, q)[0, 0]
 
     def unactuated_jerk(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, qddd_a: np.ndarray) -> float:
@@ -555,7 +561,10 @@ class Biped:
 
     def swing_foot(self, q) -> tuple[np.ndarray, np.ndarray]:
         """Swing-foot position (x, z) [m] and its Jacobian ``(2, 5)`` in world axes."""
-        q = self._q(q)
+        return self.swing_foot_unchecked(self._q(q))
+
+    def swing_foot_unchecked(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`swing_foot` without input checks (the gait design's hot path)."""
         m, d = self.model, self._ws.data
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
