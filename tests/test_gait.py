@@ -304,6 +304,34 @@ def test_the_design_jacobian_on_a_pool_is_the_serial_one_bit_for_bit(robot):
     assert np.abs(want["eq"]).max() > 0
 
 
+def test_the_shooting_is_rk4_of_the_zero_dynamics_bit_for_bit(robot):
+    """The design's shooting runs RK4 on scalars (numpy's overhead on 2-vectors was most of the
+    design's time): the same numbers as RK4 on 2-vectors through gait.zero_dynamics, and its
+    node checks through the robot's unchecked paths give the checked methods' numbers."""
+    from biped_oc.gait import zero_dynamics
+    from biped_oc.gait_design import _Problem, initial_guess
+
+    prob = _Problem(robot, GaitSpec(nodes=40, path_every=4))
+    p = prob.params(initial_guess(robot, prob.spec).vector())
+    q, v, a = prob.shoot(p)
+    h = prob.T / prob.spec.nodes
+    An, Am = [p.alpha @ b for b in prob._Bn], [p.alpha @ b for b in prob._Bm]
+    y, ys = np.array([p.q0, p.dq0]), []
+    for i in range(prob.n_ext):
+        ys.append(y)
+        k1 = zero_dynamics(robot, y, *(An[k][:, i] for k in range(3)))
+        k2 = zero_dynamics(robot, y + h / 2 * k1, *(Am[k][:, i] for k in range(3)))
+        k3 = zero_dynamics(robot, y + h / 2 * k2, *(Am[k][:, i] for k in range(3)))
+        k4 = zero_dynamics(robot, y + h * k3, *(An[k][:, i + 1] for k in range(3)))
+        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    ys = np.array(ys + [y])
+    assert np.array_equal(q[:, 0], ys[:, 0]) and np.array_equal(v[:, 0], ys[:, 1]) and q.shape[0] == prob.n_ext + 1
+    i = prob.path_idx[len(prob.path_idx) // 2]
+    assert np.array_equal(robot.rnea(q[i], v[i], a[i]), robot.inverse_dynamics(q[i], v[i], a[i]))
+    assert np.array_equal(robot.reaction(q[i], v[i], a[i]), robot.ground_reaction(q[i], v[i], a[i]))
+    assert float(robot.normal @ robot.swing_foot_unchecked(q[i])[0]) == robot.swing_foot_height(q[i])
+
+
 @pytest.mark.slow
 def test_design_reaches_a_valid_gait(robot):
     """A reduced problem (60 RK4 nodes, path constraints every 3): ~25 s."""
