@@ -640,9 +640,9 @@ class ConstrainedController(Controller):
     def _feasible(self, q, v, a, u) -> bool:
         """Whether the IO law's torque and the reaction it implies are within the limits."""
         lim = self.limits
-        if max(abs(u.max()), abs(u.min())) > lim.torque:
+        if max(map(abs, u.tolist())) > lim.torque:  # (4 numbers: Python's max beats two numpy reductions)
             return False
-        Ft, Fn = self.robot.reaction(q, v, a)
+        Ft, Fn = self.robot.reaction(q, v, a).tolist()
         return Fn >= lim.normal_force and abs(Ft) <= lim.mu * Fn
 
     def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):

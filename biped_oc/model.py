@@ -354,6 +354,8 @@ class Biped:
         model.armature = np.r_[0.0, self.armature]
         self.total_mass = float(sum(model.inertias[i].mass for i in range(1, model.njoints)))
         model.gravity = pin.Motion(np.array([self.force / self.total_mass, 0.0, -GRAVITY]), np.zeros(3))
+        self._field = np.array([self.force / self.total_mass, -GRAVITY])  # gravity_field(), read-only
+        self._field.flags.writeable = False
         self.model = model
         self.free_model = _free_model(model)
         self.free_model.armature = np.r_[0.0, 0.0, model.armature]  # appendModel drops it
@@ -615,7 +617,7 @@ class Biped:
 
     def reaction(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """:meth:`ground_reaction` without input checks (the controllers' and the simulation's hot path)."""
-        F = self.total_mass * (self.com_acceleration(q, v, a) - self.gravity_field())
+        F = self.total_mass * (self.com_acceleration(q, v, a) - self._field)
         return np.array([self.tangent @ F, self.normal @ F])
 
     def energy(self, q, v) -> tuple[float, float]:
