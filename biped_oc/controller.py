@@ -460,6 +460,27 @@ class Controller:
         if not self._batched:
             out = [self._law(float(r), qi, vi, c, False) for r, qi, vi in zip(rho, q, v)]
             return np.array([o[0] for o in out]), np.array([o[1] for o in out]), [o[2] for o in out]
+        return self._io_batch(rho, q, v, c)[:3]
+
+    def closed_loop_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
+        """The closed loop at ``N`` states at once (batched outputs, time phase): ``(a (N, 5),
+        u (N, 4), y (N, 4), statuses, n_ok)``, the same law as :meth:`_law_batch`; ``n_ok``: the
+        states before the first whose decoupling matrix fails :meth:`solve`'s check (condition
+        number >= ``COND_MAX``), for which :meth:`solve` would raise. The simulation's samples of
+        a step (``solve`` one state at a time from ``n_ok`` on gives the error and its phase)."""
+        a, u, status, M, Y, ref = self._io_batch(rho, q, v, c)
+        a, u, status = self._limit_batch(rho, q, v, c, a, u, status)
+        sv = np.linalg.svd(Y @ np.linalg.solve(M, B), compute_uv=False)  # (N, 4), descending
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bad = np.flatnonzero(~(sv[:, 0] / sv[:, -1] < COND_MAX))
+        return a, u, self.outputs.derivatives(ref, q, v, a)[0], status, int(bad[0]) if bad.size else rho.size
+
+    def _limit_batch(self, rho, q, v, c, a, u, status):
+        """The IO law's batch as the controller applies it (the IO law: unchanged)."""
+        return a, u, status
+
+    def _io_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
+        """The batched IO law and its terms: ``(a, u, statuses, M (N, 5, 5), Y (N, 4, 5), ref)``."""
         n = rho.size
         R = self.gait.reference_tables(rho)
         ref = Reference(rho, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
@@ -479,7 +500,7 @@ class Controller:
         if not math.isfinite(sol.sum()):  # as _law: a singular solve is an error, not a NaN (raises)
             i = int(np.flatnonzero(~np.isfinite(sol).all(axis=1))[0])
             self._law(float(rho[i]), q[i], v[i], c, False)
-        return sol[:, :NQ], sol[:, NQ:], ["io"] * n
+        return sol[:, :NQ], sol[:, NQ:], ["io"] * n, M, K[:, NQ:, :NQ], ref
 
     @staticmethod
     def decoupling_condition(Y, M) -> float:
@@ -656,6 +677,10 @@ class ConstrainedController(Controller):
         a, u, status = super()._law_batch(rho, q, v, c)
         if not self._batched:  # the base went state by state through this class's _law: limits applied
             return a, u, status
+        return self._limit_batch(rho, q, v, c, a, u, status)
+
+    def _limit_batch(self, rho, q, v, c, a, u, status):
+        """Where the IO law's torque or reaction is out of the limits, the QP's (state by state)."""
         for i in range(rho.size):
             if not self._feasible(q[i], v[i], a[i], u[i]):
                 a[i], u[i], status[i] = self._qp(float(rho[i]), q[i], v[i], c, u[i])

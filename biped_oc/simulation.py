@@ -267,8 +267,11 @@ class _StepIntegrator:
         """The plant's acceleration, the applied torque and the controller's solution (samples)."""
         self.last_rho = rho
         cl = self.ctrl._solve(float(rho), q, v, self.c, check)
-        u = cl.u if self.limit is None else np.clip(cl.u, -self.limit, self.limit)
-        return self.plant_acceleration(q, v, cl.a, cl.u), u, cl
+        return self.plant_acceleration(q, v, cl.a, cl.u), self.applied(cl.u), cl
+
+    def applied(self, u):
+        """The torque the plant's motors apply for the controller's ``u`` (clipped to the world's bound)."""
+        return u if self.limit is None else np.clip(u, -self.limit, self.limit)
 
     def rhs(self, rho, x):
         self.last_rho = rho
@@ -547,19 +550,30 @@ def _samples(integ: _StepIntegrator, chunks, end=None, cut=None):
         rho, X = rho[keep], X[keep]
     _, idx = np.unique(rho, return_index=True)
     rho, X = rho[idx], X[idx]
+    n_batch = 0  # samples taken from the controller's batch (all at once), then one by one (checked)
+    if getattr(integ.ctrl, "_batched", False) and rho.size:
+        try:
+            ab, ub, yb, sb, n_batch = integ.ctrl.closed_loop_batch(rho, X[:, :NQ], X[:, NQ:], integ.c)
+        except BipedOCError:  # one by one: the failing sample says where
+            n_batch = 0
     u, y, F, status = [], [], [], []
     for i, (r, x) in enumerate(zip(rho, X)):
-        try:
-            a, uu, cl = integ.accel(r, x[:NQ], x[NQ:], check=True)
-        except BipedOCError as exc:
-            f = _Fall(f"controller failed: {exc}", float(r))
-            f.samples = None if i == 0 else {"rho": rho[:i], "q": X[:i, :NQ], "v": X[:i, NQ:], "u": np.array(u),
-                                             "y": np.array(y), "F": np.array(F), "status": status}
-            raise f from exc
+        q, v = x[:NQ], x[NQ:]
+        if i < n_batch:
+            a, uu, yy, st = integ.plant_acceleration(q, v, ab[i], ub[i]), integ.applied(ub[i]), yb[i], sb[i]
+        else:
+            try:
+                a, uu, cl = integ.accel(r, q, v, check=True)
+            except BipedOCError as exc:
+                f = _Fall(f"controller failed: {exc}", float(r))
+                f.samples = None if i == 0 else {"rho": rho[:i], "q": X[:i, :NQ], "v": X[:i, NQ:], "u": np.array(u),
+                                                 "y": np.array(y), "F": np.array(F), "status": status}
+                raise f from exc
+            yy, st = cl.y, cl.status
         u.append(uu)
-        y.append(cl.y)
-        F.append(integ.plant.reaction(x[:NQ], x[NQ:], a))
-        status.append(cl.status)
+        y.append(yy)
+        F.append(integ.plant.reaction(q, v, a))
+        status.append(st)
     return {"rho": rho, "q": X[:, :NQ], "v": X[:, NQ:], "u": np.array(u), "y": np.array(y), "F": np.array(F),
             "status": status}
 

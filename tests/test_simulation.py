@@ -362,14 +362,20 @@ def test_controller_failure_mid_step_is_a_fall_with_its_time(robot, gait, monkey
     from biped_oc.exceptions import SingularMatrixError
 
     c = ctl.Controller(robot, gait, Outputs.default(2))
-    solve = c._solve  # the simulation's (unchecked) entry to the control law
+    solve, batch = c._solve, c.closed_loop_batch  # the simulation's entries to the law at its samples
 
     def failing(rho, q, v, corr, check):
         if rho > 0.3:
             raise SingularMatrixError("decoupling matrix singular (test)", where=f"rho={rho}")
         return solve(rho, q, v, corr, check)
 
+    def failing_batch(rho, q, v, corr):  # a batch with a failing state fails: the samples go one by one
+        if np.any(rho > 0.3):
+            raise SingularMatrixError("decoupling matrix singular (test)", where="a batch")
+        return batch(rho, q, v, corr)
+
     monkeypatch.setattr(c, "_solve", failing)
+    monkeypatch.setattr(c, "closed_loop_batch", failing_batch)
     q0, v0, _ = gait.evaluate(0.0)
     res = simulate(c, q0, v0, steps=2)
     assert res.fell and "controller failed" in res.fall_reason
@@ -378,11 +384,37 @@ def test_controller_failure_mid_step_is_a_fall_with_its_time(robot, gait, monkey
 
     # the condition check at the accepted steps (check=True) is a fall too, not an exception
     monkeypatch.setattr(c, "_solve", solve)
+    monkeypatch.setattr(c, "closed_loop_batch", batch)
     monkeypatch.setattr(ctl, "COND_MAX", 0.5 * max(
         np.linalg.cond(Outputs.default(2).Yv @ np.linalg.solve(robot.mass_matrix(q), np.vstack([np.zeros((1, 4)), np.eye(4)])))
         for q in gait.evaluate(np.linspace(0, gait.T, 9))[0]))
     res = simulate(c, q0, v0, steps=1)
     assert res.fell and "controller failed" in res.fall_reason and "singular" in res.fall_reason
+
+
+@pytest.mark.parametrize("which, world", [("paper", "ideal"), ("physical", "physical"), ("paper_qp", "physical")])
+def test_the_samples_from_the_batched_law_are_the_one_by_one_samples(ctx, which, world, monkeypatch):
+    """A step's samples (torque, outputs, ground force, QP status at every accepted point) come
+    from the controller's batch; they are the checked one-state law's to rounding, QP or not."""
+    from biped_oc.exceptions import SingularMatrixError
+    from biped_oc.studies import E_Q, E_V
+
+    c = ctx.controller(2, which)
+    q0, v0, _ = c.gait.evaluate(0.0)
+    s = 1.5 if which == "paper_qp" else 1.0  # the paper_qp walk is at the torque bound in its first steps
+    batched = simulate(c, q0 + s * E_Q, v0 + s * E_V, steps=2, world=world, start_tolerance=0.1)
+
+    def refuse(*_):
+        raise SingularMatrixError("one by one (test)", where="a batch")
+
+    monkeypatch.setattr(c, "closed_loop_batch", refuse)
+    single = simulate(c, q0 + s * E_Q, v0 + s * E_V, steps=2, world=world, start_tolerance=0.1)
+    assert not batched.fell and np.array_equal(batched.q, single.q)  # the integration is not touched
+    for k in ("u", "y", "F"):
+        a, b = getattr(batched, k), getattr(single, k)
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b)), k
+    st = [r.constrained for r in batched.steps], [r.constrained for r in single.steps]
+    assert st[0] == st[1] and (which != "paper_qp" or max(st[0]) > 0)  # the QP is active in paper_qp's walk
 
 
 @pytest.mark.parametrize("method", ["Radau5", "Radau"])
