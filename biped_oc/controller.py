@@ -467,9 +467,18 @@ class Controller:
         u (N, 4), y (N, 4), statuses, n_ok)``, the same law as :meth:`_law_batch`; ``n_ok``: the
         states before the first whose decoupling matrix fails :meth:`solve`'s check (condition
         number >= ``COND_MAX``), for which :meth:`solve` would raise. The simulation's samples of
-        a step (``solve`` one state at a time from ``n_ok`` on gives the error and its phase)."""
+        a step (``solve`` one state at a time from ``n_ok`` on gives the error and its phase).
+
+        Raises:
+            StateError: the controller has no batched law (the state phase, or outputs that are
+                not batched): use :meth:`solve` state by state.
+        """
+        if not self._batched:
+            raise StateError(f"{self!r} has no batched law (state phase or unbatched outputs): use solve()")
         a, u, status, M, Y, ref = self._io_batch(rho, q, v, c)
         a, u, status = self._limit_batch(rho, q, v, c, a, u, status)
+        # (np.linalg here, LAPACK's dgesv in solve(): a condition number within rounding of COND_MAX
+        # may pass here and fail there; the check guards against singular matrices, it is not a measure)
         sv = np.linalg.svd(Y @ np.linalg.solve(M, B), compute_uv=False)  # (N, 4), descending
         with np.errstate(divide="ignore", invalid="ignore"):
             bad = np.flatnonzero(~(sv[:, 0] / sv[:, -1] < COND_MAX))

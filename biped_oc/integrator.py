@@ -231,7 +231,9 @@ class Radau5:
             g_old = g_new
             fx = f_new
             fs.append(fx)
-            if len(ts) > STALL_STEPS and t - ts[-1 - STALL_STEPS] < STALL_FRACTION * (t_end - t0):
+            # (steps held short by a small max_step are the caller's choice, not a stall)
+            if len(ts) > STALL_STEPS and t - ts[-1 - STALL_STEPS] < min(STALL_FRACTION * (t_end - t0),
+                                                                         0.5 * STALL_STEPS * self.max_step):
                 status, message = -1, (f"the step size collapsed at t = {t:.6g}: the last {STALL_STEPS} steps advanced "
                                        f"{t - ts[-1 - STALL_STEPS]:.3g} in all (a right-hand side switching back and "
                                        "forth, e.g. a contact mode or a constraint chattering)")

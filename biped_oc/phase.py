@@ -49,6 +49,8 @@ only; the closed loop's Jacobians contain the third tau-derivative, so the monod
 step's own)."""
 TAU_NODES = 400
 """Hermite nodes of the reference per unit of tau."""
+JAC_BATCHES = 4
+"""Sets of states whose batched error Jacobians a state phase keeps (:meth:`StatePhase.error_jacobians_batch`)."""
 
 
 class HipAngle:
@@ -196,7 +198,7 @@ class StatePhase:
         self._taylor0 = D[0]  # for tau < 0
         self._n = n
         self._split = self._stop_split(D, D_right)
-        self._jac_batch = None  # (the states' bytes, error_jacobians_batch of them)
+        self._jac_batch = {}  # the states' bytes -> error_jacobians_batch of them (see there)
 
     def _stop_split(self, D, D_right):
         """The interval that holds the end of the hold extension's smooth stop (a second jerk
@@ -285,16 +287,17 @@ class StatePhase:
         """:meth:`error_jacobians` at ``N`` states ``q, v, a (N, 5)``, stacked ``(3, 3, N, 5, 5)``
         ((e, de, dde) x (d/dq, d/dv, d/da)): each point's are exactly the one-point method's.
 
-        The monodromy asks for them on the orbit's fixed grid for every candidate output
-        function (they depend on the gait only), so the last batch is kept."""
+        The monodromy asks for them on an orbit grid's states for every candidate output function
+        (they depend on the states, not on the outputs), so the batches of the last
+        ``JAC_BATCHES`` sets of states are kept (a few grids: intervals, environments)."""
         key = (np.asarray(q, float).tobytes(), np.asarray(v, float).tobytes(), np.asarray(a, float).tobytes())
-        cached = self._jac_batch  # read once: another thread may replace it
-        if cached is not None and cached[0] == key:
-            return cached[1]
+        kept = self._jac_batch  # read once: another thread may replace it (it is never changed in place)
+        if key in kept:
+            return kept[key]
         E = np.array([self.error_jacobians(qi, vi, ai) for qi, vi, ai in zip(q, v, a)])  # (N, 3, 3, 5, 5)
         E = np.ascontiguousarray(E.transpose(1, 2, 0, 3, 4))
         E.flags.writeable = False
-        self._jac_batch = (key, E)
+        self._jac_batch = {**dict(list(kept.items())[-(JAC_BATCHES - 1):]), key: E}
         return E
 
 

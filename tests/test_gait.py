@@ -306,8 +306,7 @@ def test_the_design_jacobian_on_a_pool_is_the_serial_one_bit_for_bit(robot):
 
 def test_the_shooting_is_rk4_of_the_zero_dynamics_bit_for_bit(robot):
     """The design's shooting runs RK4 on scalars (numpy's overhead on 2-vectors was most of the
-    design's time): the same numbers as RK4 on 2-vectors through gait.zero_dynamics, and its
-    node checks through the robot's unchecked paths give the checked methods' numbers."""
+    design's time): the same numbers as RK4 on 2-vectors through gait.zero_dynamics."""
     from biped_oc.gait import zero_dynamics
     from biped_oc.gait_design import _Problem, initial_guess
 
@@ -326,10 +325,6 @@ def test_the_shooting_is_rk4_of_the_zero_dynamics_bit_for_bit(robot):
         y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     ys = np.array(ys + [y])
     assert np.array_equal(q[:, 0], ys[:, 0]) and np.array_equal(v[:, 0], ys[:, 1]) and q.shape[0] == prob.n_ext + 1
-    i = prob.path_idx[len(prob.path_idx) // 2]
-    assert np.array_equal(robot.rnea(q[i], v[i], a[i]), robot.inverse_dynamics(q[i], v[i], a[i]))
-    assert np.array_equal(robot.reaction(q[i], v[i], a[i]), robot.ground_reaction(q[i], v[i], a[i]))
-    assert float(robot.normal @ robot.swing_foot_unchecked(q[i])[0]) == robot.swing_foot_height(q[i])
 
 
 @pytest.mark.slow

@@ -97,6 +97,14 @@ def test_batched_error_jacobians_are_the_pointwise_ones_and_kept_for_the_same_st
     assert phase.error_jacobians_batch(q.copy(), v.copy(), a.copy()) is E
     other = phase.error_jacobians_batch(q, v, a + 1.0)
     assert other is not E and not np.array_equal(other[2, 0], E[2, 0])
+    assert phase.error_jacobians_batch(q, v, a) is E  # a few sets of states are kept (grids side by side)
+
+
+def test_the_state_phase_has_no_batched_closed_loop(state_ctrl, held):
+    """The simulation's batched samples are the time phase's law: a state-phase controller refuses."""
+    q, v = held.evaluate(np.array([0.1, 0.2]))[:2]
+    with pytest.raises(StateError, match="no batched law"):
+        state_ctrl[2].closed_loop_batch(np.array([0.1, 0.2]), q, v, None)
 
 
 def test_the_state_phase_residual_jacobian_batch_is_the_pointwise_one(state_ctrl, held):
