@@ -19,7 +19,7 @@ The paper's transformed coordinates ``x_T = H_Tv x`` (eq. 7) are a linear change
 variables: :meth:`Controller.control_eq12` evaluates eq. (12) literally in them and a
 test checks that both give the same torque.
 
-Two extensions beyond the paper, both selected by the design (:mod:`biped_oc.design`):
+Three extensions beyond the paper, all selected by the design (:mod:`biped_oc.design`):
 
 * **Post-impact correction** (``correction > 0``). At the start of a step the outputs and
   their derivatives are measured, ``c = (y(0+), dy(0+))`` (Case 1) or ``c = y(0+)`` (Case 2),
@@ -225,7 +225,8 @@ class Controller:
         self._corr_poly = None  # (c's bytes, its polynomial): see _correction_polynomial
         self.phase = phase
         self._state = state_phase(gait) if phase == "state" else None
-        self._batched = bool(outputs.batched) and self._state is None  # _law_batch in one numpy pass
+        #: whether the law runs on many states in one numpy pass (_law_batch, closed_loop_batch): time phase, batched outputs
+        self.batched = bool(outputs.batched) and self._state is None
         if self._state is not None or regulator > 0:
             # Phi = sum_m C_m e^(m) and y^(k) = sum_m W_k[m] e^(m) in the tracking errors
             self._W = outputs.error_weights()
@@ -457,10 +458,10 @@ class Controller:
         """:meth:`_law` at ``N`` states at once (``rho (N,)``, ``q, v (N, 5)``), unchecked:
         ``(a (N, 5), u (N, 4), statuses)``. The numpy work is done once for all; outputs that
         are not batched fall back to one :meth:`_law` per state."""
-        if not self._batched:
+        if not self.batched:
             out = [self._law(float(r), qi, vi, c, False) for r, qi, vi in zip(rho, q, v)]
             return np.array([o[0] for o in out]), np.array([o[1] for o in out]), [o[2] for o in out]
-        return self._io_batch(rho, q, v, c)[:3]
+        return self._limit_batch(rho, q, v, c, *self._io_batch(rho, q, v, c)[:3])
 
     def closed_loop_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
         """The closed loop at ``N`` states at once (batched outputs, time phase): ``(a (N, 5),
@@ -473,23 +474,20 @@ class Controller:
             StateError: the controller has no batched law (the state phase, or outputs that are
                 not batched): use :meth:`solve` state by state.
         """
-        if not self._batched:
+        if not self.batched:
             raise StateError(f"{self!r} has no batched law (state phase or unbatched outputs): use solve()")
-        a, u, status, M, Y, ref = self._io_batch(rho, q, v, c)
+        a, u, status, M, Y, y = self._io_batch(rho, q, v, c)
         a, u, status = self._limit_batch(rho, q, v, c, a, u, status)
-        # (np.linalg here, LAPACK's dgesv in solve(): a condition number within rounding of COND_MAX
-        # may pass here and fail there; the check guards against singular matrices, it is not a measure)
-        sv = np.linalg.svd(Y @ np.linalg.solve(M, B), compute_uv=False)  # (N, 4), descending
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bad = np.flatnonzero(~(sv[:, 0] / sv[:, -1] < COND_MAX))
-        return a, u, self.outputs.derivatives(ref, q, v, a)[0], status, int(bad[0]) if bad.size else rho.size
+        bad = np.flatnonzero(~(self.decoupling_condition_batch(Y, M) < COND_MAX))
+        return a, u, y, status, int(bad[0]) if bad.size else rho.size
 
     def _limit_batch(self, rho, q, v, c, a, u, status):
         """The IO law's batch as the controller applies it (the IO law: unchanged)."""
         return a, u, status
 
     def _io_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
-        """The batched IO law and its terms: ``(a, u, statuses, M (N, 5, 5), Y (N, 4, 5), ref)``."""
+        """The batched IO law and its terms: ``(a, u, statuses, M (N, 5, 5), Y (N, 4, 5), y (N, 4))``
+        (``y`` the outputs: they do not depend on the acceleration)."""
         n = rho.size
         R = self.gait.reference_tables(rho)
         ref = Reference(rho, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
@@ -509,7 +507,7 @@ class Controller:
         if not math.isfinite(sol.sum()):  # as _law: a singular solve is an error, not a NaN (raises)
             i = int(np.flatnonzero(~np.isfinite(sol).all(axis=1))[0])
             self._law(float(rho[i]), q[i], v[i], c, False)
-        return sol[:, :NQ], sol[:, NQ:], ["io"] * n, M, K[:, NQ:, :NQ], ref
+        return sol[:, :NQ], sol[:, NQ:], ["io"] * n, M, K[:, NQ:, :NQ], ders[0]
 
     @staticmethod
     def decoupling_condition(Y, M) -> float:
@@ -517,6 +515,15 @@ class Controller:
         the imposed output dynamics, ``M`` the mass matrix)."""
         sv = np.linalg.svd(Y @ dgesv(M, B)[2], compute_uv=False)
         return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+    @staticmethod
+    def decoupling_condition_batch(Y, M) -> np.ndarray:
+        """:meth:`decoupling_condition` of ``N`` matrices, ``(N,)`` (``Y (N, 4, 5)``, ``M (N, 5, 5)``).
+        Through np.linalg, not LAPACK's dgesv: a value within rounding of ``COND_MAX`` may fall on
+        the other side of it than the one-state check (it guards against singular matrices)."""
+        sv = np.linalg.svd(Y @ np.linalg.solve(M, B), compute_uv=False)  # (N, 4), descending
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], np.inf)
 
     def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
         """The control law at one state, no input checks: ``(a, u, status, cond, ref)``.
@@ -571,7 +578,7 @@ class Controller:
     # ------------------------------------------------------------------ augmented system, eq. (17)
     @property
     def nx(self) -> int:
-        """Size of the augmented state ``x_e = (rho, q, v[, c])``: 11, plus ``n_c`` with a correction."""
+        """Size of the augmented state ``x_e = (rho, q, v[, c])``: 11, plus ``n_c`` with a correction or a regulator."""
         return 2 * NQ + 1 + self.n_c
 
     def _split(self, xe):
@@ -681,12 +688,6 @@ class ConstrainedController(Controller):
             return a, u, status, cond, ref
         a, u, status = self._qp(rho, q, v, c, u, terms)
         return a, u, status, cond, ref
-
-    def _law_batch(self, rho, q, v, c):
-        a, u, status = super()._law_batch(rho, q, v, c)
-        if not self._batched:  # the base went state by state through this class's _law: limits applied
-            return a, u, status
-        return self._limit_batch(rho, q, v, c, a, u, status)
 
     def _limit_batch(self, rho, q, v, c, a, u, status):
         """Where the IO law's torque or reaction is out of the limits, the QP's (state by state)."""

@@ -117,12 +117,18 @@ def zero_dynamics(robot: Biped, y, qa, dqa, ddqa) -> np.ndarray:
     """Right-hand side ``(dq0/dt, d2q0/dt2)`` of the gait's one-dimensional zero dynamics.
 
     Row 0 of eq. (1) with the actuated joints on their trajectory ``(qa, dqa, ddqa)`` (each
-    ``(4,)``) and the unactuated state ``y = (q0, dq0/dt)``. The only copy of this equation:
-    the gait's integrator, the gait design's shooting and its exact polish call it.
+    ``(4,)``) and the unactuated state ``y = (q0, dq0/dt)``. The gait's integrator and the gait
+    design's exact polish call it; the design's shooting calls :func:`zero_dynamics_acceleration`.
     """
-    q, v = np.empty(NQ), np.empty(NQ)  # (y0, qa) and (y1, dqa); not np.r_, which costs 8 us a call here
-    q[0], q[1:], v[0], v[1:] = y[0], qa, y[1], dqa
-    return np.array([y[1], robot.unactuated_acceleration(q, v, ddqa)])
+    return np.array([y[1], zero_dynamics_acceleration(robot, y[0], y[1], qa, dqa, ddqa)])
+
+
+def zero_dynamics_acceleration(robot: Biped, q0: float, dq0: float, qa, dqa, ddqa, scratch=None) -> float:
+    """``d2q0/dt2`` of :func:`zero_dynamics` (the only copy of the equation), from scalars ``q0,
+    dq0``; ``scratch``: two arrays ``(5,)`` to hold q and v (a hot loop reuses them)."""
+    q, v = scratch if scratch is not None else (np.empty(NQ), np.empty(NQ))  # not np.r_: 8 us a call
+    q[0], q[1:], v[0], v[1:] = q0, qa, dq0, dqa
+    return robot.unactuated_acceleration(q, v, ddqa)
 
 
 def _septic_hermite(d, h: float) -> list[np.ndarray]:

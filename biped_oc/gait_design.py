@@ -34,7 +34,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 
 from .exceptions import GaitError
-from .gait import DEFAULT_MARGIN, Gait, GaitParameters, bezier, hold_polynomial, hold_stop, zero_dynamics
+from .gait import (DEFAULT_MARGIN, Gait, GaitParameters, bezier, hold_polynomial, hold_stop, zero_dynamics,
+                   zero_dynamics_acceleration)
 from .model import GRAVITY, NQ, R, Biped
 from .numdiff import forward_jacobian
 from . import _validation as val
@@ -245,12 +246,10 @@ class _Problem:
         Am = [p.alpha @ b for b in self._Bm]  # (4, N)
         robot = self.robot
         nodes, mids = [np.ascontiguousarray(A.T) for A in An], [np.ascontiguousarray(A.T) for A in Am]  # rows: nodes
-        qb, vb = np.empty(NQ), np.empty(NQ)
+        scratch = np.empty(NQ), np.empty(NQ)
 
-        def f(y0, y1, A, i):
-            """zero_dynamics (gait.py) in scalars: (dq0/dt, d2q0/dt2) with the actuated joints at row i of A."""
-            qb[0], qb[1:], vb[0], vb[1:] = y0, A[0][i], y1, A[1][i]
-            return y1, robot.unactuated_acceleration(qb, vb, A[2][i])
+        def f(y0, y1, A, i):  # (dq0/dt, d2q0/dt2) with the actuated joints at row i of A
+            return y1, zero_dynamics_acceleration(robot, y0, y1, A[0][i], A[1][i], A[2][i], scratch)
 
         # RK4 in scalars (the same operations as on 2-vectors, in the same order: the same numbers;
         # numpy's per-call overhead on 2-vectors was most of the shooting's time)

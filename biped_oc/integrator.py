@@ -54,7 +54,8 @@ JAC_REFRESH = 4
 typical 3 iterations come from its nonlinearity, which a fresh Jacobian does not remove)."""
 STALL_STEPS, STALL_FRACTION = 1000, 1e-4
 """A stalled integration fails: when the last ``STALL_STEPS`` accepted steps together advanced
-less than ``STALL_FRACTION`` of the span. A right-hand side that switches back and forth (a
+less than ``STALL_FRACTION`` of the span (and less than half of ``STALL_STEPS`` steps of the
+caller's ``max_step``: steps it holds short are not a stall). A right-hand side that switches back and forth (a
 contact mode or a constraint chattering) can hold the step near 1e-10 s without ever
 underflowing, and would otherwise run for hours; a smooth walk step takes a few hundred steps."""
 

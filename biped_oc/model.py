@@ -285,7 +285,7 @@ def _stamp(path) -> tuple:
 
 
 @functools.lru_cache(maxsize=8)
-def _load(path: str, stamp: tuple = ()) -> pin.Model:
+def _load(path: str, stamp: tuple) -> pin.Model:
     """The URDF's Pinocchio model (cached by path and ``stamp``, :func:`_stamp`)."""
     parser: list[str] = []
     try:
@@ -354,7 +354,7 @@ class Biped:
         model.armature = np.r_[0.0, self.armature]
         self.total_mass = float(sum(model.inertias[i].mass for i in range(1, model.njoints)))
         model.gravity = pin.Motion(np.array([self.force / self.total_mass, 0.0, -GRAVITY]), np.zeros(3))
-        self._field = np.array([self.force / self.total_mass, -GRAVITY])  # gravity_field(), read-only
+        self._field = np.array([self.force / self.total_mass, -GRAVITY])  # gravity_field()'s, read-only
         self._field.flags.writeable = False
         self.model = model
         self.free_model = _free_model(model)
@@ -512,7 +512,7 @@ class Biped:
 
     def gravity_field(self) -> np.ndarray:
         """The uniform field the masses feel, (x, z) [m/s^2]: gravity and the COM push per unit mass."""
-        return np.array([self.force / self.total_mass, -GRAVITY])
+        return self._field.copy()
 
     def event_coordinates(self, q: np.ndarray) -> np.ndarray:
         """``(foot along the ground, foot height, hip height)`` [m] in ground axes, from one forward

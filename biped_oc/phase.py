@@ -124,9 +124,6 @@ class StatePhase:
         """Angle of the hip about the stance foot from the vertical [rad], positive forward."""
         return self.hip.theta(q)
 
-    def theta_q(self, q) -> np.ndarray:
-        return self.hip.theta_q(q)
-
     def tau(self, q) -> float:
         """The phase tau(q) (0 at the gait's post-impact state, 1 at its landing)."""
         return (self.theta(q) - self.theta_plus) / self.dtheta

@@ -551,7 +551,7 @@ def _samples(integ: _StepIntegrator, chunks, end=None, cut=None):
     _, idx = np.unique(rho, return_index=True)
     rho, X = rho[idx], X[idx]
     n_batch = 0  # samples taken from the controller's batch (all at once), then one by one (checked)
-    if getattr(integ.ctrl, "_batched", False) and rho.size:
+    if integ.ctrl.batched and rho.size:
         try:
             ab, ub, yb, sb, n_batch = integ.ctrl.closed_loop_batch(rho, X[:, :NQ], X[:, NQ:], integ.c)
         except BipedOCError:  # one by one: the failing sample says where
