@@ -64,7 +64,7 @@ LEAN_TOLERANCE = 0.025
 """The ``physical_lean`` gain is the largest of :data:`LEAN_GAINS` that keeps ``lambda_s`` of both
 cases within this of the physical design's (the lean must not cost convergence); no such gain,
 no ``physical_lean`` design (RABBIT: every k > 0 raises lambda_s). On the paper's robot this
-picks k = 3 s, the best of k = 2, 3, 4 on the physical ramps (README)."""
+picks k = 3 s."""
 PAPER = {
     "case1": {"eigenvalues": [1.00, 0.95, 0.72, 0, 0, 0, 0, 0, 0, 0], "lambda_s": 0.95},
     "case2": {"eigenvalues": [1.00, 0.57, 0.5, 0.5, 0.48, 0.48, 0.0012, 0, 0, 0], "lambda_s": 0.57},
@@ -347,7 +347,7 @@ class Reproduction:
                 r = OptimizationResult.from_dict(designs[f"{family}_case{case}"])
                 st = r.settings
                 files.put(r.design(family), note=f"biped-oc reproduce: {OBJECTIVE_LABEL[st['objective']]}, "
-                                                 f"{st.get('world', 'ideal')} world, {st.get('phase', 'time')} phase, two-step")
+                                                 f"{st['world']} world, {st['phase']} phase, two-step")
         for name, (base, over) in DERIVED.items():
             if over.get("regulator") == "LEAN_GAINS":
                 k, measured = lean_gain(self.robot, self.context.gait, files.get(base, 1), files.get(base, 2))

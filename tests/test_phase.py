@@ -86,7 +86,7 @@ def test_error_jacobians_match_finite_differences(phase, held, rng):
 
 def test_batched_error_jacobians_are_the_pointwise_ones_and_kept_for_the_same_states(phase, held, rng):
     """The monodromy's grid asks for the same states with every candidate output function: the
-    batch is each point's own (bit for bit) and is computed once per set of states."""
+    batch is computed once per set of states (and holds each point's, stacked in its layout)."""
     q, v, a = held.evaluate(np.linspace(0.0, held.T, 7))
     a = a + rng.normal(size=a.shape)
     E = phase.error_jacobians_batch(q, v, a)

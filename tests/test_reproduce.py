@@ -36,13 +36,24 @@ def test_report_files(first_run, robot, gait):
     assert results["gait"]["digest"] == gait.digest() and results["robot"]["name"] == "paper"
     families = [f for f in DESIGN_RUNS] + [f for f in DERIVED]
     assert set(results["designs"]) == {f"{f}_case{c}" for f in DESIGN_RUNS for c in (1, 2)}
-    from biped_oc.reproduce import lean_gain
+    from biped_oc.controller import Controller
+    from biped_oc.reproduce import LEAN_GAINS, LEAN_TOLERANCE
+    from biped_oc.stability import monodromy
 
     files = DesignFile.load(out / "designs.json")
     made = files.sets  # physical_lean only if a lean gain passes its rule
     assert set(made) >= set(DESIGN_RUNS) | (set(DERIVED) - {"physical_lean"})
-    k, _ = lean_gain(robot, gait, files.get("physical", 1), files.get("physical", 2))
-    assert ("physical_lean" in made) == (k is not None)
+
+    def lam(d):
+        return monodromy(Controller.from_design(robot, gait, d)).lambda_s
+
+    base = [files.get("physical", c) for c in (1, 2)]
+    passes = [k for k in LEAN_GAINS if all(lam(b.with_(regulator=k)) <= lam(b) + LEAN_TOLERANCE for b in base)]
+    if "physical_lean" in made:  # the largest gain of the rule, and the design keeps the rule's bound
+        assert files.get("physical_lean", 2).regulator == passes[0]
+        assert all(lam(files.get("physical_lean", c)) <= lam(b) + LEAN_TOLERANCE for c, b in zip((1, 2), base))
+    else:
+        assert passes == []
     assert len(results["ramps"]["runs"]) == len([d for d in RAMP_DESIGNS if d in made]) * 2 * 4
     # every design has s* in its world (the paper's QP-made design only in the physical one)
     assert {f"{f}_case{c}_{WORLD[f]}" for f in families if f in made for c in (1, 2)} <= set(results["basins"]["s_star"])
