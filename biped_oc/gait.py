@@ -349,6 +349,48 @@ class Gait:
             cache[extension] = Gait(self.robot, self.params, self.info, extension, _base=self)
         return cache[extension]
 
+    _COMBINED = ("_act", "_q0c", "_hold", "_node_states", "_table", "_table_flat")
+    """The arrays that define the reference (all linear in the gait's curves)."""
+
+    @classmethod
+    def combination(cls, terms, label: str) -> "Gait":
+        """The reference ``sum_i w_i q_d_i(rho)`` of gaits of one robot, step time, margin, degree
+        and extension (``terms``: pairs ``(gait, w_i)``, weights summing to 1): a reference for the
+        controller, not an orbit of any one robot (its robot is the first gait's; it is not
+        designed, so :meth:`evaluate_exact` and :meth:`digest` refuse it).
+
+        Raises:
+            GaitError: weights that do not sum to 1, or gaits that do not share T, margin,
+                degree and extension."""
+        terms = [(g, float(w)) for g, w in terms]
+        if not terms or abs(sum(w for _, w in terms) - 1.0) > 1e-12:
+            raise GaitError(f"the weights of a combination of gaits must sum to 1, got {[w for _, w in terms]}")
+        first = terms[0][0]
+        shape = (first.T, first.params.margin, first.degree, first.extension, first.robot.digest())
+        for g, _ in terms:
+            if (g.T, g.params.margin, g.degree, g.extension, g.robot.digest()) != shape:
+                raise GaitError(f"gaits of T, margin, degree, extension {(g.T, g.params.margin, g.degree, g.extension)} "
+                                f"and {shape[:4]}, or of two robots ({g.robot.name}, {first.robot.name}), cannot be combined")
+        out = cls.__new__(cls)
+        out.__dict__.update({k: v for k, v in first.__dict__.items() if k != "_variants"})
+        for name in cls._COMBINED:
+            parts = [getattr(g, name) for g, _ in terms]
+            if parts[0] is None:
+                continue
+            if isinstance(parts[0], (list, tuple)):
+                combined = [sum(w * p[i] for (_, w), p in zip(terms, parts)) for i in range(len(parts[0]))]
+            else:
+                combined = np.ascontiguousarray(sum(w * p for (_, w), p in zip(terms, parts)))
+            out.__dict__[name] = combined
+        out.info = {"combination": label}
+        out._combination = label
+        return out
+
+    def _refuse_combination(self, what: str):
+        label = self.__dict__.get("_combination")
+        if label is not None:
+            raise GaitError(f"{what} needs a designed gait, not a combination of gaits ({label})")
+
     def _unactuated(self, r: np.ndarray, k: int) -> np.ndarray:
         """k-th derivative of q0 at phases r (1-D array) from the piecewise septic Hermite."""
         i = np.clip((r / self._h).astype(int), 0, self._knots.size - 2)
@@ -396,17 +438,20 @@ class Gait:
         # node derivatives as seen from the interval on the left and on the right (they differ
         # only where the actuated jerk jumps: at T and at the end of a smooth stop)
         sides = []
-        for right in (False, True):
+        for k, right in enumerate((False, True)):
             qa, dqa, ddqa, dddqa = self.actuated(nodes, 3, right=right)
             derivs = np.empty((nodes.size, 4))
-            for i in range(nodes.size):
+            if start:  # before T both variants have the same curves: the base's derivatives, as computed there
+                derivs[:start] = base._node_sides[k][:start]
+            for i in range(start, nodes.size):
                 q = np.r_[y[0, i], qa[i]]
                 v = np.r_[y[1, i], dqa[i]]
                 a0 = self.robot.unactuated_acceleration(q, v, ddqa[i])
                 j0 = self.robot.unactuated_jerk(q, v, np.r_[a0, ddqa[i]], dddqa[i])
                 derivs[i] = (y[0, i], y[1, i], a0, j0)
             sides.append(derivs)
-        return nodes, tuple(sides)
+        self._node_sides = tuple(sides)
+        return nodes, self._node_sides
 
     # ------------------------------------------------------------------ evaluation
     def check_phase(self, rho) -> float:
@@ -459,6 +504,7 @@ class Gait:
 
         Returns four ``(N, 5)`` arrays. Used on the stability analysis' orbit grid.
         """
+        self._refuse_combination("the exact evaluation (the equations of motion)")
         q, v, a, j = (x.copy() for x in self.evaluate(np.atleast_1d(rho), order=3))
         for i in range(q.shape[0]):
             a[i, 0] = self.robot.unactuated_acceleration(q[i], v[i], a[i, 1:])
@@ -528,10 +574,12 @@ class Gait:
 
     def digest(self) -> str:
         """Hash of the gait's defining numbers."""
+        self._refuse_combination("a digest")
         return self.params.digest()
 
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict:
+        self._refuse_combination("a gait record")
         p = self.params
         r = self.robot
         return {
@@ -549,11 +597,13 @@ class Gait:
 
     def save(self, path) -> Path:
         """Write the gait as JSON (atomically)."""
+        self._refuse_combination("saving")
         from .io import write_json_atomic
 
         return write_json_atomic(path, self.to_dict())
 
     def __reduce__(self):
+        self._refuse_combination("pickling")
         # process pools and dask pickle gaits with every task: a worker rebuilds each gait
         # once (its zero dynamics take ~1 s to integrate) and then takes it from a cache
         return (_cached_gait, (self.robot, _parameters_dict(self.params), self.info, self.extension))

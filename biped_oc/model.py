@@ -477,6 +477,10 @@ class Biped:
         """:meth:`inverse_dynamics` without input checks, a new array ``(5,)`` [N m]."""
         return pin.rnea(self.model, self._ws.data, q, v, a).copy()
 
+    def aba(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """:meth:`forward_dynamics` without input checks, a new array ``(5,)`` [rad/s^2]."""
+        return pin.aba(self.model, self._ws.data, q, v, B @ u).copy()
+
     def terms_batch(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`terms` at ``N`` states, ``(N, 5, 5)`` and ``(N, 5)`` (no input checks)."""
         m, d = self.model, self._ws.data

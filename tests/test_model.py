@@ -312,6 +312,7 @@ def test_mass_matrix_and_bias_match_closed_form_lagrangian(env_robot, draw_state
     u = np.random.default_rng(7).normal(0.0, 10.0, 4)
     qdd_ref = np.linalg.solve(cf_mass_matrix(q), B @ u - cf_bias(q, v, env_robot.force))
     np.testing.assert_allclose(env_robot.forward_dynamics(q, v, u), qdd_ref, rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(env_robot.aba(q, v, u), env_robot.forward_dynamics(q, v, u))  # the unchecked path
     a = np.random.default_rng(8).normal(0.0, 3.0, 5)
     tau_ref = cf_mass_matrix(q) @ a + cf_bias(q, v, env_robot.force)
     np.testing.assert_allclose(env_robot.inverse_dynamics(q, v, a), tau_ref, rtol=0, atol=1e-10)
