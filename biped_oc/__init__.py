@@ -19,6 +19,7 @@ from .exceptions import (
 from .model import B, R, Biped, ImpactResult
 from .robots import load_robot
 from .gait import Gait
+from .library import GaitLibrary
 from .outputs import OutputFunction, Outputs
 from .design import Design, DesignFile
 from .controller import Controller
@@ -35,6 +36,7 @@ __all__ = [
     "ImpactResult",
     "load_robot",
     "Gait",
+    "GaitLibrary",
     "Design",
     "DesignFile",
     "Context",

@@ -48,6 +48,7 @@ are similar, ``diag(1, H_Tv, H_Tv)``, and have the same eigenvalues; Case 1 has 
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -238,6 +239,8 @@ class Controller:
             self.n_c += 1
             self.c_end = max(self.rho_c, gait.T)
         self.design: Design | None = None
+        #: the gait library the simulation picks each step's reference from (None: the gait, every step)
+        self.library = None
 
     @classmethod
     def from_design(cls, robot: Biped, gait: Gait, case=2, which: str = "default", *,
@@ -263,12 +266,48 @@ class Controller:
         c.design = design
         return c
 
+    def adaptive(self, library=None) -> "Controller":
+        """This controller with a gait library (:mod:`biped_oc.library`; default: the robot's
+        shipped one): the simulation then walks each step on the library's reference for the
+        environment estimated from the step before. Time phase, no speed regulator.
+
+        Raises:
+            StateError: the state phase or a speed regulator (both adapt the reference in their
+                own way), or a library around another gait."""
+        from .library import GaitLibrary, shipped_library
+
+        if self._state is not None or self.regulator is not None:
+            raise StateError("a gait library works with the time phase and no speed regulator: this controller has "
+                             + ("the state phase" if self._state is not None else "a speed regulator"))
+        library = shipped_library(self.gait) if library is None else library
+        if not isinstance(library, GaitLibrary):
+            raise StateError(f"library must be a GaitLibrary, got {type(library).__name__}")
+        if library.base.digest() != self.gait.digest():
+            raise StateError(f"the library was designed around the gait {library.base.digest()}, the controller "
+                             f"tracks {self.gait.digest()}")
+        out = copy.copy(self)
+        out.library = library.with_extension(self.gait.extension)
+        return out
+
+    def with_gait(self, gait: Gait) -> "Controller":
+        """The same law tracking another reference of the same step time (a shallow copy: the
+        outputs, gains, limits and correction are shared)."""
+        if self._state is not None or self.regulator is not None:
+            raise StateError("another reference needs the time phase and no speed regulator (both build on the gait)")
+        if gait.T != self.gait.T or gait.rho_max != self.gait.rho_max:
+            raise StateError(f"the reference's step time {gait.T:.6g} s (domain {gait.rho_max:.6g} s) is not the "
+                             f"controller's {self.gait.T:.6g} s ({self.gait.rho_max:.6g} s)")
+        out = copy.copy(self)
+        out.gait = gait
+        return out
+
     def __repr__(self) -> str:
         kd = f", Kd={self.Kd[0]:g}" if self.relative_degree == 2 else ""
         cor = f", correction={self.correction:g} T" if self._n_b else ""
         reg = f", regulator={self.regulator.gain:g} s" if self.regulator else ""
         ph = ", state phase" if self._state is not None else ""
-        return f"{type(self).__name__}({self.outputs!r}, Kp={self.Kp[0]:g}{kd}{cor}{reg}{ph})"
+        lib = ", gait library" if self.library is not None else ""
+        return f"{type(self).__name__}({self.outputs!r}, Kp={self.Kp[0]:g}{kd}{cor}{reg}{ph}{lib})"
 
     @property
     def step_time_limit(self) -> float:

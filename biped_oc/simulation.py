@@ -35,6 +35,7 @@ from scipy.integrate import solve_ivp
 from . import _validation as val
 from .controller import Controller
 from .exceptions import BipedOCError, StateError
+from .library import estimate_environment
 from .model import NQ, Biped
 
 Schedule = float | Callable[[int], float]
@@ -122,6 +123,9 @@ class StepRecord:
         constrained: fraction of the step's samples where the constrained controller's QP
             was active (0 for the IO law).
         relaxed: samples where it had to relax a contact margin (see ConstrainedController).
+        estimate: with a gait library (:meth:`Controller.adaptive`), the environment
+            ``(F [N], slope [rad])`` whose reference the step walked on, estimated from the
+            step before (:func:`biped_oc.library.estimate_environment`); None without one.
     """
 
     index: int
@@ -143,6 +147,7 @@ class StepRecord:
     max_friction_ratio: float = float("nan")
     constrained: float = 0.0
     relaxed: int = 0
+    estimate: tuple | None = None
 
 
 @dataclass
@@ -192,7 +197,8 @@ class SimulationResult:
         from .io import versions, write_npz_atomic
         import json
 
-        rec = {k: np.array([getattr(s, k) for s in self.steps]) for k in StepRecord.__dataclass_fields__}
+        rec = {k: np.array([getattr(s, k) for s in self.steps]) for k in StepRecord.__dataclass_fields__ if k != "estimate"}
+        rec["estimate"] = np.array([(np.nan, np.nan) if s.estimate is None else s.estimate for s in self.steps]).reshape(-1, 2)
         meta = {"fell": self.fell, "fall_reason": self.fall_reason, "fall_time": self.fall_time,
                 "settings": self.settings, "versions": versions()}
         write_npz_atomic(
@@ -219,6 +225,9 @@ def load_result(path) -> SimulationResult:
         fields = [k for k in StepRecord.__dataclass_fields__ if f"step_{k}" in d]  # older files lack the newer fields
         steps = [StepRecord(**{k: (d[f"step_{k}"][i] if d[f"step_{k}"].ndim > 1 else d[f"step_{k}"][i].item())
                                for k in fields}) for i in range(n)]
+        for s in steps:  # no library: stored as NaN
+            if s.estimate is not None:
+                s.estimate = None if np.isnan(s.estimate).all() else tuple(float(x) for x in s.estimate)
     except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
         raise FileFormatError(f"{path} is not a biped_oc simulation result ({type(exc).__name__}: {exc})") from exc
     try:
@@ -260,8 +269,8 @@ class _StepIntegrator:
     def plant_acceleration(self, q, v, a, u):
         """The plant's acceleration under the controller's torque ``u`` (whose model gave ``a``)."""
         if self.limit is not None and max(u.max(), -u.min()) > self.limit:
-            return self.plant.forward_dynamics(q, v, np.clip(u, -self.limit, self.limit))
-        return a if self.same_force else self.plant.forward_dynamics(q, v, u)
+            return self.plant.aba(q, v, np.clip(u, -self.limit, self.limit))
+        return a if self.same_force else self.plant.aba(q, v, u)
 
     def accel(self, rho, q, v, check: bool = False):
         """The plant's acceleration, the applied torque and the controller's solution (samples)."""
@@ -375,6 +384,10 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         t0: absolute start time [s]; stance_foot: world (x, z) of the initial stance foot [m].
         callback: called with each completed :class:`StepRecord` (progress display).
 
+    With a gait library on the controller (:meth:`Controller.adaptive`) each step tracks the
+    library's reference for the environment estimated from the step before (the first step:
+    no force, flat ground), :mod:`biped_oc.library`.
+
     Returns:
         :class:`SimulationResult` (``fell`` and ``fall_reason`` say whether and why it fell).
     """
@@ -406,6 +419,8 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
     rec, dense = [], {k: [] for k in _DENSE}
     t, foot_w = float(t0), np.asarray(stance_foot, dtype=float)
     fall = None
+    library = controller.library
+    estimate = (0.0, 0.0)
     for k in range(steps):
         env = (slope_of(k), force_of(k))
         if env not in plants:
@@ -417,7 +432,8 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         plant = plants[env]
         if k == 0:
             plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
-        integ = _StepIntegrator(controller, plant, world, opts, controller.correction_coefficients(q, v))
+        ctrl = controller if library is None else controller.with_gait(library.reference(*estimate))
+        integ = _StepIntegrator(ctrl, plant, world, opts, ctrl.correction_coefficients(q, v))
         try:
             x_minus, rho_imp, samples = _one_step(integ, np.r_[q, v], hip_min)
         except _Fall as f:
@@ -439,8 +455,10 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
             index=k, t_start=t, t_impact=t + rho_imp, duration=rho_imp, q_minus=qm, v_minus=vm, q_plus=imp.q,
             v_plus=imp.v, step_length=float(foot_g[0]), speed=float(foot_g[0] / rho_imp), impulse=imp.impulse,
             peak_torque=float(np.max(np.abs(samples["u"]))), slope=env[0], force=env[1], stance_foot=foot_w.copy(),
-            **_contact_summary(samples),
+            **_contact_summary(samples), estimate=None if library is None else estimate,
         ))
+        if library is not None:
+            estimate = estimate_environment(base, samples["rho"], samples["q"], samples["v"], qm)
         if callback is not None:
             callback(rec[-1])
         t += rho_imp

@@ -1,0 +1,64 @@
+"""Design the gait library of a robot's shipped gait (:mod:`biped_oc.library`).
+
+    python apps/gait_library.py [--robot paper] [--workers 2] [--out FILE]
+
+Designs, with the shipped gait's own request (``GaitSpec.robust()``: its speed, step length,
+clearance and landing margins; the friction ratio within ``LIBRARY_FRICTION`` of mu), a gait under each COM force of ``biped_oc.library.FORCES`` on
+flat ground and on each slope of ``SLOPES_DEG`` without force, each started from its
+neighbour nearer to 0, and writes them with their design reports to
+``biped_oc/data/gaits/<robot>_library.json`` (or ``--out``), atomically. Prints each gait's
+peak torque, least normal force, friction ratio and periodicity residual. About 4 minutes on
+2 cores for the paper robot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from biped_oc.context import Context
+from biped_oc.exceptions import BipedOCError
+from biped_oc.gait_design import GaitSpec
+from biped_oc.library import LIBRARY_FRICTION, design_library, library_path
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--robot", default="paper", help="a shipped robot (paper, rabbit)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", help="where to write the library (default: the package's data folder)")
+    args = p.parse_args(argv)
+    ctx = Context.load(args.robot)
+    recorded = ctx.gait.info.get("spec")
+    spec = GaitSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in recorded.items()}) if recorded else GaitSpec.robust()
+    spec = replace(spec, friction_path=LIBRARY_FRICTION)
+    t0 = time.perf_counter()
+    try:
+        with ProcessPoolExecutor(args.workers) as pool:
+            lib = design_library(ctx.gait, spec, executor=pool,
+                                 progress=lambda kind, x: print(f"  designed: {kind} {x if kind == 'force' else np.degrees(x):+.4g}"
+                                                           f" {'N' if kind == 'force' else 'deg'}", flush=True))
+    except BipedOCError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(f"{args.robot}: {lib.forces.size - 1} forces, {lib.slopes.size - 1} slopes in {time.perf_counter() - t0:.0f} s")
+    print(f"{'environment':>16} {'peak |u| [N m]':>15} {'min F_n [N]':>12} {'friction':>9} {'periodicity':>12}")
+    for kind, axis in (("force [N]", lib._axes[0]), ("slope [deg]", lib._axes[1])):
+        for x, g in zip(*axis):
+            r = g.info.get("report", {})
+            value = x if kind.startswith("force") else np.degrees(x)
+            print(f"{kind:>11} {value:+5.1f} {r.get('peak_torque', float('nan')):15.1f} "
+                  f"{r.get('min_normal_force', float('nan')):12.1f} {r.get('max_friction_ratio', float('nan')):9.3f} "
+                  f"{r.get('periodicity_residual', float('nan')):12.1e}")
+    path = lib.save(args.out or library_path(ctx.robot))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
