@@ -12,13 +12,17 @@ design in three worlds and prints where it falls in each:
 If the three fall at the same value, neither the torque bound nor friction is the cause: the
 fall belongs to the gait and the outputs (README, table C). Every walk is one process-pool task.
 
+With ``--library`` each world's controller walks on the shipped gait library's reference for
+the force and slope estimated from the step before (:mod:`biped_oc.library`).
+
 Run: ``python apps/ramp_limits.py [--design physical] [--case 2] [--kind force] [--rate -0.5]
-[--regulator K] [--steps 40] [--workers 2]`` (paper robot; about a minute).
+[--regulator K] [--library] [--steps 40] [--workers 2]`` (paper robot; about a minute).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -47,23 +51,35 @@ def main(argv=None) -> int:
     p.add_argument("--kind", choices=["force", "slope"], default="force")
     p.add_argument("--rate", type=float, default=-0.5, help="growth per step: N (force) or deg (slope); default -0.5")
     p.add_argument("--regulator", type=float, default=None, help="override the design's speed-regulator gain [s]")
+    p.add_argument("--library", action="store_true", help="walk on the shipped gait library (biped_oc.library)")
     p.add_argument("--steps", type=int, default=40)
     p.add_argument("--workers", type=int, default=2)
     args = p.parse_args(argv)
     ctx = Context.load("paper")
+    if ctx.design(args.case, args.design).controller != "qp":
+        print(f"error: design {args.design!r} uses the IO law; this study varies the constrained controller's limits "
+              f"(use a physical design: physical, physical_state, physical_lean, paper_qp)", file=sys.stderr)
+        return 2
     rate = np.deg2rad(args.rate) if args.kind == "slope" else args.rate
     runs = worlds(ctx, args.design, args.case, args.regulator)
-    jobs = [RampJob(c, args.kind, rate, args.steps, WalkOptions(world=w, rtol=1e-7, atol=1e-8, start_tolerance=0.03))
-            for c, w in runs.values()]
+    jobs = [RampJob(c.adaptive() if args.library else c, args.kind, rate, args.steps,
+                    WalkOptions(world=w, rtol=1e-7, atol=1e-8, start_tolerance=0.03)) for c, w in runs.values()]
     unit = "deg" if args.kind == "slope" else "N"
-    print(f"Case {args.case} {args.design!r}, {args.kind} ramp {args.rate:+g} {unit} per step, {args.steps} steps")
+    print(f"Case {args.case} {args.design!r}{' with the gait library' if args.library else ''}, {args.kind} ramp "
+          f"{args.rate:+g} {unit} per step, {args.steps} steps")
     with ProcessPoolExecutor(args.workers) as pool:
         for name, out in zip(runs, pool.map(ramp, jobs)):
             if not out.fell:
-                print(f"  {name:28s} no fall")
-                continue
-            value = np.rad2deg(out.value_at_fall) if args.kind == "slope" else out.value_at_fall
-            print(f"  {name:28s} falls at {value:+.3g} {unit}: {out.fall_reason}")
+                print(f"  {name:28s} no fall ({out.steps} steps)")
+            else:
+                value = np.rad2deg(out.value_at_fall) if args.kind == "slope" else out.value_at_fall
+                print(f"  {name:28s} falls at {value:+.3g} {unit}: {out.fall_reason}")
+            if out.steps:
+                est = "" if out.estimate_error is None else (
+                    f", estimate within {out.estimate_error * (180 / np.pi if args.kind == 'slope' else 1.0):.2g} {unit}")
+                print(f"  {'':28s} walked steps: speed {min(out.speeds):.3g}-{max(out.speeds):.3g} m/s, peak |u| "
+                      f"{out.peak_torque:.3g} N m, F_n >= {out.min_normal_force:.3g} N, |F_t/F_n| <= "
+                      f"{out.max_friction_ratio:.2g}, QP active on <= {out.constrained:.0%} of a step{est}")
     return 0
 
 

@@ -42,11 +42,13 @@ def label(name: str, case: int) -> str:
 
 
 # --------------------------------------------------------------------------- rows
-def ramp_thresholds(results: dict, design: str, case: int) -> dict:
-    """``{"force +": (value at the fall or None, reason, steps walked), ...}`` (slopes in degrees)."""
+def ramp_thresholds(results: dict, design: str, case: int, world: str | None = None, library: bool = False) -> dict:
+    """``{"force +": (value at the fall or None, reason, steps walked), ...}`` (slopes in degrees)
+    of a design's ramps (with the gait library: ``library``, in ``world``)."""
     out = {}
     for r in results["ramps"]["runs"]:
-        if r["design"] != design or r["case"] != case:
+        if (r["design"] != design or r["case"] != case or bool(r.get("library")) != library
+                or (world is not None and r["world"] != world)):
             continue
         key = f"{r['kind']} {'+' if r['rate'] > 0 else '-'}"
         val = r["value_at_fall"]
@@ -88,6 +90,17 @@ def design_rows(results: dict, designs) -> list[dict]:
                 "max_friction_ratio": w.get("max_friction_ratio"), "ramps": ramp_thresholds(results, name, case),
             })
     return rows
+
+
+def library_rows(results: dict) -> list[dict]:
+    """One row per (design, case, world) ramped with the gait library (:mod:`biped_oc.library`)."""
+    seen = []
+    for r in results["ramps"]["runs"]:
+        k = (r["design"], r["case"], r["world"])
+        if r.get("library") and k not in seen:
+            seen.append(k)
+    return [{"key": d, "case": c, "world": w, "label": f"{label(d, c)} + gait library (estimated force and slope)",
+             "ramps": ramp_thresholds(results, d, c, w, library=True)} for d, c, w in seen]
 
 
 def _ramp_text(r: dict, key: str) -> str:
@@ -170,7 +183,7 @@ def _figures(outdir: Path, results: dict, gait, log, executor=None, walks=None) 
     curves = {}
     for r in results["ramps"]["runs"]:
         curves.setdefault((r["world"], r["kind"], int(np.sign(r["rate"]))), []).append(
-            (label(r["design"], r["case"]), r["speeds"], r["fell"]))
+            (label(r["design"], r["case"]) + (" + gait library" if r.get("library") else ""), r["speeds"], r["fell"]))
     figs["fig4_ramps"] = figure_ramps(curves, {"force": "0.5 N", "slope": "1 deg"}, rows=("ideal", "physical"))
     mine = [p.name for p in save_figures(figs, outdir / "figures")]
     paths["report"] = [n for f in walks for n in f.result()] + mine
@@ -238,7 +251,8 @@ def write_report(outdir, results: dict, context, log=print, overview: bool = Fal
     table_b = _table(["design", "walked in", "controller", "phase", "K_p", "correction [T]", "regulator k [s]", "lambda_s", "s* ideal",
                       "s* physical", "Fig. 2 walk", "peak |u| [N m]", "min F_n [N]", "max |F_t/F_n|"], b_rows)
     # C: ramps
-    c_rows = [f"<tr><td>{r['label']}</td><td>{r['world']}</td>{_ramp_cells(r)}</tr>" for r in all_rows if r["ramps"]]
+    c_rows = [f"<tr><td>{r['label']}</td><td>{r['world']}</td>{_ramp_cells(r)}</tr>"
+              for r in all_rows + library_rows(results) if r["ramps"]]
     table_c = _table(["design", "world", "falls at force + [N]", "force - [N]", "slope + [deg]", "slope - [deg]"], c_rows)
     # D: time phase vs state phase
     by = {(r["key"], r["case"]): r for r in all_rows}
@@ -289,7 +303,8 @@ its first (section search to {results['plan']['basin_tol']:g}).</p>
     path = _atomic_write(outdir / "index.html", lambda fh: fh.write(page.encode()))
     md = ["| design | world | lambda_s | s* ideal | s* physical | Fig. 2 walk | peak |u| [N m] | falls (force+ / force- N, slope+ / slope- deg) |",
           "|---|---|---|---|---|---|---|---|"]
-    for r in all_rows:
+    for r in all_rows + [dict(r, lambda_s=None, s_ideal=None, s_physical=None, fig2="-", peak_torque=None)
+                         for r in library_rows(results)]:
         ramps = " / ".join(_ramp_text(r, k) for k in RAMP_KEYS)
         md.append(f"| {r['label']} | {r['world']} | {_fmt(r['lambda_s'], 4)} | {_fmt(r['s_ideal'])} | {_fmt(r['s_physical'])} | "
                   f"{r['fig2']} | {_fmt(r['peak_torque'])} | {ramps} |")

@@ -19,7 +19,9 @@ interrupted run resumes; ``fresh=True`` recomputes):
    per step against ``lambda_s^k``, the last two steps: Fig. 3).
 5. ``ramps``: a COM force growing 0.5 N per step, a slope growing +-1 deg per step, both
    signs, until a fall or 40 steps (Fig. 4), for the designs of :data:`RAMP_DESIGNS` in
-   their worlds.
+   their worlds, and for the designs of :data:`LIBRARY_DESIGNS` with the robot's shipped gait
+   library (:mod:`biped_oc.library`), in their worlds too (robots without a shipped library
+   skip these).
 6. the report: PNG figures, ``results.json``, ``index.html`` (with the walk animations).
 
 Stages 3-5 depend on the designs only and run side by side, every s* search and basin map
@@ -55,8 +57,8 @@ from .model import Biped
 from .optimization import Settings, optimize
 from .optimization.search import OptimizationResult
 from .simulation import World
-from .studies import (DEG, RampJob, RecordedWalkJob, WalkOptions, basin_map, executor_or_pool, ramp, recorded_walk,
-                      run_concurrently, s_star)
+from .studies import (DEG, RampJob, RecordedWalkJob, WalkOptions, basin_map, bounded_map, executor_or_pool, ramp,
+                      recorded_walk, run_concurrently, s_star)
 
 LEAN_GAINS = (3.0, 2.0, 1.0, 0.5)
 """Candidate gains k [s] of the speed regulator of the ``physical_lean`` design, largest first."""
@@ -92,6 +94,10 @@ WORLD = {"paper": "ideal", "robust": "ideal", "paper_state": "ideal", "robust_st
 """The world each design is walked in (for the Fig. 2 walk and the ramps)."""
 ALIASES = {"default": "physical", "default_state": "physical_state"}
 RAMP_DESIGNS = ("paper", "robust", "robust_state", "physical", "physical_state", "paper_qp", "physical_lean")
+LIBRARY_DESIGNS = ("robust", "physical")
+"""Designs ramped with the gait library too (:meth:`~biped_oc.controller.Controller.adaptive`),
+each in its world: the robust design's IO law in the ideal one, the physical design's QP in the
+physical one."""
 RAMPS = (("force", 0.5), ("force", -0.5), ("slope", DEG), ("slope", -DEG))
 """The Fig. 4 experiments: (kind, growth per step) in [N] and [rad]."""
 OBJECTIVE_LABEL = {"paper": "paper objective", "robust": "robust objective", "physical": "physical objective"}
@@ -202,6 +208,8 @@ class Reproduction:
         if name in ("basins", "convergence", "ramps"):  # other walked designs, other results
             key["designs"] = {"walked": json.loads(json.dumps({"worlds": WORLD, "ramped": RAMP_DESIGNS})),
                               "digest": self._designs_digest()}
+        if name == "ramps":
+            key["library"] = {"designs": list(LIBRARY_DESIGNS), "digest": _library_digest(self.robot)}
         return key
 
     def _designs_digest(self) -> str | None:
@@ -366,9 +374,20 @@ class Reproduction:
         """Whether the run's design file has the design (a derived one may not be made)."""
         return name in self.context.designs.sets
 
-    def _controller(self, name: str, case: int):
+    def _library(self):
+        """The robot's shipped gait library around the run's gait, or None (none shipped, or
+        made around another gait: a quick plan's)."""
+        from .exceptions import FileFormatError
+        from .library import shipped_library
+
+        try:
+            return shipped_library(self.context.gait)
+        except FileFormatError:
+            return None
+
+    def _controller(self, name: str, case: int, **overrides):
         with self._lock:  # built from the studies' threads
-            return self.context.controller(case, name)
+            return self.context.controller(case, name, **overrides)
 
     # -- 3
     def basins(self, designs: dict) -> dict:
@@ -418,15 +437,25 @@ class Reproduction:
     # -- 5
     def ramps(self) -> dict:
         p = self.plan
+        library = self._library()
+        ramped = [(name, None) for name in RAMP_DESIGNS] + [(name, library) for name in LIBRARY_DESIGNS if library]
         jobs = []
-        for name in filter(self._made, RAMP_DESIGNS):
+        for name, lib in ((n, lib) for n, lib in ramped if self._made(n)):
             for case in (1, 2):
+                c = self._controller(name, case) if lib is None else self._controller(name, case).adaptive(lib)
                 opts = WalkOptions(world=walk_options(WORLD[name]).world, rtol=1e-7, atol=1e-8, start_tolerance=0.03)
-                for kind, rate in RAMPS:
-                    jobs.append((name, case, RampJob(self._controller(name, case), kind, rate, p.ramp_steps, opts)))
-        res = list(self.ex.map(ramp, [j for *_, j in jobs]))
-        return {"runs": [{"design": name, "case": case, "world": WORLD[name], **r.to_dict()}
-                         for (name, case, _), r in zip(jobs, res)]}
+                jobs += [(name, case, lib is not None, RampJob(c, kind, rate, p.ramp_steps, opts)) for kind, rate in RAMPS]
+        res = bounded_map(self.ex, ramp, [j for *_, j in jobs], self.workers)  # the s* rounds go first
+        return {"runs": [{"design": name, "case": case, "world": WORLD[name], **({"library": True} if lib else {}),
+                          **r.to_dict()} for (name, case, lib, _), r in zip(jobs, res)]}
+
+
+def _library_digest(robot: Biped) -> str | None:
+    """SHA-256 of the robot's shipped gait library file (None: it has none)."""
+    from .library import library_path
+
+    path = library_path(robot)
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 
 def lean_gain(robot: Biped, gait, case1, case2) -> tuple[float | None, dict]:

@@ -228,6 +228,24 @@ def run_concurrently(tasks, executor: Executor) -> list:
     return [f.result() for f in futures]
 
 
+def bounded_map(executor: Executor, fn, items, limit: int) -> list:
+    """``list(executor.map(fn, items))`` with at most ``limit`` of them submitted and not done at
+    any time: a long list of independent jobs (the ramps) then does not queue ahead of the rounds
+    of searches that share the executor (s*), whose every round waits for the one before.
+
+    Raises the first job's error (in order), as ``map`` does."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    items, limit = list(items), val.integer(limit, "limit", 1)
+    futures, pending = [None] * len(items), set()
+    for i, item in enumerate(items):
+        if len(pending) >= limit:
+            _, pending = wait(pending, return_when=FIRST_COMPLETED)
+        futures[i] = executor.submit(fn, item)
+        pending.add(futures[i])
+    return [f.result() for f in futures]
+
+
 # --------------------------------------------------------------------------- the basin measure s*
 @dataclass(frozen=True)
 class Basin:
@@ -302,6 +320,11 @@ class RampJob:
 
 @dataclass(frozen=True)
 class RampOutcome:
+    """Where a ramp ended, the step speeds [m/s] and values, and over its walked steps: the peak
+    torque [N m], the least normal force [N], the largest friction ratio, the largest fraction
+    of a step's samples where the QP acted, and with a gait library the largest error of the
+    estimate against the value of the step it was read from (force [N] or slope [rad])."""
+
     kind: str
     rate: float
     steps: int
@@ -310,6 +333,11 @@ class RampOutcome:
     value_at_fall: float | None
     speeds: list
     values: list
+    peak_torque: float | None = None
+    min_normal_force: float | None = None
+    max_friction_ratio: float | None = None
+    constrained: float | None = None
+    estimate_error: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -326,9 +354,17 @@ def ramp(job: RampJob) -> RampOutcome:
         return job.rate * (k + 1)
 
     res = simulate(c, q0, v0, steps=job.steps, **{job.kind: schedule}, **job.options.kwargs())
-    n = len(res.steps)
+    st = res.steps
+    n = len(st)
+    stats = {}
+    if st:
+        stats = {"peak_torque": max(s.peak_torque for s in st), "min_normal_force": min(s.min_normal_force for s in st),
+                 "max_friction_ratio": max(s.max_friction_ratio for s in st), "constrained": max(s.constrained for s in st)}
+    if c.library is not None and n > 1:
+        which = 0 if job.kind == "force" else 1
+        stats["estimate_error"] = max(abs(s.estimate[which] - schedule(s.index - 1)) for s in st[1:])
     return RampOutcome(job.kind, job.rate, n, res.fell, res.fall_reason, schedule(n) if res.fell else None,
-                       res.speeds().tolist(), [schedule(k) for k in range(n)])
+                       res.speeds().tolist(), [schedule(k) for k in range(n)], **stats)
 
 
 # --------------------------------------------------------------------------- worker: a recorded Fig. 2 walk

@@ -11,7 +11,7 @@ import json
 import pytest
 
 from biped_oc.design import DesignFile
-from biped_oc.reproduce import DERIVED, DESIGN_RUNS, RAMP_DESIGNS, STAGE_FIELDS, WORLD, Plan, Reproduction
+from biped_oc.reproduce import DERIVED, DESIGN_RUNS, LIBRARY_DESIGNS, RAMP_DESIGNS, STAGE_FIELDS, WORLD, Plan, Reproduction
 from biped_oc.studies import SerialExecutor
 
 TINY = dict(gait="shipped", budget_paper=(16, 16), budget_robust=(16, 16), budget_physical=(8, 8), restarts=1, top_k=1,
@@ -54,7 +54,14 @@ def test_report_files(first_run, robot, gait):
         assert all(lam(files.get("physical_lean", c)) <= lam(b) + LEAN_TOLERANCE for c, b in zip((1, 2), base))
     else:
         assert passes == []
-    assert len(results["ramps"]["runs"]) == len([d for d in RAMP_DESIGNS if d in made]) * 2 * 4
+    plain = [r for r in results["ramps"]["runs"] if not r.get("library")]
+    assert len(plain) == len([d for d in RAMP_DESIGNS if d in made]) * 2 * 4
+    # the shipped gait has a shipped library: the library designs' ramps in both worlds, in the report
+    lib = [r for r in results["ramps"]["runs"] if r.get("library")]
+    assert sorted({(r["design"], r["case"], r["world"]) for r in lib}) == sorted(
+        (d, c, WORLD[d]) for d in LIBRARY_DESIGNS for c in (1, 2))
+    assert len(lib) == len(LIBRARY_DESIGNS) * 2 * 4
+    assert (out / "table.md").read_text().count("+ gait library") == len(LIBRARY_DESIGNS) * 2
     # every design has s* in its world (the paper's QP-made design only in the physical one)
     assert {f"{f}_case{c}_{WORLD[f]}" for f in families if f in made for c in (1, 2)} <= set(results["basins"]["s_star"])
     assert {w["world"] for w in results["convergence"]["walks"]} == {"ideal", "physical"}

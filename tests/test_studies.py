@@ -90,3 +90,45 @@ def test_recorded_walk_saves_the_trajectory(c2, tmp_path):
     assert r["steps"] == 1 and not r["fell"] and r["lambda_s"] == pytest.approx(0.0323, abs=0.001)
     res = load_result(tmp_path / "w.npz")
     assert len(res.steps) == 1 and res.settings["robot"]["name"] == "paper"
+
+
+def test_bounded_map_keeps_order_and_its_limit():
+    """bounded_map returns map's results in order and never has more than `limit` jobs
+    submitted and not done; it raises the first error in order."""
+    import threading
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from biped_oc.studies import bounded_map
+
+    class Counting(ThreadPoolExecutor):
+        def __init__(self):
+            super().__init__(4)
+            self.out, self.most, self.lock = 0, 0, threading.Lock()
+
+        def submit(self, fn, *a):
+            with self.lock:
+                self.out += 1
+                self.most = max(self.most, self.out)
+            f = super().submit(fn, *a)
+            f.add_done_callback(lambda _: self._done())
+            return f
+
+        def _done(self):
+            with self.lock:
+                self.out -= 1
+
+    def slow_square(x):
+        time.sleep(0.002 * (x % 3))
+        return x * x
+
+    for limit in (1, 2, 3):
+        with Counting() as ex:
+            assert bounded_map(ex, slow_square, range(20), limit) == [x * x for x in range(20)]
+            assert 1 <= ex.most <= limit
+    with Counting() as ex:  # the counter sees what map does: every job submitted at once
+        assert list(ex.map(slow_square, range(20))) == [x * x for x in range(20)]
+        assert ex.most > 3
+    with ThreadPoolExecutor(2) as ex:
+        with pytest.raises(ZeroDivisionError):
+            bounded_map(ex, lambda x: 1 / (x - 3), range(6), 2)
