@@ -7,8 +7,8 @@ clearance and landing margins; the friction ratio within ``LIBRARY_FRICTION`` of
 flat ground and on each slope of ``SLOPES_DEG`` without force, each started from its
 neighbour nearer to 0, and writes them with their design reports to
 ``biped_oc/data/gaits/<robot>_library.json`` (or ``--out``), atomically. Prints each gait's
-peak torque, least normal force, friction ratio and periodicity residual. About 4 minutes on
-2 cores for the paper robot.
+peak torque, least normal force, friction ratio and periodicity residual. 175 s on 2 cores for the
+paper robot.
 """
 
 from __future__ import annotations

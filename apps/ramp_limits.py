@@ -29,6 +29,7 @@ import numpy as np
 
 from biped_oc.context import Context
 from biped_oc.design import ControlLimits
+from biped_oc.exceptions import BipedOCError
 from biped_oc.simulation import World
 from biped_oc.studies import RampJob, WalkOptions, ramp
 
@@ -62,8 +63,12 @@ def main(argv=None) -> int:
         return 2
     rate = np.deg2rad(args.rate) if args.kind == "slope" else args.rate
     runs = worlds(ctx, args.design, args.case, args.regulator)
-    jobs = [RampJob(c.adaptive() if args.library else c, args.kind, rate, args.steps,
-                    WalkOptions(world=w, rtol=1e-7, atol=1e-8, start_tolerance=0.03)) for c, w in runs.values()]
+    try:
+        jobs = [RampJob(c.adaptive() if args.library else c, args.kind, rate, args.steps,
+                        WalkOptions(world=w, rtol=1e-7, atol=1e-8, start_tolerance=0.03)) for c, w in runs.values()]
+    except BipedOCError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     unit = "deg" if args.kind == "slope" else "N"
     print(f"Case {args.case} {args.design!r}{' with the gait library' if args.library else ''}, {args.kind} ramp "
           f"{args.rate:+g} {unit} per step, {args.steps} steps")

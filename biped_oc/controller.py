@@ -297,6 +297,9 @@ class Controller:
         if gait.T != self.gait.T or gait.rho_max != self.gait.rho_max:
             raise StateError(f"the reference's step time {gait.T:.6g} s (domain {gait.rho_max:.6g} s) is not the "
                              f"controller's {self.gait.T:.6g} s ({self.gait.rho_max:.6g} s)")
+        if gait.extension != self.gait.extension or gait.robot.digest() != self.gait.robot.digest():
+            raise StateError(f"the reference (extension {gait.extension!r}, robot {gait.robot.name!r}) is not of the "
+                             f"controller's extension {self.gait.extension!r} and robot {self.gait.robot.name!r}")
         out = copy.copy(self)
         out.gait = gait
         return out

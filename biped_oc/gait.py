@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import threading
 import warnings
 from collections import OrderedDict
@@ -344,6 +345,7 @@ class Gait:
         are shared (not integrated again), the variants are cached."""
         if extension == self.extension:
             return self
+        self._refuse_combination("another extension (build the combination from the variants)")
         cache = self.__dict__.setdefault("_variants", {})
         if extension not in cache:
             cache[extension] = Gait(self.robot, self.params, self.info, extension, _base=self)
@@ -356,14 +358,15 @@ class Gait:
     def combination(cls, terms, label: str) -> "Gait":
         """The reference ``sum_i w_i q_d_i(rho)`` of gaits of one robot, step time, margin, degree
         and extension (``terms``: pairs ``(gait, w_i)``, weights summing to 1): a reference for the
-        controller, not an orbit of any one robot (its robot is the first gait's; it is not
-        designed, so :meth:`evaluate_exact` and :meth:`digest` refuse it).
+        controller, not an orbit of any one robot: what needs the equations of motion or a
+        designed gait (with the first gait's robot: the exact evaluation, torques, residuals, the
+        impact, the step length, another extension, a digest, a record, pickling) refuses it.
 
         Raises:
             GaitError: weights that do not sum to 1, or gaits that do not share T, margin,
                 degree and extension."""
         terms = [(g, float(w)) for g, w in terms]
-        if not terms or abs(sum(w for _, w in terms) - 1.0) > 1e-12:
+        if not terms or not all(math.isfinite(w) for _, w in terms) or not abs(sum(w for _, w in terms) - 1.0) <= 1e-12:
             raise GaitError(f"the weights of a combination of gaits must sum to 1, got {[w for _, w in terms]}")
         first = terms[0][0]
         shape = (first.T, first.params.margin, first.degree, first.extension, first.robot.digest())
@@ -521,6 +524,7 @@ class Gait:
 
     def torque(self, rho) -> np.ndarray:
         """Feed-forward torque u_d(rho) = (M qdd_d + h)[1:], shape ``(4,)`` or ``(N, 4)`` [N m]."""
+        self._refuse_combination("the feed-forward torque (the equations of motion)")
         q, v, a = self.evaluate(rho)
         if q.ndim == 1:
             return self.robot.inverse_dynamics(q, v, a)[1:]
@@ -528,6 +532,7 @@ class Gait:
 
     def sample(self, n: int = 400, rho_end: float | None = None) -> "GaitSamples":
         """The gait and what it implies at ``n + 1`` phases on ``[0, rho_end]`` (default ``[0, T]``)."""
+        self._refuse_combination("sampling the torques and forces")
         robot = self.robot
         rho = np.linspace(0.0, self.T if rho_end is None else rho_end, int(n) + 1)
         q, v, a = self.evaluate(rho)
@@ -539,6 +544,7 @@ class Gait:
     # ------------------------------------------------------------------ self-checks
     def periodicity_residual(self) -> np.ndarray:
         """impact(x_d(T)) - x_d(0), shape ``(10,)``: zero for a periodic gait."""
+        self._refuse_combination("the periodicity residual")
         qT, vT, _ = self.evaluate(self.T)
         q0, v0, _ = self.evaluate(0.0)
         res = self.robot.impact(qT, vT)
@@ -549,6 +555,7 @@ class Gait:
 
         ``|M[0,:] qdd_d + h[0]| / (|M[0,:]| |qdd_d| + |h[0]|)``, computed with RNEA.
         """
+        self._refuse_combination("the dynamics residual")
         q, v, a = self.evaluate(np.atleast_1d(rho))
         out = []
         for qi, vi, ai in zip(q, v, a):
@@ -560,11 +567,13 @@ class Gait:
 
     def impact(self):
         """The impact at the end of the nominal step (an :class:`~biped_oc.model.ImpactResult`)."""
+        self._refuse_combination("the impact")
         qT, vT, _ = self.evaluate(self.T)
         return self.robot.impact(qT, vT)
 
     def step_length(self) -> float:
         """Distance along the ground from stance foot to swing foot at T [m]."""
+        self._refuse_combination("the step length")
         qT, vT, _ = self.evaluate(self.T)
         return float(self.robot.swing_foot_ground(qT, vT)[0])
 

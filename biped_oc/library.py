@@ -4,7 +4,7 @@ Beyond the paper. A time-based reference designed for flat ground and no push ke
 posture and pace whatever the world does: a backward push or an uphill slope takes
 energy the gait never budgeted, and the robot stalls (README, table C). The gait itself
 can do much better: a periodic gait designed *under* a 20 N backward push, at the same speed
-and step length, needs only 17 N m (the nominal gait 13 N m). This module makes the reference
+and step length, needs only 16 N m (the nominal gait 13 N m). This module makes the reference
 follow the environment the robot is in, without being told what it is:
 
 * **The library** (:class:`GaitLibrary`): the shipped gait and gaits designed with the same
@@ -29,7 +29,8 @@ follow the environment the robot is in, without being told what it is:
     stance foot, and ``gamma = atan2(z, x)``.
 
   Both are exact in the model's world (a constant force at the COM, a straight ground line)
-  up to the trapezoid rule (about 0.01 N on a 40-step ramp). Each step uses the estimate of
+  up to the trapezoid rule: within 2e-4 N of the push on the paper's 40-step force ramps
+  (``python apps/ramp_limits.py --library``). Each step uses the estimate of
   the step before: on the paper's ramps (+-0.5 N, +-1 deg per step) the reference lags the
   world by one increment.
 
@@ -45,6 +46,7 @@ monodromy). The library's gaits are made by ``python apps/gait_library.py`` and 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from concurrent.futures import Executor
@@ -60,10 +62,12 @@ from .model import GRAVITY, NQ, Biped
 
 FORMAT = "biped_oc.gait_library/1"
 LIBRARY_FRICTION = 0.6
-"""The library's gaits keep their single-support friction ratio within this fraction of mu (the
-shipped gait's request has 0.5): a 10 deg slope alone asks tan 10 deg = 0.18 of the ground, and
-the steepest gaits need 0.351 where 0.5 mu = 0.35. Still inside the constrained controller's
-cone (0.6)."""
+"""The library's gaits keep their single-support friction ratio within this fraction of mu, 0.42
+(the shipped gait's request has 0.5, 0.35): with 0.5 a 10 deg slope's gait could not be designed
+(it needed 0.351). Five gaits of the shipped library sit on the bound (+5 and +10 N, -2, +8 and
++10 deg). Still inside the constrained controller's cone (0.6)."""
+COMBINED_KEPT = 8
+"""Combined references a library keeps (about 1.3 MB each)."""
 FORCES = (-20.0, -15.0, -10.0, -5.0, 5.0, 10.0, 15.0, 20.0)
 """The shipped library's force axis [N] (flat ground), besides the shipped gait's 0."""
 SLOPES_DEG = (-10.0, -8.0, -6.0, -4.0, -2.0, 2.0, 4.0, 6.0, 8.0, 10.0)
@@ -99,8 +103,10 @@ class GaitLibrary:
         self._axes = tuple(self._axis(axis) for axis in (forces, slopes))
         self._combined: dict = {}
 
-    def __getstate__(self):
-        return {**self.__dict__, "_combined": {}}  # the combinations are remade where they are needed
+    def __reduce__(self):
+        # a process pool pickles the library with every task: a worker builds its gaits (seconds)
+        # once per record and extension, then takes them from _BUILT
+        return (_rebuilt, (self.to_dict(), self.base, self.base.extension))
 
     def _axis(self, gaits: dict):
         keys = sorted(set(gaits) | {0.0})
@@ -127,7 +133,10 @@ class GaitLibrary:
 
     @staticmethod
     def _weights(axis, x: float) -> dict:
+        """``{index: weight}`` of the linear interpolation at x on the axis (clamped at its ends)."""
         keys, gaits = axis
+        if keys.size == 1:  # an axis with the base gait only
+            return {0: 1.0}
         x = min(max(x, keys[0]), keys[-1])
         i = min(int(np.searchsorted(keys, x, side="right")) - 1, keys.size - 2)
         w = (x - keys[i]) / (keys[i + 1] - keys[i])
@@ -138,7 +147,7 @@ class GaitLibrary:
         each axis interpolated (clamped at its ends); the base gait itself at (0, 0)."""
         force = val.scalar(force, "force estimate [N]")
         slope = val.scalar(slope, "slope estimate [rad]", -math.pi / 4, math.pi / 4)
-        key = (force, slope)
+        key = tuple(min(max(x, axis[0][0]), axis[0][-1]) for axis, x in zip(self._axes, (force, slope)))
         if key in self._combined:
             return self._combined[key]
         parts = [(axis[1][i], w) for axis, x in zip(self._axes, key) for i, w in self._weights(axis, x).items()]
@@ -148,10 +157,15 @@ class GaitLibrary:
         terms = [(g, w) for g, w in merged.values() if w]
         g = terms[0][0] if len(terms) == 1 else Gait.combination(terms, f"library reference at force {force:.6g} N, "
                                                                         f"slope {slope:.6g} rad")
-        if len(self._combined) > 256:  # a ramp asks for a new one every step: keep the last ones
+        if len(self._combined) >= COMBINED_KEPT:  # each walked step asks for a new one: keep the last few
             self._combined.pop(next(iter(self._combined)))
         self._combined[key] = g
         return g
+
+    def summary(self) -> dict:
+        """What a result file records of the library: its axes and the gait it was built around."""
+        return {"base": self.base.digest(), "forces": self.forces.tolist(), "slopes": self.slopes.tolist(),
+                "extension": self.base.extension}
 
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict:
@@ -196,6 +210,17 @@ class GaitLibrary:
         except (OSError, json.JSONDecodeError) as exc:
             raise FileFormatError(f"cannot read the gait library {path}: {exc}") from exc
         return cls.from_dict(d, base, source=str(path))
+
+
+_BUILT: dict = {}  # (record digest, base digest) -> a library built in this process
+
+
+def _rebuilt(record: dict, base: Gait, extension: str) -> "GaitLibrary":
+    """The library of ``record`` around ``base`` with ``extension``, built once per process."""
+    key = (hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest(), base.digest())
+    if key not in _BUILT:
+        _BUILT[key] = GaitLibrary.from_dict(record, base.with_extension("polynomial"))
+    return _BUILT[key].with_extension(extension)
 
 
 def library_path(robot: Biped) -> Path:

@@ -414,7 +414,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
                     force=None if callable(force) else force, slope=None if callable(slope) else slope,
                     outputs=getattr(controller.outputs, "to_dict", lambda: repr(controller.outputs))(),
                     Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest(),
-                    robot=base.identity())
+                    robot=base.identity(), library=None if controller.library is None else controller.library.summary())
     plants: dict = {}
     rec, dense = [], {k: [] for k in _DENSE}
     t, foot_w = float(t0), np.asarray(stance_foot, dtype=float)
@@ -432,7 +432,11 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         plant = plants[env]
         if k == 0:
             plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
-        ctrl = controller if library is None else controller.with_gait(library.reference(*estimate))
+        try:
+            ctrl = controller if library is None else controller.with_gait(library.reference(*estimate))
+        except BipedOCError as exc:
+            fall = _Fall(f"no reference for the estimated environment at step {k}: {exc}", t)
+            break
         integ = _StepIntegrator(ctrl, plant, world, opts, ctrl.correction_coefficients(q, v))
         try:
             x_minus, rho_imp, samples = _one_step(integ, np.r_[q, v], hip_min)
@@ -457,10 +461,14 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
             peak_torque=float(np.max(np.abs(samples["u"]))), slope=env[0], force=env[1], stance_foot=foot_w.copy(),
             **_contact_summary(samples), estimate=None if library is None else estimate,
         ))
-        if library is not None:
-            estimate = estimate_environment(base, samples["rho"], samples["q"], samples["v"], qm)
         if callback is not None:
             callback(rec[-1])
+        if library is not None:
+            try:
+                estimate = estimate_environment(base, samples["rho"], samples["q"], samples["v"], qm)
+            except BipedOCError as exc:  # the step was walked; the next one has no reference
+                fall = _Fall(f"the environment could not be estimated from step {k}: {exc}", t + rho_imp)
+                break
         t += rho_imp
         foot_w = foot_w + p_sw
         q, v = imp.q, imp.v

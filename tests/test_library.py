@@ -84,8 +84,15 @@ def test_combinations_refuse_what_needs_a_designed_gait(lib, ctx):
     for call in (g.digest, g.to_dict, lambda: g.evaluate_exact(np.array([0.1])), lambda: pickle.dumps(g)):
         with pytest.raises(GaitError, match="combination"):
             call()
+    for call in (lambda: g.with_extension("polynomial" if g.extension == "hold" else "hold"),
+                 lambda: g.torque(0.1), g.periodicity_residual, g.step_length):
+        with pytest.raises(GaitError, match="combination"):
+            call()
+    assert g.with_extension(g.extension) is g
     with pytest.raises(GaitError, match="sum to 1"):
         Gait.combination([(lib.base, 0.5), (lib.base, 0.4)], "bad")
+    with pytest.raises(GaitError, match="sum to 1"):
+        Gait.combination([(lib.base, float("nan")), (lib.base, 1.0)], "not a number")
     rabbit = Context.load("rabbit").gait
     with pytest.raises(GaitError, match="cannot be combined"):
         Gait.combination([(lib.base, 0.5), (rabbit, 0.5)], "two robots")
@@ -94,10 +101,13 @@ def test_combinations_refuse_what_needs_a_designed_gait(lib, ctx):
     assert back.forces.tolist() == lib.forces.tolist() and back._combined == {}
 
 
-def _one_step(ctx, gait, world="ideal", case=2, **env):
-    c = ctx.controller(case, "physical", controller="io", limits=None).with_gait(gait)
+def _one_step(ctx, lib, force=0.0, slope=0.0):
+    """One ideal-world step from the post-impact state of the library's gait for (force, slope),
+    in that environment, tracking that gait: the estimate from it."""
+    c = ctx.controller(2, "physical", controller="io", limits=None)
+    gait = lib.with_extension(c.gait.extension).reference(force, slope)
     q0, v0 = gait.evaluate(0.0)[:2]
-    res = simulate(c, q0, v0, 1, world=world, rtol=1e-9, atol=1e-10, **env)
+    res = simulate(c.with_gait(gait), q0, v0, 1, world="ideal", rtol=1e-9, atol=1e-10, force=force, slope=slope)
     assert not res.fell, res.fall_reason
     m = res.step == 0
     return estimate_environment(ctx.robot, res.rho[m], res.q[m], res.v[m], res.steps[0].q_minus)
@@ -105,13 +115,13 @@ def _one_step(ctx, gait, world="ideal", case=2, **env):
 
 @pytest.mark.parametrize("force", [0.0, -10.0, 15.0])
 def test_estimate_reads_the_force_back(ctx, lib, force):
-    F, slope = _one_step(ctx, lib.reference(force, 0.0), force=force)
+    F, slope = _one_step(ctx, lib, force=force)
     assert abs(F - force) < 0.02 and abs(slope) < 1e-6
 
 
 @pytest.mark.parametrize("deg", [-6.0, 4.0])
 def test_estimate_reads_the_slope_back(ctx, lib, deg):
-    F, slope = _one_step(ctx, lib.reference(0.0, math.radians(deg)), slope=math.radians(deg))
+    F, slope = _one_step(ctx, lib, slope=math.radians(deg))
     assert abs(F) < 0.02 and abs(math.degrees(slope) - deg) < 1e-6
 
 
@@ -125,8 +135,8 @@ def test_estimate_errors(ctx):
 
 def test_adaptive_walks_a_push_the_design_alone_does_not(ctx):
     """A backward push growing 1.5 N per step to 12 N, then held, physical world: the physical
-    design falls (at 9 N), with the library it walks 12 steps, each on the push of the step
-    before as estimated (to 0.05 N)."""
+    design falls (after 6 steps, at 10.5 N), with the library it walks 12 steps, each on the push
+    of the step before as estimated (to 0.05 N)."""
     q0, v0 = ctx.gait.evaluate(0.0)[:2]
     plain = ctx.controller(2, "physical")
 
@@ -155,6 +165,8 @@ def test_adaptive_refuses(ctx, lib, tmp_path):
     c = ctx.controller(2, "physical")
     with pytest.raises(StateError, match="step time"):
         c.with_gait(Gait(ctx.robot, replace(ctx.gait.params, T=0.6)))
+    with pytest.raises(StateError, match="extension"):  # lib's gaits continue polynomially, the design holds
+        c.with_gait(lib.reference(-5.0, 0.0))
     # a library file: of another gait, or not a library
     d = json.loads(library_path(ctx.robot).read_text())
     (tmp_path / "other.json").write_text(json.dumps(dict(d, base_digest="0" * 16)))
@@ -178,3 +190,46 @@ def test_estimates_survive_the_result_file(ctx, tmp_path):
         back = load_result(tmp_path / f"{name}.npz")
         assert [s.estimate for s in back.steps] == [s.estimate for s in res.steps]
     assert back.steps[1].estimate[0] == pytest.approx(-3.0, abs=0.05)
+
+
+def test_an_adaptive_controller_crosses_a_process_boundary_once(ctx):
+    """Pickled (a process pool's task), the library is rebuilt once per process: a second
+    unpickling takes the same gaits, and the walk is the same as the original's."""
+    c = ctx.controller(2, "physical").adaptive()
+    one, two = pickle.loads(pickle.dumps(c)), pickle.loads(pickle.dumps(c))
+    assert one.library._axes[0][1][1] is two.library._axes[0][1][1]
+    assert one.library.forces.tolist() == c.library.forces.tolist() and one.library.base.extension == c.gait.extension
+    q0, v0 = ctx.gait.evaluate(0.0)[:2]
+    kw = dict(world="physical", force=lambda k: -2.0 * (k + 1), rtol=1e-7, atol=1e-8)
+    a, b = simulate(c, q0, v0, 3, **kw), simulate(one, q0, v0, 3, **kw)
+    assert [s.estimate for s in a.steps] == [s.estimate for s in b.steps]
+    np.testing.assert_array_equal(a.q, b.q)
+    assert a.settings["library"]["forces"] == c.library.forces.tolist()
+
+
+def test_one_axis_library(lib):
+    """A library with gaits on one axis only: the other axis is the base gait at every value."""
+    F, gF = lib._axes[0]
+    small = GaitLibrary(lib.base, {f: g for f, g in zip(F, gF) if f != 0.0}, {})
+    assert small.reference(0.0, math.radians(5.0)) is lib.base
+    g = small.reference(-7.5, math.radians(5.0))
+    assert np.isfinite(g.reference_tables(np.array([0.0, 0.3]))).all()
+    np.testing.assert_array_equal(g.reference_tables(np.array([0.3])), lib.reference(-7.5, 0.0).reference_tables(np.array([0.3])))
+
+
+def test_a_failed_estimate_is_a_fall(ctx, monkeypatch):
+    import biped_oc.simulation as sim
+
+    def broken(*args):
+        raise StateError("no estimate")
+
+    monkeypatch.setattr(sim, "estimate_environment", broken)
+    q0, v0 = ctx.gait.evaluate(0.0)[:2]
+    res = simulate(ctx.controller(2, "physical").adaptive(), q0, v0, 3, world="physical")
+    assert res.fell and "could not be estimated from step 0: no estimate" in res.fall_reason and len(res.steps) == 1
+
+
+def test_estimate_refuses_a_centre_of_mass_below_the_foot(ctx):
+    q = np.tile([math.pi, 0.0, 0.0, 0.0, 0.0], (3, 1))  # the robot upside down
+    with pytest.raises(StateError, match="not above the stance foot"):
+        estimate_environment(ctx.robot, [0.0, 0.1, 0.2], q, np.zeros((3, 5)), q[0])
