@@ -152,16 +152,20 @@ def test_adaptive_walks_a_push_the_design_alone_does_not(ctx):
     assert all(s.estimate is None for s in simulate(plain, q0, v0, 1, world="physical").steps)
 
 
-def test_adaptive_refuses(ctx, lib, tmp_path):
+def test_adaptive_refuses(ctx, lib, tmp_path, monkeypatch):
     with pytest.raises(StateError, match="state phase"):
         ctx.controller(2, "physical_state").adaptive(lib)
     with pytest.raises(StateError, match="speed regulator"):
         ctx.controller(2, "physical_lean").adaptive(lib)
     with pytest.raises(StateError, match="GaitLibrary"):
         ctx.controller(2, "physical").adaptive("library")
+    import biped_oc.library as library
+
+    with monkeypatch.context() as m:  # a robot without a shipped library
+        m.setattr(library, "library_path", lambda robot: tmp_path / "none.json")
+        with pytest.raises(FileFormatError, match="no gait library"):
+            ctx.controller(2, "physical").adaptive()
     rabbit = Context.load("rabbit")
-    with pytest.raises(FileFormatError, match="no gait library"):
-        rabbit.controller(2, "physical").adaptive()
     c = ctx.controller(2, "physical")
     with pytest.raises(StateError, match="step time"):
         c.with_gait(Gait(ctx.robot, replace(ctx.gait.params, T=0.6)))
