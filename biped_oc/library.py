@@ -91,13 +91,13 @@ class GaitLibrary:
     def __init__(self, base: Gait, forces: dict, slopes: dict, info: dict | None = None):
         self.base = base
         self.info = dict(info or {})
-        for name, axis, attr in (("force", forces, "force"), ("slope", slopes, "slope")):
+        for name, axis in (("force", forces), ("slope", slopes)):
             for x, g in axis.items():
                 if (g.T, g.params.margin, g.extension, g.degree) != (base.T, base.params.margin, base.extension, base.degree):
                     raise GaitError(f"the library's gait at {name} {x:g} has T = {g.T:.6g} s, margin {g.params.margin:g}, "
                                     f"extension {g.extension!r}, degree {g.degree}; the base gait's are {base.T:.6g} s, "
                                     f"{base.params.margin:g}, {base.extension!r}, {base.degree}")
-                if abs(getattr(g.robot, attr) - x) > 1e-12 or getattr(g.robot, "slope" if attr == "force" else "force"):
+                if abs(getattr(g.robot, name) - x) > 1e-12 or getattr(g.robot, "slope" if name == "force" else "force"):
                     raise GaitError(f"the library's gait at {name} {x:g} was designed for force {g.robot.force:g} N, "
                                     f"slope {g.robot.slope:g} rad")
         self._axes = tuple(self._axis(axis) for axis in (forces, slopes))
@@ -170,10 +170,8 @@ class GaitLibrary:
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict:
         (F, gF), (S, gS) = self._axes
-        return {"format": FORMAT, "base_digest": self.base.digest(), "robot": self.base.robot.identity(),
-                "info": self.info,
-                "forces": [g.to_dict() for f, g in zip(F, gF) if f != 0.0],
-                "slopes": [g.to_dict() for s, g in zip(S, gS) if s != 0.0]}
+        return _record(self.base, self.info, [g.to_dict() for f, g in zip(F, gF) if f != 0.0],
+                       [g.to_dict() for s, g in zip(S, gS) if s != 0.0])
 
     def save(self, path) -> Path:
         """Write the library as JSON (atomically)."""
@@ -204,23 +202,32 @@ class GaitLibrary:
 
     @classmethod
     def load(cls, path, base: Gait) -> "GaitLibrary":
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise FileFormatError(f"cannot read the gait library {path}: {exc}") from exc
-        return cls.from_dict(d, base, source=str(path))
+        """The library of a file :meth:`save` wrote, around ``base`` (built anew: see :func:`shipped_library`)."""
+        return cls.from_dict(_read(path), base, source=str(path))
 
 
-_BUILT: dict = {}  # (record digest, base digest) -> a library built in this process
+def _record(base: Gait, info: dict, forces: list, slopes: list) -> dict:
+    """The library file's record: its gaits' records (:meth:`Gait.to_dict`) around ``base``."""
+    return {"format": FORMAT, "base_digest": base.digest(), "robot": base.robot.identity(), "info": info,
+            "forces": forces, "slopes": slopes}
 
 
-def _rebuilt(record: dict, base: Gait, extension: str) -> "GaitLibrary":
+_BUILT: dict = {}  # (record digest, base digest) -> a library built in this process (its gaits take seconds)
+
+
+def _rebuilt(record: dict, base: Gait, extension: str, source: str = "gait library") -> "GaitLibrary":
     """The library of ``record`` around ``base`` with ``extension``, built once per process."""
     key = (hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest(), base.digest())
     if key not in _BUILT:
-        _BUILT[key] = GaitLibrary.from_dict(record, base.with_extension("polynomial"))
+        _BUILT[key] = GaitLibrary.from_dict(record, base.with_extension("polynomial"), source=source)
     return _BUILT[key].with_extension(extension)
+
+
+def _read(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise FileFormatError(f"cannot read the gait library {path}: {exc}") from exc
 
 
 def library_path(robot: Biped) -> Path:
@@ -228,21 +235,15 @@ def library_path(robot: Biped) -> Path:
     return gaits_dir() / f"{robot.name}_library.json"
 
 
-_SHIPPED: dict = {}  # (file, its mtime, robot digest, gait digest) -> the library (its gaits take seconds to build)
-
-
 def shipped_library(base: Gait) -> GaitLibrary:
-    """The shipped library around the shipped gait ``base`` (kept per process for each file and
-    gait: every gait object of the same digest shares it), or :class:`FileFormatError` if the
-    robot has none."""
+    """The shipped library around the shipped gait ``base`` (built once per process for each
+    file content and gait: every gait object of the same digest shares it), or
+    :class:`FileFormatError` if the robot has none."""
     path = library_path(base.robot)
     if not path.is_file():
         raise FileFormatError(f"no gait library is shipped for the robot {base.robot.name!r} ({path}); make one with "
                               f"python apps/gait_library.py")
-    key = (str(path), path.stat().st_mtime_ns, base.robot.digest(), base.digest())
-    if key not in _SHIPPED:
-        _SHIPPED[key] = GaitLibrary.load(path, base.with_extension("polynomial"))
-    return _SHIPPED[key].with_extension(base.extension)
+    return _rebuilt(_read(path), base, base.extension, source=str(path))
 
 
 # --------------------------------------------------------------------------- design
@@ -288,10 +289,8 @@ def design_library(base: Gait, spec, forces=FORCES, slopes_deg=SLOPES_DEG, *, ex
                 progress(kind, x)
     info = {"spec": asdict(spec), "made_by": "biped_oc.library.design_library (gait_design.design_gait, continuation "
                                              "from the shipped gait along each half axis)"}
-    d = {"format": FORMAT, "base_digest": base.digest(), "robot": base.robot.identity(), "info": info,
-         "forces": [records[k] for k in sorted(records) if k[0] == "force"],
-         "slopes": [records[k] for k in sorted(records) if k[0] == "slope"]}
-    return GaitLibrary.from_dict(d, base)
+    return GaitLibrary.from_dict(_record(base, info, *([records[k] for k in sorted(records) if k[0] == kind]
+                                                        for kind in ("force", "slope"))), base)
 
 
 # --------------------------------------------------------------------------- estimate

@@ -442,7 +442,8 @@ class Reproduction:
         jobs = []
         for name, lib in ((n, lib) for n, lib in ramped if self._made(n)):
             for case in (1, 2):
-                c = self._controller(name, case) if lib is None else self._controller(name, case).adaptive(lib)
+                c = self._controller(name, case)
+                c = c if lib is None else c.adaptive(lib)
                 opts = WalkOptions(world=walk_options(WORLD[name]).world, rtol=1e-7, atol=1e-8, start_tolerance=0.03)
                 jobs += [(name, case, lib is not None, RampJob(c, kind, rate, p.ramp_steps, opts)) for kind, rate in RAMPS]
         res = bounded_map(self.ex, ramp, [j for *_, j in jobs], self.workers)  # the s* rounds go first

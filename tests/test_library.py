@@ -97,8 +97,9 @@ def test_combinations_refuse_what_needs_a_designed_gait(lib, ctx):
     with pytest.raises(GaitError, match="cannot be combined"):
         Gait.combination([(lib.base, 0.5), (rabbit, 0.5)], "two robots")
     # the library itself pickles (process pools), without its combinations
-    back = pickle.loads(pickle.dumps(lib))
-    assert back.forces.tolist() == lib.forces.tolist() and back._combined == {}
+    data = pickle.dumps(lib)
+    back = pickle.loads(data)
+    assert back.forces.tolist() == lib.forces.tolist() and b"library reference at" not in data  # no combination in it
 
 
 def _one_step(ctx, lib, force=0.0, slope=0.0):
