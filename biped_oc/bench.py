@@ -30,6 +30,13 @@ Four measurements, each on one core, each against a baseline measured in the sam
    design (Case 2; s_max 8, tol 0.25, 15-step walks) through an in-process
    :class:`SerialExecutor`, with the default integrator, against its N walks simulated
    with scipy's Radau at the study's tolerances ("one s* = N walks x the baseline walk").
+5. **The sampled loop** (:func:`bench_sampled`): the real-time factor of a 15-step walk of
+   the shipped default design (Cases 1 and 2, physical world, from the Fig. 2 errors) at
+   1 kHz with one tick of delay, on the exact state and with the robot's sensors, against
+   the same walk in the continuous loop and against a plant integrated by scipy's DOP853
+   over every tick (``Loop(plant_method="DOP853")``, the naive sampled loop; its walk is
+   shorter, :data:`SAMPLED_BASELINE_STEPS`, and compared per simulated second), with the
+   post-impact states of the RK4 plant against that reference.
 
 Timings are medians over ``repeats`` (:func:`time.perf_counter`; the integrators and the
 walks use at most 3, alternating the default and the baseline; s* runs once, as do the
@@ -447,6 +454,77 @@ def bench_s_star(ctx, repeats: int = 1, steps: int = WALK_STEPS, s_max: float = 
             "speedup": base_s / star_s, "outcomes_agree": agree}
 
 
+SAMPLED_DESIGN = "default"
+SAMPLED_BASELINE_STEPS = 3
+"""Steps of the DOP853-per-tick baseline walk (it runs near real time): compared per simulated second."""
+
+
+def bench_sampled(ctx, repeats: int, steps: int = WALK_STEPS, cases=(1, 2), log=None) -> list[dict]:
+    """Real-time factors of sampled walks (see the module docstring, part 5): per case, the
+    RK4 plant on the exact state and with sensors, the continuous loop, and scipy's DOP853 plant
+    (one run, :data:`SAMPLED_BASELINE_STEPS` steps); medians of ``repeats`` alternating rounds."""
+    from .sensing import Sensors
+    from .simulation import Loop, World, simulate
+    from .studies import BASIN_START_TOLERANCE, initial_state
+
+    log = log or (lambda m: None)
+    q0, v0 = initial_state(ctx.gait, 1.0)
+    loops = {"sampled 1 kHz, 1 tick, exact state": Loop.sampled(1000.0, 1),
+             "sampled 1 kHz, 1 tick, sensors": Loop(1000.0, 1, Sensors()),
+             "continuous loop (baseline)": Loop.continuous()}
+    rows = []
+    for case in cases:
+        c = ctx.controller(case, SAMPLED_DESIGN)
+
+        def walk(loop, n=steps):
+            return simulate(c, q0, v0, n, world=World.physical(), loop=loop, start_tolerance=BASIN_START_TOLERANCE)
+
+        log(f"  sampled walks, Case {case} ({c.design.label}): {repeats} x {len(loops)} loops, then the DOP853 plant")
+        times = {k: [] for k in loops}
+        first = {}
+        for _ in range(repeats):
+            for k, lp in loops.items():
+                t = time.perf_counter()
+                res = walk(lp)
+                times[k].append(time.perf_counter() - t)
+                first.setdefault(k, res)
+        base = float(np.median(times["continuous loop (baseline)"]))
+        t = time.perf_counter()
+        ref = walk(Loop(1000.0, 1, plant_method="DOP853"), SAMPLED_BASELINE_STEPS)
+        t_ref = time.perf_counter() - t
+        entries = []
+        for k in loops:
+            res, med = first[k], float(np.median(times[k]))
+            entries.append({"loop": k, "s": med, "times_s": times[k], "simulated_s": simulated_time(res),
+                            "rtf": simulated_time(res) / med, "vs_continuous": base / med, "steps": len(res.steps),
+                            "fell": res.fell, "fall_reason": res.fall_reason})
+        rk4 = first["sampled 1 kHz, 1 tick, exact state"]
+        acc = walk_errors(rk4, ref)
+        rows.append({"case": case, "design": c.design.label, "world": World.physical().label(), "steps": steps,
+                     "repeats": repeats, "loops": entries,
+                     "dop853": {"s": t_ref, "steps": len(ref.steps), "simulated_s": simulated_time(ref),
+                                "rtf": simulated_time(ref) / t_ref, **acc}})
+    return rows
+
+
+def format_sampled(rows: list[dict]) -> list[str]:
+    if not rows:
+        return []
+    lines = [f"sampled walks of {_steps(rows[0]['steps'])}, {rows[0]['world']}, from the Fig. 2 errors (medians of "
+             f"{rows[0]['repeats']}; RT factor = simulated / wall time; x continuous = the continuous loop's time / time)",
+             f"  {'what':<52s} {'time':>9s} {'RT factor':>10s} {'x continuous':>13s}"]
+    for row in rows:
+        lines.append(f"  Case {row['case']} ({row['design']})")
+        for e in row["loops"]:
+            end = "" if not e["fell"] else f"  fell after {_steps(e['steps'])}: {e['fall_reason']}"
+            lines.append(f"    {e['loop']:<50s} {e['s']:7.2f} s {e['rtf']:10.2f} {e['vs_continuous']:12.2f}x{end}")
+        d = row["dop853"]
+        lines.append(f"    {'DOP853 plant over every tick (' + _steps(d['steps']) + ', one run)':<50s} {d['s']:7.2f} s "
+                     f"{d['rtf']:10.2f}      RK4 against it: post-impact {_error(d['state_error'])}, landing "
+                     f"{_error(d['time_error'], ' s')}")
+    return lines
+
+
 def _pin_one_core() -> str:
     if not hasattr(os, "sched_setaffinity"):
         return "not pinned (no sched_setaffinity on this platform)"
@@ -473,7 +551,7 @@ def run(controller, repeats: int = 5, quick: bool = False, log=None, ctx=None) -
     case = getattr(controller.outputs, "case", 0)
     t0 = time.perf_counter()
     few = 1 if quick else max(1, min(repeats, 3))
-    parts = 4 if ctx is not None else 2
+    parts = 5 if ctx is not None else 2
     out = {"case": case, "design": controller.design.label if controller.design else repr(controller.outputs),
            "robot": controller.robot.name, "repeats": repeats, "quick": quick, "cpu": pinned,
            "threads": {k: os.environ.get(k) for k in THREAD_VARIABLES},
@@ -490,6 +568,8 @@ def run(controller, repeats: int = 5, quick: bool = False, log=None, ctx=None) -
         log(f"[4/{parts}] one s* evaluation, serial executor ...")
         out["s_star"] = bench_s_star(ctx, 1, QUICK["s_star_steps"] if quick else WALK_STEPS,
                                      tol=QUICK["s_star_tol"] if quick else S_STAR_TOL, log=log)
+        log(f"[5/{parts}] sampled walks (1 kHz, one tick of delay) against the continuous loop and a DOP853 plant ...")
+        out["sampled"] = bench_sampled(ctx, few, steps, log=log)
     out["total_s"] = time.perf_counter() - t0
     return out
 
@@ -528,6 +608,8 @@ def format_table(r: dict) -> str:
         lines += ["", *format_walks(r["walks"])]
     if "s_star" in r:
         lines += ["", *format_s_star(r["s_star"])]
+    if "sampled" in r:
+        lines += ["", *format_sampled(r["sampled"])]
     lines.append(f"\ntotal {r['total_s']:.0f} s")
     return "\n".join(lines)
 

@@ -369,6 +369,16 @@ class Controller:
             out[:, -1] = self.regulator.column(rho, shift)
         return out
 
+    def _correction_term(self, rho: float, c: np.ndarray) -> np.ndarray:
+        """``W_c(rho) c`` ``(4,)`` (:meth:`correction_matrix`) at one phase, from the step's
+        cached polynomial (what :meth:`_correction_batch` evaluates at many)."""
+        out = np.zeros(NU)
+        if self._n_b and rho < self.rho_c:
+            out += (rho / self.rho_c) ** _POWERS6 @ self._correction_polynomial(c[: self._n_b])
+        if self.regulator:
+            out += self.regulator.column(rho) * c[-1]
+        return out
+
     def _correction_batch(self, rho: np.ndarray, c: np.ndarray) -> np.ndarray:
         """``(N, 4)``: ``W_c(rho_i) c`` (:meth:`correction_matrix`) at ``N`` phases at once."""
         out = np.zeros((rho.size, NU))
@@ -413,17 +423,19 @@ class Controller:
         return Reference(rho, R[0], v - de, a - (P @ a - c), np.zeros(NQ))
 
     def _io_terms(self, rho: float, q, v, c):
-        """``(M, h, Y, phi0, ref)``: the imposed output dynamics are ``Y a + phi0 = 0``."""
+        """``(M, h, Y, phi0, ref, y)``: the imposed output dynamics are ``Y a + phi0 = 0``; ``y`` the
+        outputs (time phase; None for the state phase, whose ``ref`` is None too)."""
         M, h = self.robot.terms(q, v)
         if self._state is None:
             ref = self._reference(rho)
-            return M, h, self.outputs.acceleration_matrix(ref, q, v), self.output_residual(ref, q, v, _ZERO, c), ref
+            phi0, y = self._residual(ref, q, v, _ZERO, c)
+            return M, h, self.outputs.acceleration_matrix(ref, q, v), phi0, ref, y
         e, de, P, cc, R, dtau, tq, t11 = self._state.errors(q, v)
         C0, C1, C2 = self._C
         phi0 = C0 @ e + C1 @ de - C2 @ cc
         if self.n_c and c is not None and rho < self.c_end:
-            phi0 = phi0 - self.correction_matrix(rho) @ c
-        return M, h, C2 @ P, phi0, None
+            phi0 = phi0 - self._correction_term(rho, c)
+        return M, h, C2 @ P, phi0, None, None
 
     def _gain_list(self):
         """Coefficients of y, dy (lowest first) in the imposed output dynamics."""
@@ -431,14 +443,18 @@ class Controller:
 
     def output_residual(self, ref, q, v, a, c=None) -> np.ndarray:
         """Phi = y^(r) + sum_k K_k y^(k) - W_c c: zero under the control law, shape ``(4,)``."""
+        return self._residual(ref, q, v, a, c)[0]
+
+    def _residual(self, ref, q, v, a, c):
+        """:meth:`output_residual` and the outputs ``y`` it was made of, ``(4,)`` each."""
         ders = self.outputs.derivatives(ref, q, v, a)
         if self.relative_degree == 1:
             phi = ders[1] + self.Kp * ders[0]
         else:
             phi = ders[2] + self.Kd * ders[1] + self.Kp * ders[0]
         if self.n_c and c is not None and ref.rho < self.c_end:
-            phi = phi - self.correction_matrix(ref.rho) @ c
-        return phi
+            phi = phi - self._correction_term(ref.rho, c)
+        return phi, ders[0]
 
     def output_residual_jacobian(self, ref, q, v, a):
         """Partials of Phi: ``(Phi_rho (4,), Phi_q (4, 5), Phi_v (4, 5), Phi_a (4, 5))``."""
@@ -573,12 +589,29 @@ class Controller:
         The right-hand side of the simulation calls this (not :meth:`solve`): one CRBA, one
         RNEA, the reference from its precomputed table and one 9 x 9 LAPACK solve.
         """
-        return self._law_with_terms(rho, q, v, c, check)[:5]
+        a, u, status, cond, ref, terms = self._law_with_terms(rho, q, v, c, check)
+        a, u, status = self._limit(rho, q, v, c, a, u, status, terms)
+        return a, u, status, cond, ref
+
+    def _limit(self, rho, q, v, c, a, u, status, terms):
+        """The IO law's ``(a, u, status)`` as the controller applies it (the IO law: unchanged)."""
+        return a, u, status
+
+    def _tick(self, rho: float, q: np.ndarray, v: np.ndarray, c):
+        """The law at one state as a sampled loop runs it (:mod:`biped_oc.sampled`), unchecked:
+        ``(u, y, status, Y, M)`` (the loop checks the decoupling matrices ``Y M^-1 B`` of a step
+        at once, :meth:`decoupling_condition_batch`)."""
+        a, u, status, _, ref, terms = self._law_with_terms(rho, q, v, c, False)
+        a, u, status = self._limit(rho, q, v, c, a, u, status, terms)
+        y = terms[5]
+        if y is None:
+            y = self.outputs.derivatives(self._reference_at(rho, q, v, a), q, v, a)[0]
+        return u, y, status, terms[2], terms[0]
 
     def _law_with_terms(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
         """:meth:`_law` and the IO terms it solved with: ``(a, u, status, cond, ref, terms)``."""
         terms = self._io_terms(rho, q, v, c)
-        M, h, Y, phi0, ref = terms
+        M, h, Y, phi0, ref = terms[:5]
         K = np.zeros((NQ + NU, NQ + NU))
         K[:NQ, :NQ] = M
         K[:NQ, NQ:] = -B
@@ -724,12 +757,11 @@ class ConstrainedController(Controller):
         Ft, Fn = self.robot.reaction(q, v, a).tolist()
         return Fn >= lim.normal_force and abs(Ft) <= lim.mu * Fn
 
-    def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
-        a, u, status, cond, ref, terms = self._law_with_terms(rho, q, v, c, check)
+    def _limit(self, rho, q, v, c, a, u, status, terms):
+        """Where the IO law's torque or reaction is out of the limits, the QP's."""
         if self._feasible(q, v, a, u):
-            return a, u, status, cond, ref
-        a, u, status = self._qp(rho, q, v, c, u, terms)
-        return a, u, status, cond, ref
+            return a, u, status
+        return self._qp(rho, q, v, c, u, terms)
 
     def _limit_batch(self, rho, q, v, c, a, u, status):
         """Where the IO law's torque or reaction is out of the limits, the QP's (state by state)."""
@@ -742,7 +774,7 @@ class ConstrainedController(Controller):
         from .qp import solve_box_qp
 
         lim = self.limits
-        M, h, Y, phi0, _ = self._io_terms(rho, q, v, c) if terms is None else terms
+        M, h, Y, phi0 = (self._io_terms(rho, q, v, c) if terms is None else terms)[:4]
         X = np.linalg.solve(M, np.column_stack([B, h]))
         MinvB, Minvh = X[:, :NU], X[:, NU]
         D = Y @ MinvB

@@ -137,6 +137,45 @@ class ImpactResult:
         return not self.a2_violations(mu)
 
 
+LINKS = ("shin", "thigh", "torso")
+"""The link kinds of the identical-legs biped: both shins alike, both thighs alike, one torso."""
+_LINK_JOINTS = {"shin": (1, 5), "thigh": (2, 4), "torso": (3,)}
+"""Pinocchio joint indices of each link kind: (stance link, swing link)."""
+
+
+@dataclass(frozen=True)
+class LinkParameters:
+    """Inertial parameters of the three link kinds (the legs are identical), each a ``(3,)`` tuple
+    in the order of :data:`LINKS` (shin, thigh, torso).
+
+    Attributes:
+        mass: link masses [kg].
+        com: distance of each link's centre of mass from its lower joint, along the link [m]
+            (shin: from the foot; thigh: from the knee; torso: up from the hip).
+        inertia: rotational inertia about the centre of mass, about the y axis [kg m^2].
+    """
+
+    mass: tuple
+    com: tuple
+    inertia: tuple
+
+    def __post_init__(self):
+        for name in ("mass", "com", "inertia"):
+            v = val.vector(getattr(self, name), len(LINKS), f"link {name}")
+            object.__setattr__(self, name, tuple(float(x) for x in v))
+        if min(self.mass) <= 0:
+            raise ModelError(f"link masses must be positive, got {dict(zip(LINKS, self.mass))} kg")
+        if min(self.inertia) < 0:
+            raise ModelError(f"link inertias must be >= 0, got {dict(zip(LINKS, self.inertia))} kg m^2")
+
+    def to_dict(self) -> dict:
+        return {"mass": list(self.mass), "com": list(self.com), "inertia": list(self.inertia)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "LinkParameters":
+        return cls(tuple(d["mass"]), tuple(d["com"]), tuple(d["inertia"]))
+
+
 # --------------------------------------------------------------------------- generic contact impulse
 def contact_jacobian(model: pin.Model, data: pin.Data, q: np.ndarray, frame_ids, rows=(0, 1, 2)) -> np.ndarray:
     """Stacked world-aligned translational Jacobians of point contacts, shape ``(len(rows) * k, nv)``."""
@@ -335,10 +374,13 @@ class Biped:
             ``(4,)``; ``rotor_inertia * gear_ratio**2``), added to the diagonal of M by
             Pinocchio's ``model.armature``. Default 0 (none).
         name: short name of the robot (default: the URDF file's stem).
+        links: :class:`LinkParameters` replacing the URDF's link masses, centres of mass and
+            inertias (both legs alike; a robot drawn around a nominal one, :mod:`biped_oc.plants`);
+            None: the URDF's own. Part of the digest when it differs from the URDF's.
     """
 
     def __init__(self, urdf, *, slope: float = 0.0, force: float = 0.0, mu: float = 0.7, armature=0.0,
-                 name: str | None = None):
+                 name: str | None = None, links: LinkParameters | None = None):
         self.urdf = Path(urdf).resolve()
         if not self.urdf.is_file():
             raise ModelError(f"URDF file not found: {self.urdf}")
@@ -351,6 +393,12 @@ class Biped:
             raise ModelError(f"armature must be >= 0, got {self.armature}")
         self.name = str(name) if name else self.urdf.stem
         model = pin.Model(_load(str(self.urdf), _stamp(self.urdf)))
+        self._urdf_links = _link_parameters(model)
+        if links is not None and not isinstance(links, LinkParameters):
+            raise ModelError(f"links must be LinkParameters, got {type(links).__name__}")
+        self.link_overrides = None if links is None or links == self._urdf_links else links
+        if self.link_overrides is not None:
+            _apply_links(model, self.link_overrides)
         model.armature = np.r_[0.0, self.armature]
         self.total_mass = float(sum(model.inertias[i].mass for i in range(1, model.njoints)))
         model.gravity = pin.Motion(np.array([self.force / self.total_mass, 0.0, -GRAVITY]), np.zeros(3))
@@ -389,20 +437,46 @@ class Biped:
             self.urdf,
             slope=self.slope if slope is None else slope,
             force=self.force if force is None else force,
-            mu=self.mu, armature=self.armature, name=self.name,
+            mu=self.mu, armature=self.armature, name=self.name, links=self.link_overrides,
         )
 
+    @property
+    def links(self) -> LinkParameters:
+        """The robot's :class:`LinkParameters` (the URDF's, or the ones it was built with)."""
+        return self._urdf_links if self.link_overrides is None else self.link_overrides
+
+    def with_links(self, links: LinkParameters, *, armature=None, name: str | None = None) -> "Biped":
+        """Another robot of the same geometry and environment with other link inertial
+        parameters (and armature): a robot drawn around this one (:mod:`biped_oc.plants`).
+
+        Raises:
+            ModelError: a centre of mass off its link (outside ``[0, length]``), a mass that is
+                not positive or a negative inertia.
+        """
+        lengths = (self.l_shin, self.l_thigh, self.l_torso)
+        for what, c, length in zip(LINKS, links.com, lengths):
+            if not 0.0 <= c <= length:
+                raise ModelError(f"the {what}'s centre of mass at {c:.4g} m from its lower joint is off the link "
+                                 f"(length {length:.4g} m)")
+        return Biped(self.urdf, slope=self.slope, force=self.force, mu=self.mu,
+                     armature=self.armature if armature is None else armature, name=name or self.name, links=links)
+
     def __reduce__(self):  # picklable for process pools: rebuilt from the URDF path
-        return (_rebuild, (str(self.urdf), self.slope, self.force, self.mu, tuple(self.armature), self.name))
+        links = None if self.link_overrides is None else tuple(map(tuple, (self.link_overrides.mass,
+                                                                          self.link_overrides.com,
+                                                                          self.link_overrides.inertia)))
+        return (_rebuild, (str(self.urdf), self.slope, self.force, self.mu, tuple(self.armature), self.name, links))
 
     def __repr__(self) -> str:
         arm = f", armature={self.armature[0]:.4g} kg m^2" if np.any(self.armature) else ""
+        drawn = ", drawn links" if self.link_overrides is not None else ""
         return (f"Biped({self.name!r}: {self.urdf.name}, slope={self.slope:.4g} rad, force={self.force:.4g} N, "
-                f"mu={self.mu}{arm})")
+                f"mu={self.mu}{arm}{drawn})")
 
     # ------------------------------------------------------------------ identity
     def digest(self) -> str:
-        """SHA-256 of the robot description: the URDF's bytes and the armature.
+        """SHA-256 of the robot description: the URDF's bytes, the armature and the link
+        parameters it was built with (when they differ from the URDF's).
 
         Identifies the robot in gait and design files (a copy of the URDF elsewhere has the
         same digest; an edited one does not). The environment (slope, push, mu) is not part
@@ -411,6 +485,8 @@ class Biped:
         if self._digest is None:
             h = hashlib.sha256(self.urdf.read_bytes())
             h.update(json.dumps({"armature": [round(float(a), 15) for a in self.armature]}).encode())
+            if self.link_overrides is not None:
+                h.update(json.dumps({"links": self.link_overrides.to_dict()}).encode())
             self._digest = h.hexdigest()
         return self._digest
 
@@ -621,8 +697,12 @@ class Biped:
 
     def reaction(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """:meth:`ground_reaction` without input checks (the controllers' and the simulation's hot path)."""
-        F = self.total_mass * (self.com_acceleration(q, v, a) - self._field)
-        return np.array([self.tangent @ F, self.normal @ F])
+        pin.centerOfMass(self.model, self._ws.data, q, v, a)
+        acc = self._ws.data.acom[0]
+        m, (gx, gz) = self.total_mass, self._field
+        Fx, Fz = m * (acc[0] - gx), m * (acc[2] - gz)
+        (t0, t1), (n0, n1) = self.tangent, self.normal
+        return np.array((t0 * Fx + t1 * Fz, n0 * Fx + n1 * Fz))
 
     def energy(self, q, v) -> tuple[float, float]:
         """(kinetic, potential) energy [J]; the potential includes the COM push field."""
@@ -697,17 +777,38 @@ class Biped:
                              f"(tolerance {foot_tolerance} m)")
 
 
-def _rebuild(urdf, slope, force, mu, armature=(0.0,) * NU, name=None):
+def _rebuild(urdf, slope, force, mu, armature=(0.0,) * NU, name=None, links=None):
     """A robot unpickled in this process (see Biped.__reduce__): a worker receives the robot with
     every task, so it is taken from a cache keyed by its arguments, the URDF file's stamp and the
     thread (a robot's scratch buffers are its thread's), and the URDF is parsed once."""
     try:
         stamp = _stamp(urdf)
     except OSError:  # Biped() names the problem
-        return Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name)
-    return _cached_robot(urdf, stamp, slope, force, mu, tuple(armature), name, threading.get_ident())
+        return Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name,
+                     links=None if links is None else LinkParameters(*links))
+    return _cached_robot(urdf, stamp, slope, force, mu, tuple(armature), name, links, threading.get_ident())
 
 
 @functools.lru_cache(maxsize=16)
-def _cached_robot(urdf, stamp, slope, force, mu, armature, name, thread) -> "Biped":
-    return Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name)
+def _cached_robot(urdf, stamp, slope, force, mu, armature, name, links, thread) -> "Biped":
+    return Biped(urdf, slope=slope, force=force, mu=mu, armature=np.array(armature), name=name,
+                 links=None if links is None else LinkParameters(*links))
+
+
+def _link_parameters(model: pin.Model) -> LinkParameters:
+    """The stance links' parameters of a checked model (the swing links are the same: checked)."""
+    ins = [model.inertias[_LINK_JOINTS[k][0]] for k in LINKS]
+    return LinkParameters(tuple(i.mass for i in ins), tuple(i.lever[2] for i in ins), tuple(i.inertia[1, 1] for i in ins))
+
+
+def _apply_links(model: pin.Model, links: LinkParameters) -> None:
+    """Set both legs' and the torso's inertias of ``model`` to ``links`` (in place). A swing link's
+    centre of mass is measured down from its upper joint: ``com - length`` along its z axis."""
+    lengths = {"shin": model.jointPlacements[2].translation[2], "thigh": model.jointPlacements[3].translation[2]}
+    for k, mass, com, inertia in zip(LINKS, links.mass, links.com, links.inertia):
+        for i, joint in enumerate(_LINK_JOINTS[k]):
+            old = np.array(model.inertias[joint].inertia)
+            # the URDF's tensor scaled to the new I_yy (a point mass becomes a slender rod: ixx = iyy, izz 0)
+            I3 = old * (inertia / old[1, 1]) if old[1, 1] > 0 else np.diag([inertia, inertia, 0.0])
+            lever = np.array([0.0, 0.0, com if i == 0 else com - lengths[k]])
+            model.inertias[joint] = pin.Inertia(mass, lever, I3)

@@ -357,3 +357,47 @@ def figure_contact(result, title: str, torque_limit: float | None = None, mu: fl
         ax.grid(True, alpha=0.3)
     fig.suptitle(title)
     return fig
+
+
+def figure_rate(curves: dict, continuous: dict, title: str) -> Figure:
+    """s* against the control rate.
+
+    Args:
+        curves: ``{label: [(rate [Hz], s*), ...]}`` (sampled loops, one tick of delay).
+        continuous: ``{label: s*}`` of the continuous loop, drawn as a dashed level of the same colour.
+    """
+    fig, axes = _figure(1, 1, size=(8.0, 4.6))
+    ax = axes[0, 0]
+    for k, (label, pts) in enumerate(curves.items()):
+        pts = sorted(pts)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=f"C{k}", label=label)
+        if continuous.get(label) is not None:
+            ax.axhline(continuous[label], color=f"C{k}", ls="--", lw=1.0, label=f"{label}: continuous loop")
+    ax.set_xscale("log")
+    ax.set(xlabel="control rate [Hz] (one tick of delay)", ylabel="s* (multiple of the Fig. 2 errors)", title=title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="x-small")
+    return fig
+
+
+def figure_ensemble_speeds(groups: dict, nominal: float, title: str) -> Figure:
+    """The settled walking speeds of drawn robots, one box per design and loop.
+
+    Args:
+        groups: ``{label: speeds [m/s]}`` (the robots that walked and settled).
+        nominal: the gait's speed [m/s] (a dashed line).
+    """
+    fig, axes = _figure(1, 1, size=(max(6.0, 1.3 * len(groups) + 2.0), 4.6))
+    ax = axes[0, 0]
+    labels = list(groups)
+    data = [np.asarray(groups[k], dtype=float) for k in labels]
+    shown = [i for i, d in enumerate(data) if d.size]
+    if shown:
+        ax.boxplot([data[i] for i in shown], positions=[i + 1 for i in shown], widths=0.5)
+    ax.axhline(nominal, color="tab:red", ls="--", lw=1.0, label=f"the gait's speed {nominal:.3g} m/s")
+    ax.set_xticks(range(1, len(labels) + 1))
+    ax.set_xticklabels(labels, rotation=30, ha="right", fontsize="x-small")
+    ax.set(ylabel="settled walking speed [m/s]", title=title)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize="x-small")
+    return fig

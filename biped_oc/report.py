@@ -23,6 +23,7 @@ FAMILY_LABELS = {
     "paper_state": "paper design, state phase",
     "robust_state": "robust design, state phase",
     "physical_lean": "physical design with the speed regulator (torso lean)",
+    "robot": "robot objective (QP, time phase; drawn robots in a sampled loop)",
 }
 RAMP_KEYS = ("force +", "force -", "slope +", "slope -")
 
@@ -101,6 +102,35 @@ def library_rows(results: dict) -> list[dict]:
             seen.append(k)
     return [{"key": d, "case": c, "world": w, "label": f"{label(d, c)} + gait library (estimated force and slope)",
              "ramps": ramp_thresholds(results, d, c, w, library=True)} for d, c, w in seen]
+
+
+def loop_rows(results: dict) -> list[dict]:
+    """One row per (design, case) of the ``loops`` stage: per loop variant s* (on the model) and
+    the share of the drawn robots that walked and settled, with their speeds."""
+    loops = results.get("loops")
+    if not loops:
+        return []
+    rows = {}
+    for table in ("s_star", "ensembles"):
+        for key, v in loops[table].items():
+            who, variant = key.split("|")
+            name, case = who.rsplit("_case", 1)
+            row = rows.setdefault((name, int(case)), {"key": name, "case": int(case), "label": label(name, int(case)),
+                                                     "s_star": {}, "share": {}})
+            if table == "s_star":
+                row["s_star"][variant] = v["s_star"]
+            else:
+                row["share"][variant] = v
+    return list(rows.values())
+
+
+def _share_text(e: dict | None) -> str:
+    if e is None:
+        return "-"
+    sp = e.get("speed")
+    speed = f"<br><small>{sp['min']:.2f}-{sp['max']:.2f} m/s</small>" if sp else ""
+    why = ", ".join(f"{k} ({n})" for k, n in list(e["reasons"].items())[:2])
+    return f"{e['walked']}/{e['n']}{speed}" + (f"<br><small>{html.escape(why)}</small>" if why else "")
 
 
 def _ramp_text(r: dict, key: str) -> str:
@@ -185,9 +215,60 @@ def _figures(outdir: Path, results: dict, gait, log, executor=None, walks=None) 
         curves.setdefault((r["world"], r["kind"], int(np.sign(r["rate"]))), []).append(
             (label(r["design"], r["case"]) + (" + gait library" if r.get("library") else ""), r["speeds"], r["fell"]))
     figs["fig4_ramps"] = figure_ramps(curves, {"force": "0.5 N", "slope": "1 deg"}, rows=("ideal", "physical"))
+    figs.update(_loop_figures(results, gait))
     mine = [p.name for p in save_figures(figs, outdir / "figures")]
     paths["report"] = [n for f in walks for n in f.result()] + mine
     return paths
+
+
+def _loop_figures(results: dict, gait) -> dict:
+    """s* against the control rate, and the drawn robots' settled speeds (the ``loops`` stage)."""
+    from .plotting import figure_ensemble_speeds, figure_rate
+
+    loops = results.get("loops")
+    if not loops:
+        return {}
+    figs = {}
+    curves, cont = {}, {}
+    for name in loops["rates"]["designs"]:
+        for case in (1, 2):
+            lab = label(name, case)
+            pts = []
+            for key, v in loops["s_star"].items():
+                who, variant = key.split("|")
+                if who != f"{name}_case{case}":
+                    continue
+                rate, delay, sensed, _ = _variant(loops, variant)
+                if delay == 1 and not sensed:
+                    pts.append((rate, v["s_star"]))
+            if pts:
+                curves[lab] = pts
+                cont[lab] = _s_star(results, name, case, "physical")
+    if curves:
+        figs["loops_s_star_rate"] = figure_rate(curves, cont, f"s* against the control rate ({loops['world']['label']}, "
+                                                               "the exact model, one tick of delay)")
+    groups = {f"{r['label'].replace(', ', chr(10), 1)}\n{v}": np.array([o["speed"] for o in e["outcomes"] if o["ok"]])
+              for r in loop_rows(results) for v, e in r["share"].items()}
+    if groups:
+        figs["loops_drawn_robot_speeds"] = figure_ensemble_speeds(
+            groups, gait.speed(), f"Settled speeds of {loops['robots']} drawn robots from the Fig. 2 errors "
+                                  f"({loops['world']['label']})")
+    return figs
+
+
+def _spread_label(spread: dict) -> str:
+    from .plants import ModelSpread
+
+    return ModelSpread(**{k: spread[k] for k in ("mass", "com", "inertia", "armature")}).label()
+
+
+def _variant(loops: dict, name: str):
+    """(rate [Hz], delay [ticks], sensors, spread [%]) of a loop variant of the ``loops`` record
+    (a rate of the rate sweep: one tick of delay, exact state, 20 %)."""
+    v = loops["variants"].get(name)
+    if v is None:
+        return float(name.split()[0]), 1, False, 20.0
+    return v["rate"], v["delay"], v["sensors"] is not None, 100.0 * v["spread"]["mass"]
 
 
 def _animations(outdir: Path, results: dict, gait, log) -> list[str]:
@@ -269,6 +350,37 @@ def write_report(outdir, results: dict, context, log=print, overview: bool = Fal
     table_d = _table(["design", "world", "phase", "lambda_s", "s* ideal", "s* physical", "force + [N]", "force - [N]",
                       "slope + [deg]", "slope - [deg]", "peak |u| [N m]"], d_rows)
 
+    # E: the controller as a robot runs it
+    e_rows, loops = [], results.get("loops")
+    variants = list(loops["variants"]) if loops else []
+    for r in loop_rows(results):
+        cells = "".join(f"<td>{_fmt(r['s_star'].get(v))}</td><td>{_share_text(r['share'].get(v))}</td>" for v in variants)
+        e_rows.append(f"<tr><td>{r['label']}</td><td>{_fmt(_s_star(results, r['key'], r['case'], 'physical'))}</td>{cells}</tr>")
+    table_e = _table(["design", "s* continuous"] + [h for v in variants for h in (f"s* {html.escape(v)}",
+                                                                                  f"drawn robots {html.escape(v)}")],
+                     e_rows) if e_rows else "<p>(no loop studies)</p>"
+    loop_text = ""
+    if loops:
+        loop_text = (f"<p>Physical world ({html.escape(loops['world']['label'])}). Loops: "
+                     + "; ".join(f"<b>{html.escape(v)}</b>: {html.escape(d['label'])}, drawn robots "
+                                 f"{html.escape(_spread_label(d['spread']))}" for v, d in loops["variants"].items())
+                     + f". s*: on the model, a walk of {results['plan']['walk_steps']} steps that settles (its last 5 step "
+                       f"speeds within 2 %), section search to {results['plan']['loop_tol']:g}. Drawn robots: "
+                       f"{loops['robots']} robots (seed {loops['seed']}) from the Fig. 2 errors; walked: every step and "
+                       "settled (range of their settled speeds, the commonest reasons of the others).</p>")
+        ramps = [r for r in loops["ramps"]]
+        if ramps:
+            by = {}
+            for r in ramps:
+                key = f"{r['kind']} {'+' if r['rate'] > 0 else '-'}"
+                val = r["value_at_fall"]
+                val = float(np.degrees(val)) if val is not None and r["kind"] == "slope" else val
+                by.setdefault((r["design"], r["case"]), {})[key] = (val, r["fall_reason"], r["steps"])
+            rows_r = [f"<tr><td>{label(d, c)}</td><td>{html.escape(ramps[0]['loop'])}</td>"
+                      f"{_ramp_cells({'ramps': v})}</tr>" for (d, c), v in by.items()]
+            loop_text += "<p>Fig. 4 ramps in the sampled loop (the exact model):</p>" + _table(
+                ["design", "loop", "falls at force + [N]", "force - [N]", "slope + [deg]", "slope - [deg]"], rows_r)
+
     imgs = "\n".join(f'<figure><img src="figures/{n}" style="max-width:100%"><figcaption>{n}</figcaption></figure>'
                      for n in figs["report"] + figs["gait"])
     anim_links = "".join(f'<li><a href="{n}">{n}</a> (self-contained meshcat animation)</li>' for n in anims) or "<li>none</li>"
@@ -296,6 +408,7 @@ its first (section search to {results['plan']['basin_tol']:g}).</p>
 <h2>Robustness ramps (Fig. 4): a COM force growing 0.5 N per step, a slope growing 1 deg per step, {results['plan']['ramp_steps']} steps</h2>
 {table_c}
 <h2>Time phase against state phase</h2>{table_d}
+<h2>The controller as a robot runs it: sampled loops, sensors, drawn robots</h2>{table_e}{loop_text}
 <h2>Animations</h2><ul>{anim_links}</ul>
 {f"<h2>Other robots</h2><ul>{others}</ul>" if others else ""}
 <h2>Figures</h2>{imgs}

@@ -17,14 +17,28 @@ interrupted run resumes; ``fresh=True`` recomputes):
    stage measured are taken from its record), and basin maps.
 4. ``convergence``: the Fig. 2 walk of every design in its world (the distance to the orbit
    per step against ``lambda_s^k``, the last two steps: Fig. 3).
+2b. ``robot``: the ``robot`` family (:mod:`biped_oc.optimization.objectives`: the physical
+   objective plus walks of drawn robots in a robot's sampled loop), warm-started at the
+   physical family. Its search takes ~20 min on 2 cores, so a run takes the shipped robot
+   designs when they were made on this gait (``Plan.robot = "shipped"``, the default) and
+   searches only with ``Plan.robot = "search"`` (``biped-oc reproduce --full``, or a gait of
+   its own without shipped designs).
+3. ``basins``: s* of every design in the ideal and the physical world (those the designs
+   stage measured are taken from its record), and basin maps.
+4. ``convergence``: the Fig. 2 walk of every design in its world.
 5. ``ramps``: a COM force growing 0.5 N per step, a slope growing +-1 deg per step, both
    signs, until a fall or 40 steps (Fig. 4), for the designs of :data:`RAMP_DESIGNS` in
    their worlds, and for the designs of :data:`LIBRARY_DESIGNS` with the robot's shipped gait
    library (:mod:`biped_oc.library`), in their worlds too (robots without a shipped library
    skip these).
-6. the report: PNG figures, ``results.json``, ``index.html`` (with the walk animations).
+6. ``loops``: the controller as a robot runs it (:mod:`biped_oc.sampled`): s* in sampled
+   loops and the share of drawn robots (:mod:`biped_oc.plants`) that walk from the Fig. 2
+   errors and settle, in the loop variants of :data:`LOOP_VARIANTS`, for the designs of
+   :data:`LOOP_DESIGNS` (all variants) and :data:`LOOP_BRIEF` (the first); s* against the
+   control rate; the Fig. 4 ramps in the sampled loop; all in the physical world.
+7. the report: PNG figures, ``results.json``, ``index.html`` (with the walk animations).
 
-Stages 3-5 depend on the designs only and run side by side, every s* search and basin map
+Stages 3-6 depend on the designs only and run side by side, every s* search and basin map
 of them too (:func:`~biped_oc.studies.run_concurrently`): a search waiting for its round
 leaves the workers to the others.
 
@@ -51,7 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from .context import Context
-from .design import DesignFile
+from .design import Design, DesignFile
 from .io import read_json, versions, write_json_atomic
 from .model import Biped
 from .optimization import Settings, optimize
@@ -79,6 +93,9 @@ DESIGN_RUNS = {
 }
 """Design families optimized by the reproduction: name -> (objective, Settings fields beyond
 the objective's own options, :meth:`~biped_oc.optimization.Settings.of`)."""
+ROBOT_FAMILY = "robot"
+"""The family of the ``robot`` objective (stage ``robot``), warm-started at :data:`ROBOT_BASE`."""
+ROBOT_BASE = "physical"
 DERIVED = {
     "paper_qp": ("paper", {"controller": "qp", "extension": "hold"}),
     "paper_state": ("paper", {"phase": "state", "extension": "hold"}),
@@ -90,14 +107,33 @@ physical by the constrained controller (K_p = 40000 kept), the state-phase versi
 physical design with the event-based speed regulator (:class:`~biped_oc.controller.SpeedRegulator`,
 its gain chosen by :func:`lean_gain`)."""
 WORLD = {"paper": "ideal", "robust": "ideal", "paper_state": "ideal", "robust_state": "ideal",
-         "physical": "physical", "physical_state": "physical", "paper_qp": "physical", "physical_lean": "physical"}
+         "physical": "physical", "physical_state": "physical", "paper_qp": "physical", "physical_lean": "physical",
+         "robot": "physical"}
 """The world each design is walked in (for the Fig. 2 walk and the ramps)."""
-ALIASES = {"default": "physical", "default_state": "physical_state"}
-RAMP_DESIGNS = ("paper", "robust", "robust_state", "physical", "physical_state", "paper_qp", "physical_lean")
-LIBRARY_DESIGNS = ("robust", "physical")
+ALIASES = {"default": "robot", "default_state": "physical_state"}
+"""The shipped names: ``default`` is the ``robot`` family (the physical one when a run has none)."""
+RAMP_DESIGNS = ("paper", "robust", "robust_state", "physical", "physical_state", "paper_qp", "physical_lean", "robot")
+LIBRARY_DESIGNS = ("robust", "physical", "robot")
 """Designs ramped with the gait library too (:meth:`~biped_oc.controller.Controller.adaptive`),
-each in its world: the robust design's IO law in the ideal one, the physical design's QP in the
-physical one."""
+each in its world: the robust design's IO law in the ideal one, the physical and robot designs'
+QP in the physical one."""
+LOOP_VARIANTS = {
+    "1 kHz": (1000.0, 1, False, 20.0),
+    "500 Hz": (500.0, 1, False, 20.0),
+    "1 kHz, sensors": (1000.0, 1, True, 20.0),
+    "1 kHz, no delay": (1000.0, 0, False, 20.0),
+    "1 kHz, +-30 %": (1000.0, 1, False, 30.0),
+    "500 Hz, sensors": (500.0, 1, True, 20.0),
+    "500 Hz, no delay": (500.0, 0, False, 20.0),
+    "1 kHz, no delay, sensors": (1000.0, 0, True, 20.0),
+}
+"""The sampled loops of the ``loops`` stage: name -> (rate [Hz], delay [ticks], sensors, drawn
+robots' spread [%], :meth:`biped_oc.plants.ModelSpread.percent` with centres of mass +-2 cm).
+A plan walks the first ``Plan.loop_variants`` of them."""
+LOOP_DESIGNS = ("robot",)
+"""Designs walked in every loop variant of the plan (and against the control rate)."""
+LOOP_BRIEF = ("physical", "physical_state", "physical_lean", "paper_qp", "robust", "paper")
+"""Designs walked in the first loop variant only (the others in ``--full``)."""
 RAMPS = (("force", 0.5), ("force", -0.5), ("slope", DEG), ("slope", -DEG))
 """The Fig. 4 experiments: (kind, growth per step) in [N] and [rad]."""
 OBJECTIVE_LABEL = {"paper": "paper objective", "robust": "robust objective", "physical": "physical objective"}
@@ -128,11 +164,29 @@ class Plan:
     grid_b: float = 0.06
     ramp_steps: int = 40
     seed: int = 1
+    robot: str = "shipped"
+    budget_robot: tuple = (96, 144)
+    robot_robots: int = 8
+    robot_steps: int = 10
+    loop_variants: int = 5
+    loop_robots: int = 8
+    loop_seed: int = 1
+    loop_tol: float = 0.5
+    loop_rates: tuple = (250.0, 2000.0)
+    loop_all: bool = False
 
     @classmethod
     def quick(cls) -> "Plan":
         return cls(gait="shipped", budget_paper=(40, 40), budget_robust=(40, 40), budget_physical=(16, 16), restarts=1,
-                   top_k=1, basin_max=2.0, basin_tol=0.5, walk_steps=12, grid=3, grid_steps=3, ramp_steps=4)
+                   top_k=1, basin_max=2.0, basin_tol=0.5, walk_steps=12, grid=3, grid_steps=3, ramp_steps=4,
+                   loop_variants=2, loop_robots=2, loop_rates=(), budget_robot=(8, 8), robot_robots=2)
+
+    @classmethod
+    def full(cls) -> "Plan":
+        """The larger run (``biped-oc reproduce --full``): the robot family searched, every loop
+        variant for every design, 100 drawn robots, s* to 0.1 and more control rates."""
+        return cls(robot="search", loop_variants=len(LOOP_VARIANTS), loop_robots=100, loop_tol=0.1,
+                   loop_rates=(250.0, 2000.0, 4000.0), loop_all=True)
 
 
 #: The plan fields each stage depends on: a stage whose fields changed is recomputed, and so
@@ -142,8 +196,12 @@ STAGE_FIELDS = {
     "designs": ("budget_paper", "budget_robust", "budget_physical", "restarts", "top_k", "basin_max", "basin_tol",
                 "walk_steps", "seed"),
     "basins": ("basin_max", "basin_tol", "walk_steps", "grid", "grid_steps", "grid_a", "grid_b"),
+    "robot": ("robot", "budget_robot", "robot_robots", "robot_steps", "seed", "top_k", "basin_max", "basin_tol",
+              "walk_steps"),
     "convergence": ("walk_steps",),
     "ramps": ("ramp_steps",),
+    "loops": ("loop_variants", "loop_robots", "loop_seed", "loop_tol", "loop_rates", "loop_all", "basin_max",
+              "walk_steps", "ramp_steps"),
 }
 
 
@@ -205,11 +263,13 @@ class Reproduction:
         key = {"plan": {k: _jsonable(plan[k]) for k in STAGE_FIELDS[name]}, "robot": self.robot.identity()}
         if name == "designs":  # the families searched
             key["runs"] = json.loads(json.dumps(DESIGN_RUNS))
-        if name in ("basins", "convergence", "ramps"):  # other walked designs, other results
+        if name in ("basins", "convergence", "ramps", "loops"):  # other walked designs, other results
             key["designs"] = {"walked": json.loads(json.dumps({"worlds": WORLD, "ramped": RAMP_DESIGNS})),
                               "digest": self._designs_digest()}
         if name == "ramps":
             key["library"] = {"designs": list(LIBRARY_DESIGNS), "digest": _library_digest(self.robot)}
+        if name == "loops":
+            key["loops"] = json.loads(json.dumps({"variants": LOOP_VARIANTS, "designs": LOOP_DESIGNS, "brief": LOOP_BRIEF}))
         return key
 
     def _designs_digest(self) -> str | None:
@@ -264,6 +324,8 @@ class Reproduction:
             (gait,) = self._stages({"gait": self.gait})
             (designs,) = self._stages({"designs": self.designs})
             self._write_designs(designs)
+            (robot,) = self._stages({"robot": functools.partial(self.robot_designs, designs)})
+            self._write_designs(designs, robot)
             from .report import submit_walk_figures, write_report
 
             worlds = {"ideal": World.ideal().to_dict(), "physical": World.physical().to_dict()}
@@ -275,10 +337,12 @@ class Reproduction:
                 return conv
 
             # the walking studies depend on the designs only: they share the workers
-            basins, conv, ramps = self._stages({"basins": functools.partial(self.basins, designs),
-                                                "convergence": convergence, "ramps": self.ramps})
+            basins, conv, ramps, loops = self._stages({"basins": functools.partial(self.basins, designs),
+                                                       "convergence": convergence, "ramps": self.ramps,
+                                                       "loops": self.loops})
             results = {"plan": asdict(self.plan), "robot": self.robot.identity(), "gait": gait, "designs": designs,
-                       "basins": basins, "convergence": conv, "ramps": ramps, "paper": PAPER, "worlds": worlds,
+                       "robot_family": robot, "basins": basins, "convergence": conv, "ramps": ramps, "loops": loops,
+                       "paper": PAPER, "worlds": worlds,
                        "timing_s": {k: self.timing[k] for k in STAGE_FIELDS if k in self.timing}, "versions": versions()}
             write_json_atomic(self.out / "results.json", results)
             write_report(self.out, results, self.context, log=self.log, overview=self.overview, executor=ex,
@@ -344,11 +408,13 @@ class Reproduction:
                 out[f"{family}_case{case}"] = d
         return out
 
-    def _write_designs(self, designs: dict) -> None:
+    def _write_designs(self, designs: dict, robot: dict | None = None) -> None:
         """The run's design file ``designs.json``: the optimized families (from the designs stage's
-        record) and the :data:`DERIVED` ones (cheap, so made on every run: a resumed run with other
-        derived designs gets them)."""
-        files = DesignFile(robot=self.robot.identity(), gait_digest=self.context.gait.digest(), aliases=dict(ALIASES),
+        record), the ``robot`` family (from the robot stage's, once made; ``default`` names it) and
+        the :data:`DERIVED` ones (cheap, so made on every run: a resumed run with other derived
+        designs gets them)."""
+        aliases = dict(ALIASES) if robot else {**ALIASES, "default": ROBOT_BASE}
+        files = DesignFile(robot=self.robot.identity(), gait_digest=self.context.gait.digest(), aliases=aliases,
                            source=f"design file {self.designs_path}")
         for family in DESIGN_RUNS:
             for case in (1, 2):
@@ -356,10 +422,19 @@ class Reproduction:
                 st = r.settings
                 files.put(r.design(family), note=f"biped-oc reproduce: {OBJECTIVE_LABEL[st['objective']]}, "
                                                  f"{st['world']} world, {st['phase']} phase, two-step")
+        for case in (1, 2) if robot else ():
+            entry = robot[f"case{case}"]
+            if robot["source"] == "search":
+                files.put(OptimizationResult.from_dict(entry).design(ROBOT_FAMILY),
+                          note=f"biped-oc reproduce: robot objective (walks of drawn robots in a sampled loop), "
+                               f"physical world, warm-started at the {ROBOT_BASE} design, two-step")
+            else:
+                files.put(Design.from_dict(entry, name=ROBOT_FAMILY), note=robot["note"])
         for name, (base, over) in DERIVED.items():
             if over.get("regulator") == "LEAN_GAINS":
                 k, measured = lean_gain(self.robot, self.context.gait, files.get(base, 1), files.get(base, 2))
-                self.log(f"  {name}: lambda_s with the lean gain k [s]: {measured}; chosen: {k}")
+                if robot is None:
+                    self.log(f"  {name}: lambda_s with the lean gain k [s]: {measured}; chosen: {k}")
                 if k is None:
                     continue
                 over = {**over, "regulator": k}
@@ -369,6 +444,46 @@ class Reproduction:
                 files.put(b.with_(name=name, record=record, **over), note=f"the {base} design with {over}")
         files.save(self.designs_path)
         self._context = None
+
+    # -- 2b
+    def robot_designs(self, designs: dict) -> dict:
+        """The ``robot`` family: the shipped one when it was made on this gait (``Plan.robot ==
+        "shipped"``), else the two-step search of the ``robot`` objective warm-started at the
+        :data:`ROBOT_BASE` designs of this run (Case 2's ``H_Tp`` the robot Case 1's)."""
+        from .design import shipped_designs
+        from .exceptions import StateError
+
+        ctx = self.context
+        if self.plan.robot == "shipped":
+            try:
+                shipped = shipped_designs(self.robot)
+                got = [shipped.get(ROBOT_FAMILY, case) for case in (1, 2)]
+            except StateError:
+                got = None
+            if got and all(d.gait_digest == ctx.gait.digest() for d in got):
+                self.log(f"  {ROBOT_FAMILY}: the shipped designs (made on this gait; --full searches them again)")
+                return {"source": "shipped", "note": shipped.sets[ROBOT_FAMILY].get("note", ""),
+                        **{f"case{case}": d.to_dict() for case, d in zip((1, 2), got)}}
+            self.log(f"  {ROBOT_FAMILY}: no shipped designs for this gait: searching them")
+        elif self.plan.robot != "search":
+            raise StateError(f"plan.robot must be 'shipped' or 'search', got {self.plan.robot!r}")
+        p, out, H_Tp = self.plan, {"source": "search"}, None
+        for case in (1, 2):
+            st = Settings.of("robot", case=case, budget=int(p.budget_robot[case - 1]), seed=p.seed, restarts=1,
+                             sigma0=0.1, top_k=p.top_k, basin_max=p.basin_max, basin_tol=p.basin_tol,
+                             basin_steps=p.walk_steps, H_Tp=H_Tp, robot_n=p.robot_robots, robot_steps=p.robot_steps)
+            st.x0 = st.parameterization().parameters(ctx.designs.get(ROBOT_BASE, case)).tolist()
+            key = hashlib.sha256(json.dumps([ctx.gait.digest(), asdict(st)], sort_keys=True, default=list).encode())
+            ckpt = self.out / "checkpoints" / f"{ROBOT_FAMILY}_case{case}_{key.hexdigest()[:12]}.json"
+            r = optimize(st, ctx, self.ex, checkpoint=ckpt, progress=True, workers=self.workers)
+            if case == 1:
+                H_Tp = r.outputs.H_Tp.tolist()
+            d = r.to_dict()
+            d.pop("history")
+            self.log(f"  {ROBOT_FAMILY} case {case}: lambda_s = {d['best']['lambda_s']:.4g}, score of the drawn robots "
+                     f"{d['best'].get('robot_score')}, s* (sampled) = {d['best'].get('s_star')}")
+            out[f"case{case}"] = d
+        return out
 
     def _made(self, name: str) -> bool:
         """Whether the run's design file has the design (a derived one may not be made)."""
@@ -449,6 +564,72 @@ class Reproduction:
         res = bounded_map(self.ex, ramp, [j for *_, j in jobs], self.workers)  # the s* rounds go first
         return {"runs": [{"design": name, "case": case, "world": WORLD[name], **({"library": True} if lib else {}),
                           **r.to_dict()} for (name, case, lib, _), r in zip(jobs, res)]}
+
+
+    # -- 6
+    def loops(self) -> dict:
+        """The controller as a robot runs it (see the module docstring), physical world: per design,
+        case and loop variant the s* search and the drawn robots' walks side by side on the executor."""
+        from .plants import ModelSpread, draw_plants
+        from .studies import ensemble
+
+        p = self.plan
+        variants = list(LOOP_VARIANTS)[: p.loop_variants]
+        world = World.physical()
+        plants = {}
+        for name in variants:
+            spread = LOOP_VARIANTS[name][3]
+            if spread not in plants:
+                plants[spread] = draw_plants(self.robot, p.loop_robots, p.loop_seed, ModelSpread.percent(spread),
+                                             self.context.gait)
+        everyone = [n for n in LOOP_DESIGNS + LOOP_BRIEF if self._made(n)]
+        plan = {n: (variants if (n in LOOP_DESIGNS or p.loop_all) else variants[:1]) for n in everyone}
+        searches, walks = {}, {}
+        for name, mine in plan.items():
+            for case in (1, 2):
+                c = self._controller(name, case)
+                for v in mine:
+                    rate, delay, sensed, spread = LOOP_VARIANTS[v]
+                    opts = WalkOptions(world=world, loop=_loop(rate, delay, sensed))
+                    key = f"{name}_case{case}|{v}"
+                    walks[key] = functools.partial(ensemble, c, plants[spread], self.ex, options=opts,
+                                                   steps=p.walk_steps, workers=self.workers)
+                    if spread == LOOP_VARIANTS[variants[0]][3]:  # s* walks the model: one per loop
+                        searches[key] = functools.partial(s_star, c, self.ex, s_max=p.basin_max, tol=p.loop_tol,
+                                                          steps=p.walk_steps, options=opts, workers=self.workers)
+                if name in LOOP_DESIGNS:
+                    for rate in p.loop_rates:
+                        searches[f"{name}_case{case}|{rate:g} Hz"] = functools.partial(
+                            s_star, c, self.ex, s_max=p.basin_max, tol=p.loop_tol, steps=p.walk_steps,
+                            options=WalkOptions(world=world, loop=_loop(rate, 1, False)), workers=self.workers)
+        ramp_jobs = []
+        for name in (n for n in LOOP_DESIGNS if self._made(n)):
+            for case in (1, 2):
+                opts = WalkOptions(world=world, loop=_loop(*LOOP_VARIANTS[variants[0]][:3]), start_tolerance=0.03)
+                ramp_jobs += [(name, case, RampJob(self._controller(name, case), kind, r, p.ramp_steps, opts))
+                              for kind, r in RAMPS]
+        ramp_task = functools.partial(bounded_map, self.ex, ramp, [j for *_, j in ramp_jobs], self.workers)
+        res = run_concurrently([*searches.values(), *walks.values(), ramp_task], self.ex)
+        stars, shares = dict(zip(searches, res)), dict(zip(walks, res[len(searches):-1]))
+        for name in everyone:
+            self.log(f"  loops of {name}: " + "; ".join(
+                f"case {k.split('case')[1][0]} {k.split('|')[1]}: share {shares[k].share:.2f}" for k in walks
+                if k.startswith(name + "_case")))
+        return {"world": world.to_dict(), "variants": {v: _loop(*LOOP_VARIANTS[v][:3]).to_dict() | {
+                    "spread": ModelSpread.percent(LOOP_VARIANTS[v][3]).to_dict()} for v in variants},
+                "robots": p.loop_robots, "seed": p.loop_seed,
+                "s_star": {k: v.to_dict() for k, v in stars.items()}, "ensembles": {k: v.to_dict() for k, v in shares.items()},
+                "rates": {"designs": [n for n in LOOP_DESIGNS if self._made(n)], "rates": list(p.loop_rates)},
+                "ramps": [{"design": n, "case": c, "loop": variants[0], **r.to_dict()}
+                          for (n, c, _), r in zip(ramp_jobs, res[-1])]}
+
+
+def _loop(rate: float, delay: int, sensors: bool):
+    """A sampled :class:`~biped_oc.simulation.Loop` (with the robot's sensors, or the exact state)."""
+    from .sensing import Sensors
+    from .simulation import Loop
+
+    return Loop(rate, delay, Sensors() if sensors else None)
 
 
 def _library_digest(robot: Biped) -> str | None:

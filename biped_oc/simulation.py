@@ -40,6 +40,8 @@ from .model import NQ, Biped
 
 Schedule = float | Callable[[int], float]
 _DENSE = ("t", "rho", "step", "q", "v", "u", "y", "stance_foot", "slope", "F")
+_MEASURED = ("q_hat", "v_hat")
+"""Dense samples of the sampled loop only: the state the controller computed with."""
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,126 @@ class World:
                 "label": self.label()}
 
 
+LOOP_RATE = 1000.0
+"""The sampled loop's default control rate [Hz]: a robot's 1 kHz."""
+PLANT_METHODS = ("RK4", "DOP853")
+
+
+@dataclass(frozen=True)
+class Loop:
+    """How the controller is connected to the plant: the paper's continuous loop, or a sampled
+    one as a robot runs it (:mod:`biped_oc.sampled`).
+
+    Attributes:
+        rate: the control rate [Hz]; None: continuous (the controller acts at every instant
+            on the exact state, no delay).
+        delay: whole ticks between a measurement and the torque computed from it reaching the
+            motors (0: at once; 1: the next tick, a robot whose computation takes one tick).
+        sensors: what the controller sees (:class:`~biped_oc.sensing.Sensors`); None: the exact
+            state at every tick.
+        plant_step: the largest step [s] of the plant's RK4 integration between ticks (the
+            torque is held over a tick, so the plant is a smooth, non-stiff ODE there; the
+            default 1 ms puts a walk's post-impact states within 2e-6 of a 1/8 ms integration
+            on the paper's robot, 1e-10 on RABBIT: ``tests/test_sampled.py``).
+        plant_method: ``"RK4"`` (default) or ``"DOP853"``: scipy's ``solve_ivp`` over each plant
+            step (rtol 1e-11, atol 1e-12), the reference the tests and ``biped-oc bench`` compare
+            with (about 30x slower).
+    """
+
+    rate: float | None = None
+    delay: int = 0
+    sensors: "Sensors | None" = None
+    plant_step: float = 1e-3
+    plant_method: str = "RK4"
+
+    def __post_init__(self):
+        if self.rate is None:
+            if self.delay or self.sensors is not None:
+                raise StateError("a delay and sensors belong to a sampled loop: give Loop(rate=...) a control rate [Hz]")
+        else:
+            object.__setattr__(self, "rate", val.scalar(self.rate, "control rate [Hz]", 0.0, 1e6))
+        object.__setattr__(self, "delay", val.integer(self.delay, "delay [ticks]", 0, 1000))
+        object.__setattr__(self, "plant_step", val.scalar(self.plant_step, "plant step [s]", 0.0, 0.1))
+        if self.plant_method not in PLANT_METHODS:
+            raise StateError(f"plant_method must be one of {PLANT_METHODS}, got {self.plant_method!r}")
+        from .sensing import Sensors
+
+        if self.sensors is not None and not isinstance(self.sensors, Sensors):
+            raise StateError(f"sensors must be biped_oc.sensing.Sensors, got {type(self.sensors).__name__}")
+
+    @classmethod
+    def continuous(cls) -> "Loop":
+        """The paper's loop: the controller acts continuously on the exact state."""
+        return cls()
+
+    @classmethod
+    def sampled(cls, rate: float = LOOP_RATE, delay: int = 1, sensors=None) -> "Loop":
+        """A sampled loop at ``rate`` [Hz] with ``delay`` ticks, on the exact state (or ``sensors``)."""
+        return cls(rate, delay, sensors)
+
+    @classmethod
+    def robot(cls, rate: float = LOOP_RATE, delay: int = 1, seed: int = 0) -> "Loop":
+        """A robot's loop: ``rate``, ``delay``, 16-bit encoders, an IMU and a filtered velocity
+        estimate (:class:`~biped_oc.sensing.Sensors`' defaults), noise seeded by ``seed``."""
+        from .sensing import Sensors
+
+        return cls(rate, delay, Sensors(seed=seed))
+
+    @classmethod
+    def of(cls, spec) -> "Loop":
+        """A loop from a :class:`Loop`, ``"continuous"``, ``"sampled"`` (1 kHz, one tick of delay,
+        exact state), ``"robot"`` (the same with sensors) or a :meth:`to_dict` record."""
+        if isinstance(spec, Loop):
+            return spec
+        if spec == "continuous":
+            return cls.continuous()
+        if spec == "sampled":
+            return cls.sampled()
+        if spec == "robot":
+            return cls.robot()
+        if isinstance(spec, dict):
+            from .sensing import Sensors
+
+            sensors = spec.get("sensors")
+            return cls(spec.get("rate"), spec.get("delay", 0), None if sensors is None else Sensors.from_dict(sensors),
+                       spec.get("plant_step", 1e-3), spec.get("plant_method", "RK4"))
+        raise StateError(f"loop must be 'continuous', 'sampled', 'robot' or a Loop, got {spec!r}")
+
+    @property
+    def is_sampled(self) -> bool:
+        return self.rate is not None
+
+    @property
+    def dt(self) -> float:
+        """The tick [s] (0 for the continuous loop)."""
+        return 0.0 if self.rate is None else 1.0 / self.rate
+
+    @property
+    def name(self) -> str:
+        if self.rate is None:
+            return "continuous"
+        return "robot" if self.sensors is not None else "sampled"
+
+    def label(self) -> str:
+        """A one-line statement of the loop, for every result that reports a number."""
+        if self.rate is None:
+            return "continuous loop (exact state, no delay)"
+        rate = f"{self.rate / 1000:g} kHz" if self.rate >= 1000 else f"{self.rate:g} Hz"
+        delay = f"{self.delay} tick{'s' if self.delay != 1 else ''} of delay" if self.delay else "no delay"
+        sensing = "exact state" if self.sensors is None else self.sensors.label()
+        return f"sampled loop at {rate}, {delay}, {sensing}"
+
+    def with_seed(self, seed: int) -> "Loop":
+        """The same loop with its sensors' noise seeded by ``seed`` (no sensors: itself)."""
+        return self if self.sensors is None else Loop(self.rate, self.delay, self.sensors.with_seed(seed), self.plant_step,
+                                                      self.plant_method)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "rate": self.rate, "delay": self.delay,
+                "sensors": None if self.sensors is None else self.sensors.to_dict(), "plant_step": self.plant_step,
+                "plant_method": self.plant_method, "label": self.label()}
+
+
 @dataclass
 class StepRecord:
     """One completed step (all times absolute [s], states in the package's coordinates).
@@ -157,7 +279,10 @@ class SimulationResult:
     Dense arrays (one row per integrator step): ``t`` (N,) [s], ``rho`` (N,) [s],
     ``step`` (N,) step index, ``q``, ``v`` (N, 5), ``u`` (N, 4) [N m], ``y`` (N, 4),
     ``stance_foot`` (N, 2) world position of the stance foot [m], ``slope`` (N,) [rad],
-    ``F`` (N, 2) the plant's ground reaction on the stance foot (tangential, normal) [N].
+    ``F`` (N, 2) the plant's ground reaction on the stance foot (tangential, normal) [N]. The
+    sampled loop's rows are its ticks, and it adds ``q_hat``, ``v_hat`` (N, 5): the state the
+    controller computed with (its sensors' estimate; empty for the continuous loop).
+    ``settings`` records the world, the loop and the plant of the walk.
     """
 
     fell: bool
@@ -175,6 +300,8 @@ class SimulationResult:
     slope: np.ndarray
     settings: dict = field(default_factory=dict)
     F: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    q_hat: np.ndarray = field(default_factory=lambda: np.zeros((0, NQ)))
+    v_hat: np.ndarray = field(default_factory=lambda: np.zeros((0, NQ)))
 
     @property
     def peak_torque(self) -> float:
@@ -186,7 +313,9 @@ class SimulationResult:
     def select(self, mask) -> "SimulationResult":
         """The same result with only the dense samples where ``mask`` ``(N,)`` is true (all step records kept)."""
         dense = {k: getattr(self, k)[mask] for k in _DENSE}
-        return SimulationResult(self.fell, self.fall_reason, self.fall_time, self.steps, settings=self.settings, **dense)
+        measured = {k: getattr(self, k)[mask] for k in _MEASURED if getattr(self, k).shape[0] == self.t.shape[0]}
+        return SimulationResult(self.fell, self.fall_reason, self.fall_time, self.steps, settings=self.settings, **dense,
+                                **measured)
 
     def post_impact_states(self) -> np.ndarray:
         """``(n_steps, 10)`` post-impact states (q+, v+)."""
@@ -203,6 +332,7 @@ class SimulationResult:
                 "settings": self.settings, "versions": versions()}
         write_npz_atomic(
             path, **{k: getattr(self, k) for k in _DENSE},
+            **{k: getattr(self, k) for k in _MEASURED if getattr(self, k).size},
             meta=np.array(json.dumps(meta, default=str)),
             **{f"step_{k}": v for k, v in rec.items()},
         )
@@ -233,7 +363,8 @@ def load_result(path) -> SimulationResult:
     try:
         return SimulationResult(meta["fell"], meta["fall_reason"], meta["fall_time"], steps, d["t"], d["rho"], d["step"],
                                 d["q"], d["v"], d["u"], d["y"], d["stance_foot"], d["slope"], meta.get("settings", {}),
-                                d.get("F", np.full((d["t"].size, 2), np.nan)))
+                                d.get("F", np.full((d["t"].size, 2), np.nan)),
+                                **{k: d[k] for k in _MEASURED if k in d})
     except KeyError as exc:
         raise FileFormatError(f"{path} is not a biped_oc simulation result (no {exc})") from exc
 
@@ -251,6 +382,8 @@ METHODS = ("Radau5", "Radau", "BDF", "LSODA", "DOP853", "RK45", "RK23")
 
 
 class _Fall(Exception):
+    """A fall: its reason and time (a step's integration raises it at a phase of the step)."""
+
     def __init__(self, reason: str, t: float):
         super().__init__(reason)
         self.reason, self.t = reason, t
@@ -259,9 +392,12 @@ class _Fall(Exception):
 class _StepIntegrator:
     """Integrates one single-support phase of the closed loop on a given plant."""
 
-    def __init__(self, controller: Controller, plant: Biped, world: World, opts: dict, c):
+    def __init__(self, controller: Controller, plant: Biped, world: World, opts: dict, c, friction=None):
         self.ctrl, self.plant, self.world, self.o, self.c = controller, plant, world, opts, c
-        self.same_force = plant.force == controller.robot.force
+        self.friction = friction
+        # the plant's dynamics are the controller's model's (the slope moves only the ground)
+        self.same_force = (plant.force == controller.robot.force and friction is None
+                           and plant.digest() == controller.robot.digest())
         self.limit = world.torque_limit
         self.last_rho = 0.0
         self._last_event_x = self._last_event = None
@@ -269,8 +405,12 @@ class _StepIntegrator:
     def plant_acceleration(self, q, v, a, u):
         """The plant's acceleration under the controller's torque ``u`` (whose model gave ``a``)."""
         if self.limit is not None and max(u.max(), -u.min()) > self.limit:
-            return self.plant.aba(q, v, np.clip(u, -self.limit, self.limit))
-        return a if self.same_force else self.plant.aba(q, v, u)
+            u = np.clip(u, -self.limit, self.limit)
+        elif self.same_force:
+            return a
+        if self.friction is not None:
+            u = u + self.friction.torque(v)
+        return self.plant.aba(q, v, u)
 
     def accel(self, rho, q, v, check: bool = False):
         """The plant's acceleration, the applied torque and the controller's solution (samples)."""
@@ -351,9 +491,10 @@ class _StepIntegrator:
         return sol
 
 
-def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | str = "ideal", force: Schedule = 0.0,
-             slope: Schedule = 0.0, method: str = "Radau5", rtol: float = 2e-7, atol: float = 2e-8,
-             max_step: float = np.inf, hip_min: float | None = None, start_tolerance: float = 0.03,
+def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | str = "ideal",
+             loop: Loop | str = "continuous", plant=None, force: Schedule = 0.0, slope: Schedule = 0.0,
+             method: str = "Radau5", rtol: float = 2e-7, atol: float = 2e-8, max_step: float = np.inf,
+             hip_min: float | None = None, start_tolerance: float = 0.03,
              callback: Callable[[StepRecord], None] | None = None, t0: float = 0.0,
              stance_foot=(0.0, 0.0)) -> SimulationResult:
     """Simulate the hybrid closed loop for ``steps`` steps from the post-impact state (q0, v0).
@@ -365,17 +506,24 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         world: the plant's :class:`World`: ``"ideal"`` (default, the paper's: stance foot
             glued, unlimited torque), ``"physical"`` (unilateral contact with mu 0.7, |u| <=
             100 N m) or a ``World(...)``.
+        loop: how the controller drives the plant (:class:`Loop`): ``"continuous"`` (default, the
+            paper's: at every instant, on the exact state), ``"sampled"`` (1 kHz, one tick of
+            delay, exact state), ``"robot"`` (the same with encoders, an IMU and a velocity
+            estimate) or a ``Loop(rate=, delay=, sensors=)`` (:mod:`biped_oc.sampled`).
+        plant: the robot the simulation integrates when it is not the controller's model: a
+            :class:`~biped_oc.model.Biped` or a :class:`~biped_oc.plants.Plant` (a drawn robot,
+            joint friction); None: the controller's robot (the exact model).
         force: COM push [N]: a number or a function of the step index.
         slope: ground slope [rad]: a number or a function of the step index.
-        method: ``"Radau5"`` (default: the project's Radau IIA, :mod:`biped_oc.integrator`, with
-            events located by full steps) or a ``solve_ivp`` method ("Radau", "BDF", "LSODA",
-            "DOP853", "RK45"); ``biped-oc bench`` compares them.
-        rtol, atol: integrator tolerances (the default 2e-7 / 2e-8 gives the IO law's landing
-            states within 5e-9 relative and its landing times within 2e-9 s of a run at 1e-12
-            over a 15-step walk; the QP's switching limits the constrained controller's to
-            ~1e-6 at any tolerance; measured by
-            ``biped-oc bench``).
-        max_step: largest integrator step [s].
+        method: continuous loop: ``"Radau5"`` (default: the project's Radau IIA,
+            :mod:`biped_oc.integrator`, with events located by full steps) or a ``solve_ivp``
+            method ("Radau", "BDF", "LSODA", "DOP853", "RK45"); ``biped-oc bench`` compares them.
+            The sampled loop integrates the plant by RK4 between ticks (``Loop.plant_step``).
+        rtol, atol: integrator tolerances of the continuous loop (the default 2e-7 / 2e-8 gives
+            the IO law's landing states within 5e-9 relative and its landing times within 2e-9 s
+            of a run at 1e-12 over a 15-step walk; the QP's switching limits the constrained
+            controller's to ~1e-6 at any tolerance; measured by ``biped-oc bench``).
+        max_step: largest integrator step of the continuous loop [s].
         hip_min: fall when the hip's height over the ground drops below this [m]
             (default 0.55 leg length).
         start_tolerance: how far below the ground the trailing (lifting) foot may start [m].
@@ -391,8 +539,14 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
     Returns:
         :class:`SimulationResult` (``fell`` and ``fall_reason`` say whether and why it fell).
     """
+    from .plants import Plant
+
     base = controller.robot
-    world = World.of(world)
+    world, loop = World.of(world), Loop.of(loop)
+    plant = Plant.of(base if plant is None else plant)
+    if plant.robot.urdf != base.urdf and plant.robot.leg_length != base.leg_length:
+        raise StateError(f"the plant {plant.robot.name!r} has another geometry than the controller's robot "
+                         f"{base.name!r} (legs {plant.robot.leg_length:.4g} m against {base.leg_length:.4g} m)")
     q = val.vector(q0, NQ, "q0")
     v = val.vector(v0, NQ, "v0")
     steps = val.integer(steps, "steps", 1)
@@ -410,78 +564,142 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         raise StateError(f"callback must be callable (it gets each StepRecord), got {callback!r}")
     opts = {"method": method, "rtol": val.scalar(rtol, "rtol", 0.0), "atol": val.scalar(atol, "atol", 0.0),
             "max_step": max_step}
-    settings = dict(opts, world=world.to_dict(), steps=steps, hip_min=hip_min, q0=q.tolist(), v0=v.tolist(),
-                    force=None if callable(force) else force, slope=None if callable(slope) else slope,
+    settings = dict(opts, world=world.to_dict(), loop=loop.to_dict(), steps=steps, hip_min=hip_min, q0=q.tolist(),
+                    v0=v.tolist(), force=None if callable(force) else force, slope=None if callable(slope) else slope,
                     outputs=getattr(controller.outputs, "to_dict", lambda: repr(controller.outputs))(),
                     Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest(),
-                    robot=base.identity(), library=None if controller.library is None else controller.library.summary())
-    plants: dict = {}
-    rec, dense = [], {k: [] for k in _DENSE}
-    t, foot_w = float(t0), np.asarray(stance_foot, dtype=float)
-    fall = None
-    library = controller.library
+                    robot=base.identity(), plant=None if plant.is_model_of(base) else plant.to_dict(),
+                    library=None if controller.library is None else controller.library.summary())
+    run = _Run(controller, world, plant, force_of, slope_of, hip_min, callback, float(t0),
+               np.asarray(stance_foot, dtype=float), settings)
+    if loop.is_sampled:
+        from .sampled import run_sampled
+
+        run_sampled(run, loop, q, v, steps, start_tolerance)
+    else:
+        _run_continuous(run, opts, q, v, steps, start_tolerance)
+    return run.result()
+
+
+class _Run:
+    """What both loops share while they walk: the environments' plants, the step records, the
+    dense samples and the fall (the sampled loop, :mod:`biped_oc.sampled`, uses it too)."""
+
+    def __init__(self, controller, world, plant, force_of, slope_of, hip_min, callback, t0, foot_w, settings):
+        self.controller, self.world, self.plant = controller, world, plant
+        self.force_of, self.slope_of, self.hip_min, self.callback = force_of, slope_of, hip_min, callback
+        self.t, self.foot_w, self.settings = t0, foot_w, settings
+        self.records: list[StepRecord] = []
+        self.dense = {k: [] for k in _DENSE + _MEASURED}
+        self.fall: _Fall | None = None
+        self._plants: dict = {}
+
+    def environment(self, k: int):
+        """``(slope, force)`` of step ``k`` and the plant robot in it (a fall if out of range)."""
+        env = (self.slope_of(k), self.force_of(k))
+        if env not in self._plants:
+            try:
+                self._plants[env] = self.plant.robot.with_environment(slope=env[0], force=env[1])
+            except BipedOCError as exc:
+                raise _Fall(f"invalid environment at step {k}: {exc}", self.t) from exc
+        return env, self._plants[env]
+
+    def reference(self, k: int, estimate):
+        """The controller of step ``k``: the design's, or on the library's reference for the estimate."""
+        lib = self.controller.library
+        if lib is None:
+            return self.controller
+        try:
+            return self.controller.with_gait(lib.reference(*estimate))
+        except BipedOCError as exc:
+            raise _Fall(f"no reference for the estimated environment at step {k}: {exc}", self.t) from exc
+
+    def land(self, k, plant, env, t_start, t_imp, qm, vm, samples, estimate):
+        """The landing of step ``k`` at ``t_imp`` from (qm, vm): A2 checked (a fall), its record,
+        the next stance foot. Returns the impact."""
+        imp = plant.impact(qm, vm)
+        bad = imp.a2_violations(self.world.mu)
+        if bad:
+            raise _Fall("A2 violated at landing: " + "; ".join(bad), t_imp)
+        foot_g = plant.swing_foot_ground(qm, vm)
+        duration = t_imp - t_start
+        self.records.append(StepRecord(
+            index=k, t_start=t_start, t_impact=t_imp, duration=duration, q_minus=qm, v_minus=vm, q_plus=imp.q,
+            v_plus=imp.v, step_length=float(foot_g[0]), speed=float(foot_g[0] / duration), impulse=imp.impulse,
+            peak_torque=float(np.max(np.abs(samples["u"]))) if len(samples["u"]) else 0.0, slope=env[0], force=env[1],
+            stance_foot=self.foot_w.copy(), **_contact_summary(samples),
+            estimate=None if self.controller.library is None else estimate,
+        ))
+        if self.callback is not None:
+            self.callback(self.records[-1])
+        self.foot_w = self.foot_w + plant.points(qm)["swing_foot"]
+        return imp
+
+    def estimate(self, k, rho, q, v, qm, t):
+        """The environment read from step ``k``'s samples (a fall at ``t`` if it cannot be)."""
+        try:
+            return estimate_environment(self.controller.robot, rho, q, v, qm)
+        except BipedOCError as exc:  # the step was walked; the next one has no reference
+            raise _Fall(f"the environment could not be estimated from step {k}: {exc}", t) from exc
+
+    def append(self, s, t, k, foot_w, slope):
+        """Dense samples ``s`` (phases from ``t``) of step ``k``."""
+        n = s["rho"].size
+        d = self.dense
+        d["t"].append(t + s["rho"] if "t" not in s else s["t"])
+        d["rho"].append(s["rho"])
+        d["step"].append(np.full(n, k) if "step" not in s else s["step"])
+        for key in ("q", "v", "u", "y", "F"):
+            d[key].append(s[key])
+        d["stance_foot"].append(np.tile(foot_w, (n, 1)) if "stance_foot" not in s else s["stance_foot"])
+        d["slope"].append(np.full(n, slope) if "slope" not in s else s["slope"])
+        for key in _MEASURED:
+            if key in s:
+                d[key].append(s[key])
+
+    def result(self) -> SimulationResult:
+        arrays, dense = {}, self.dense
+        for key, width in (("q", NQ), ("v", NQ), ("u", 4), ("y", 4), ("stance_foot", 2), ("F", 2), ("q_hat", NQ),
+                           ("v_hat", NQ)):
+            arrays[key] = np.vstack(dense[key]) if dense[key] else np.zeros((0, width))
+        for key in ("t", "rho", "step", "slope"):
+            arrays[key] = np.concatenate(dense[key]) if dense[key] else np.zeros(0)
+        arrays["step"] = arrays["step"].astype(int)
+        fall = self.fall
+        return SimulationResult(fell=fall is not None, fall_reason=None if fall is None else fall.reason,
+                                fall_time=None if fall is None else float(fall.t), steps=self.records,
+                                settings=self.settings, **arrays)
+
+
+def _run_continuous(run: _Run, opts: dict, q, v, steps: int, start_tolerance: float) -> None:
+    """The paper's loop: each step's single support integrated with the controller acting at
+    every instant on the exact state (:class:`_StepIntegrator`), then its landing."""
     estimate = (0.0, 0.0)
     for k in range(steps):
-        env = (slope_of(k), force_of(k))
-        if env not in plants:
+        samples = None
+        try:
+            env, plant = run.environment(k)
+            if k == 0:
+                plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
+            ctrl = run.reference(k, estimate)
+            integ = _StepIntegrator(ctrl, plant, run.world, opts, ctrl.correction_coefficients(q, v), run.plant.friction)
             try:
-                plants[env] = base.with_environment(slope=env[0], force=env[1])
-            except BipedOCError as exc:
-                fall = _Fall(f"invalid environment at step {k}: {exc}", t)
-                break
-        plant = plants[env]
-        if k == 0:
-            plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
-        try:
-            ctrl = controller if library is None else controller.with_gait(library.reference(*estimate))
-        except BipedOCError as exc:
-            fall = _Fall(f"no reference for the estimated environment at step {k}: {exc}", t)
-            break
-        integ = _StepIntegrator(ctrl, plant, world, opts, ctrl.correction_coefficients(q, v))
-        try:
-            x_minus, rho_imp, samples = _one_step(integ, np.r_[q, v], hip_min)
+                x_minus, rho_imp, samples = _one_step(integ, np.r_[q, v], run.hip_min)
+            except _Fall as f:
+                f.t += run.t  # a phase of the step
+                if getattr(f, "samples", None) is not None:
+                    run.append(f.samples, run.t, k, run.foot_w, env[0])
+                raise
+            run.append(samples, run.t, k, run.foot_w, env[0])
+            qm, vm = x_minus[:NQ], x_minus[NQ:]
+            imp = run.land(k, plant, env, run.t, run.t + rho_imp, qm, vm, samples, estimate)
+            if ctrl.library is not None:
+                estimate = run.estimate(k, samples["rho"], samples["q"], samples["v"], qm, run.t + rho_imp)
         except _Fall as f:
-            fall, samples = f, getattr(f, "samples", None)
-        if samples is not None:
-            _append(dense, samples, t, k, foot_w, env[0])
-        if fall is not None:
-            fall.t += t
-            break
-        qm, vm = x_minus[:NQ], x_minus[NQ:]
-        imp = plant.impact(qm, vm)
-        bad = imp.a2_violations(world.mu)
-        foot_g = plant.swing_foot_ground(qm, vm)
-        if bad:
-            fall = _Fall("A2 violated at landing: " + "; ".join(bad), t + rho_imp)
-            break
-        p_sw = plant.points(qm)["swing_foot"]
-        rec.append(StepRecord(
-            index=k, t_start=t, t_impact=t + rho_imp, duration=rho_imp, q_minus=qm, v_minus=vm, q_plus=imp.q,
-            v_plus=imp.v, step_length=float(foot_g[0]), speed=float(foot_g[0] / rho_imp), impulse=imp.impulse,
-            peak_torque=float(np.max(np.abs(samples["u"]))), slope=env[0], force=env[1], stance_foot=foot_w.copy(),
-            **_contact_summary(samples), estimate=None if library is None else estimate,
-        ))
-        if callback is not None:
-            callback(rec[-1])
-        if library is not None:
-            try:
-                estimate = estimate_environment(base, samples["rho"], samples["q"], samples["v"], qm)
-            except BipedOCError as exc:  # the step was walked; the next one has no reference
-                fall = _Fall(f"the environment could not be estimated from step {k}: {exc}", t + rho_imp)
-                break
-        t += rho_imp
-        foot_w = foot_w + p_sw
+            run.fall = f
+            return
+        run.t += rho_imp
         q, v = imp.q, imp.v
-    arrays = {}
-    for key, width in (("q", NQ), ("v", NQ), ("u", 4), ("y", 4), ("stance_foot", 2), ("F", 2)):
-        arrays[key] = np.vstack(dense[key]) if dense[key] else np.zeros((0, width))
-    for key in ("t", "rho", "step", "slope"):
-        arrays[key] = np.concatenate(dense[key]) if dense[key] else np.zeros(0)
-    arrays["step"] = arrays["step"].astype(int)
-    return SimulationResult(
-        fell=fall is not None, fall_reason=None if fall is None else fall.reason,
-        fall_time=None if fall is None else float(fall.t), steps=rec, settings=settings, **arrays,
-    )
 
 
 def _one_step(integ: _StepIntegrator, x0, hip_min):

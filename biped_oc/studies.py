@@ -22,7 +22,7 @@ import numpy as np
 from . import _validation as val
 from .controller import Controller
 from .exceptions import BipedOCError, StateError
-from .simulation import SimulationResult, World, simulate
+from .simulation import Loop, SimulationResult, World, simulate
 
 #: Fig. 2 initial position errors [rad].
 E_Q = np.array([-0.08, 0.15, -0.09, -0.1, 0.09])
@@ -40,26 +40,52 @@ CONVERGED_FRACTION = 0.05
 measure asks whether a walk returns to the orbit, not how fast (that is lambda_s), so a
 design that converges at lambda_s = 0.69 per step is not cut off by the walk's length."""
 DEG = np.pi / 180
+SETTLE_STEPS = 5
+"""A walk in a sampled loop or on a drawn robot *settles* when its last this many steps ..."""
+SETTLE_SPREAD = 0.02
+"""... have speeds within this fraction of their mean. Such a walk has a periodic gait of its own,
+not the designed orbit: a drawn robot's zero dynamics are not the model's, and a sampled loop
+learns of each landing up to a tick late (its step speeds then jitter by ~0.5 % at 1 kHz)."""
 
 
 @dataclass(frozen=True)
 class WalkOptions:
-    """How the walks of a study are simulated (the plant's checks and the integrator).
+    """How the walks of a study are simulated (the plant's checks, the loop and the integrator).
 
     Attributes:
         world: the plant's :class:`~biped_oc.simulation.World` (default: the paper's ideal one).
-        rtol, atol: integrator tolerances (studies use 1e-6 / 1e-8: a fall or success
-            does not change at tighter ones).
+        rtol, atol: integrator tolerances of the continuous loop (studies use 1e-6 / 1e-8: a fall
+            or success does not change at tighter ones).
         start_tolerance: how far below the ground the trailing foot may start [m].
+        loop: the controller's :class:`~biped_oc.simulation.Loop` (default: the paper's
+            continuous one); its sensors' seed is the walk's (an ensemble seeds each walk).
+        plant: the robot walked when it is not the controller's model (a
+            :class:`~biped_oc.plants.Plant` or a :class:`~biped_oc.model.Biped`); None: the model.
     """
 
     world: World = field(default_factory=World.ideal)
     rtol: float = 1e-6
     atol: float = 1e-8
     start_tolerance: float = BASIN_START_TOLERANCE
+    loop: Loop = field(default_factory=Loop.continuous)
+    plant: object = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "loop", Loop.of(self.loop))
 
     def kwargs(self) -> dict:
-        return {"world": self.world, "rtol": self.rtol, "atol": self.atol, "start_tolerance": self.start_tolerance}
+        return {"world": self.world, "rtol": self.rtol, "atol": self.atol, "start_tolerance": self.start_tolerance,
+                "loop": self.loop, "plant": self.plant}
+
+    @property
+    def exact(self) -> bool:
+        """Whether the walks are the paper's: the continuous loop on the controller's own model
+        (they converge to the designed orbit; otherwise they settle on a gait of their own)."""
+        return not self.loop.is_sampled and self.plant is None
+
+    def label(self) -> str:
+        plant = "the exact model" if self.plant is None else getattr(self.plant, "label", lambda: "another robot")()
+        return f"{self.world.label()}; {self.loop.label()}; {plant}"
 
 
 def initial_state(gait, scale: float = 1.0, dq=E_Q, dv=E_V) -> tuple[np.ndarray, np.ndarray]:
@@ -154,6 +180,8 @@ class WalkOutcome:
     peak_torque: float | None = None
     final_distance: float | None = None
     scale: float | None = None
+    speed: float | None = None
+    settled: bool | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -161,7 +189,9 @@ class WalkOutcome:
 
 def walk(job: WalkJob) -> WalkOutcome:
     """Worker: run a :class:`WalkJob`. A start the simulator refuses (e.g. a knee under the
-    ground) is a failure with its reason, not an exception."""
+    ground) is a failure with its reason, not an exception. Success: no fall and, for the
+    paper's walks (:attr:`WalkOptions.exact`), convergence to the orbit (:func:`converged`);
+    in a sampled loop or on another robot, a settled gait (:func:`settled`)."""
     c = job.controller
     q0, v0, _ = c.gait.evaluate(0.0)
     try:
@@ -169,9 +199,22 @@ def walk(job: WalkJob) -> WalkOutcome:
     except BipedOCError as exc:
         return WalkOutcome(False, str(exc), 0, scale=job.scale)
     d = step_distances(c.gait, res)
-    ok = (not res.fell) and converged(d, job.tol, job.fraction)
-    return WalkOutcome(bool(ok), res.fall_reason or ("" if ok else "did not converge"), len(res.steps),
-                       res.peak_torque, float(d[-1]) if d.size else None, job.scale)
+    speeds = res.speeds()
+    calm = settled(speeds)
+    if job.options.exact:
+        ok, why = converged(d, job.tol, job.fraction), "did not converge"
+    else:
+        ok, why = calm, "did not settle on a periodic gait"
+    ok = ok and not res.fell
+    return WalkOutcome(bool(ok), res.fall_reason or ("" if ok else why), len(res.steps), res.peak_torque,
+                       float(d[-1]) if d.size else None, job.scale,
+                       float(np.mean(speeds[-SETTLE_STEPS:])) if speeds.size else None, calm)
+
+
+def settled(speeds, steps: int = SETTLE_STEPS, spread: float = SETTLE_SPREAD) -> bool:
+    """Whether a walk's last ``steps`` step speeds [m/s] lie within ``spread`` of their mean."""
+    s = np.asarray(speeds, dtype=float)[-steps:]
+    return bool(s.size == steps and np.all(s > 0) and (s.max() - s.min()) <= spread * s.mean())
 
 
 def converged(distances: np.ndarray, tol: float = CONVERGED, fraction: float = CONVERGED_FRACTION) -> bool:
@@ -303,6 +346,67 @@ def basin_map(controller: Controller, a, b, steps: int, executor: Executor | Non
         res = list(ex.map(walk, [WalkJob(controller, ai * E_Q + bi * e0, ai * E_V, steps, options) for ai, bi in pts]))
     return {"ok": np.array([r.ok for r in res]).reshape(len(b), len(a)).astype(int).tolist(),
             "reasons": [r.reason for r in res]}
+
+
+# --------------------------------------------------------------------------- drawn robots
+@dataclass(frozen=True)
+class Ensemble:
+    """One design walked on drawn robots (:func:`ensemble`): every robot's outcome and record.
+
+    Attributes:
+        outcomes: a :class:`WalkOutcome` per robot (``ok``: walked every step and settled).
+        plants: each robot's record (:meth:`biped_oc.plants.Plant.to_dict`).
+        options: the walks' world, loop and integrator (its label).
+        scale: the multiple of the Fig. 2 errors the walks started from.
+    """
+
+    outcomes: tuple
+    plants: tuple
+    options: str
+    scale: float
+
+    @property
+    def share(self) -> float:
+        """The fraction of the robots that walked every step and settled on a periodic gait."""
+        return float(np.mean([o.ok for o in self.outcomes])) if self.outcomes else 0.0
+
+    def speeds(self) -> np.ndarray:
+        """The settled speeds [m/s] of the robots that walked (mean of their last steps)."""
+        return np.array([o.speed for o in self.outcomes if o.ok])
+
+    def reasons(self) -> dict:
+        """How many robots failed, by reason (numbers stripped: "friction cone violated", ...)."""
+        out: dict = {}
+        for o in self.outcomes:
+            if not o.ok:
+                key = o.reason.split(":")[0].split(" (")[0]
+                out[key] = out.get(key, 0) + 1
+        return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+    def to_dict(self) -> dict:
+        sp = self.speeds()
+        return {"share": self.share, "n": len(self.outcomes), "walked": int(sum(o.ok for o in self.outcomes)),
+                "speed": None if not sp.size else {"mean": float(sp.mean()), "min": float(sp.min()),
+                                                    "max": float(sp.max())},
+                "reasons": self.reasons(), "options": self.options, "scale": self.scale,
+                "outcomes": [o.to_dict() for o in self.outcomes], "plants": list(self.plants)}
+
+
+def ensemble(controller: Controller, plants, executor: Executor | None = None, *, options: WalkOptions | None = None,
+             scale: float = 1.0, steps: int = 15, workers: int = 2) -> Ensemble:
+    """Walk ``steps`` steps from ``scale`` times the Fig. 2 errors on each drawn robot of ``plants``
+    (:func:`biped_oc.plants.draw_plants`), in ``options``' world and loop (robot ``i``'s sensors
+    seeded by ``i``), through ``executor``."""
+    from dataclasses import replace
+
+    options = options or WalkOptions()
+    scale = val.scalar(scale, "scale (multiple of the Fig. 2 errors)")
+    plants = list(plants)
+    jobs = [WalkJob(controller, scale * E_Q, scale * E_V, val.integer(steps, "steps", 1),
+                    replace(options, plant=p, loop=options.loop.with_seed(i)), scale=scale) for i, p in enumerate(plants)]
+    with executor_or_pool(executor, workers) as ex:
+        res = list(ex.map(walk, jobs))
+    return Ensemble(tuple(res), tuple(p.to_dict() for p in plants), options.label(), scale)
 
 
 # --------------------------------------------------------------------------- worker: a ramp (Fig. 4)

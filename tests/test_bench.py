@@ -92,3 +92,17 @@ def test_counting_controller_keeps_the_design(ctx, which):
     q0, v0, _ = ctx.gait.evaluate(0.0)
     res = simulate(c, q0, v0, steps=1)
     assert not res.fell and c.n_rhs > 0 and c.n_jac > 0
+
+
+def test_sampled_structure(ctx, monkeypatch):
+    monkeypatch.setattr(bench, "SAMPLED_BASELINE_STEPS", 1)
+    rows = bench.bench_sampled(ctx, repeats=1, steps=1, cases=(2,))
+    assert len(rows) == 1 and rows[0]["case"] == 2
+    loops = {e["loop"]: e for e in rows[0]["loops"]}
+    assert loops["continuous loop (baseline)"]["vs_continuous"] == 1.0
+    for e in loops.values():
+        assert positive(e["s"]) and positive(e["rtf"]) and e["steps"] == 1 and not e["fell"]
+    d = rows[0]["dop853"]
+    assert d["steps"] == 1 and positive(d["rtf"]) and 0 <= d["state_error"] < 1e-5
+    text = "\n".join(bench.format_sampled(rows))
+    assert "DOP853 plant" in text and "sampled 1 kHz, 1 tick, sensors" in text

@@ -15,7 +15,8 @@ from biped_oc.reproduce import DERIVED, DESIGN_RUNS, LIBRARY_DESIGNS, RAMP_DESIG
 from biped_oc.studies import SerialExecutor
 
 TINY = dict(gait="shipped", budget_paper=(16, 16), budget_robust=(16, 16), budget_physical=(8, 8), restarts=1, top_k=1,
-            basin_max=0.5, basin_tol=0.5, walk_steps=2, grid=2, grid_steps=1, ramp_steps=2)
+            basin_max=0.5, basin_tol=0.5, walk_steps=2, grid=2, grid_steps=1, ramp_steps=2, budget_robot=(2, 2),
+            robot_robots=1, robot_steps=2, loop_variants=2, loop_robots=2, loop_rates=(250.0,))
 
 
 @pytest.fixture(scope="module")
@@ -67,9 +68,18 @@ def test_report_files(first_run, robot, gait):
     assert {w["world"] for w in results["convergence"]["walks"]} == {"ideal", "physical"}
     html = (out / "index.html").read_text()
     assert "Case 2, robust objective" in html and "physical" in html and "state phase" in html
-    # the design file of the run: tied to its gait, usable as --design; the default is physical
+    # the design file of the run: tied to its gait, usable as --design; the default is the robot family
     files = DesignFile.load(out / "designs.json")
-    assert files.gait_digest == gait.digest() and files.get("default", 2).name == "physical"
+    assert files.gait_digest == gait.digest() and files.get("default", 2).name == "robot"
+    # the loops: s* and drawn robots per variant, the rate sweep, the sampled ramps; table E and its figures
+    loops = results["loops"]
+    assert set(loops["variants"]) == {"1 kHz", "500 Hz"} and loops["robots"] == 2
+    assert {"robot_case1|1 kHz", "robot_case2|500 Hz", "robot_case2|250 Hz", "physical_case1|1 kHz"} <= set(loops["s_star"])
+    assert "physical_case1|500 Hz" not in loops["ensembles"]  # the brief designs walk the first variant only
+    assert all(e["n"] == 2 and len(e["plants"]) == 2 for e in loops["ensembles"].values())
+    assert len(loops["ramps"]) == 2 * 4 and {r["design"] for r in loops["ramps"]} == {"robot"}
+    assert "The controller as a robot runs it" in html and "drawn robots 500 Hz" in html
+    assert {"loops_s_star_rate.png", "loops_drawn_robot_speeds.png"} <= {p.name for p in (out / "figures").glob("*.png")}
     assert files.get("default_state", 1).phase == "state"
     # a report folder of the user's choosing gets no overview page beside it
     assert not (out.parent / "index.html").exists()
@@ -122,7 +132,7 @@ def test_a_changed_plan_recomputes_that_stage_and_the_later_ones(first_run):
     changed = Reproduction(out, Plan(**{**TINY, "grid_steps": 2}), SerialExecutor(), log=logs.append).run()
     resumed = [line.split("]")[0][1:] for line in logs if "(resume)" in line]
     recomputed = [line.split("]")[0][1:] for line in logs if "running" in line]
-    assert resumed == ["gait", "designs"] and recomputed == ["basins", "convergence", "ramps"]
+    assert resumed == ["gait", "designs", "robot"] and recomputed == ["basins", "convergence", "ramps", "loops"]
     stored = json.loads((out / "stage_basins.json").read_text())
     assert stored["plan"]["grid_steps"] == 2 and changed["plan"]["grid_steps"] == 2
 

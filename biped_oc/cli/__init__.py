@@ -1,6 +1,6 @@
 """``biped-oc``: the command-line entry point (thin: parsing, progress, files).
 
-One module per command group (:mod:`.model`, :mod:`.gait`, :mod:`.walk`, :mod:`.stability`,
+One module per command group (:mod:`.model`, :mod:`.gait`, :mod:`.walk`, :mod:`.ensemble`, :mod:`.stability`,
 :mod:`.optimize`, :mod:`.reproduce`, :mod:`.bench`, :mod:`.animate`); the work is in the
 library. One error policy for every subcommand: an error of the package
 (:class:`~biped_oc.exceptions.BipedOCError`) or of the file system prints one line,
@@ -13,9 +13,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import animate, bench, gait, model, optimize, reproduce, stability, walk
+from . import animate, bench, ensemble, gait, model, optimize, reproduce, stability, walk
 
-COMMANDS = (model, gait, walk, stability, optimize, reproduce, bench, animate)
+COMMANDS = (model, gait, walk, ensemble, stability, optimize, reproduce, bench, animate)
 
 
 def build_parser() -> argparse.ArgumentParser:

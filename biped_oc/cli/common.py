@@ -112,3 +112,46 @@ def executor(args):
     with Client(args.dask) as client:
         print(f"using the dask cluster at {args.dask} ({len(client.scheduler_info()['workers'])} workers)", file=sys.stderr)
         yield client.get_executor()
+
+
+def add_loop(p) -> None:
+    """``--rate``, ``--delay``, ``--sensors``: the controller's loop (:class:`~biped_oc.simulation.Loop`)."""
+    g = p.add_argument_group("the loop (default: the paper's continuous one)")
+    g.add_argument("--rate", type=positive_float, default=None, metavar="HZ",
+                   help="run the controller sampled at this rate [Hz] (a robot: 1000), the torque held between ticks")
+    g.add_argument("--delay", type=int, default=None, metavar="TICKS",
+                   help="ticks between a measurement and its torque reaching the motors (default with --rate: 1)")
+    g.add_argument("--sensors", action="store_true",
+                   help="the controller sees 16-bit encoders, an IMU (noise and bias) and a velocity observer "
+                        "instead of the exact state (needs --rate; biped_oc.sensing)")
+    g.add_argument("--sensor-seed", type=int, default=0, metavar="SEED", help="seed of the sensors' noise (default 0)")
+
+
+def loop(args):
+    """The :class:`~biped_oc.simulation.Loop` of ``--rate``, ``--delay`` and ``--sensors``."""
+    from ..exceptions import StateError
+    from ..sensing import Sensors
+    from ..simulation import Loop
+
+    if args.rate is None:
+        if args.delay or args.sensors:
+            raise StateError("--delay and --sensors belong to a sampled loop: give --rate HZ too")
+        return Loop.continuous()
+    delay = 1 if args.delay is None else args.delay
+    return Loop(args.rate, delay, Sensors(seed=args.sensor_seed) if args.sensors else None)
+
+
+def add_spread(p) -> None:
+    """``--spread``, ``--com``, ``--draw-seed``: robots drawn around the nominal one (:mod:`biped_oc.plants`)."""
+    g = p.add_argument_group("drawn robots (biped_oc.plants)")
+    g.add_argument("--spread", type=nonnegative_float, default=20.0, metavar="PERCENT",
+                   help="link masses, inertias and motor armature drawn within +-PERCENT of the nominal (default 20)")
+    g.add_argument("--com", type=nonnegative_float, default=2.0, metavar="CM",
+                   help="centres of mass moved along their links by up to CM centimetres (default 2)")
+    g.add_argument("--draw-seed", type=int, default=1, metavar="SEED", help="seed of the draws (default 1)")
+
+
+def spread(args):
+    from ..plants import ModelSpread
+
+    return ModelSpread.percent(args.spread, args.com / 100.0)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import add_cases, add_context, context, controller, finite_float, positive_float, positive_int
+from .common import (add_cases, add_context, add_loop, add_spread, context, controller, finite_float, loop,
+                     positive_float, positive_int, spread)
 
 
 def run(args) -> int:
@@ -21,8 +22,15 @@ def run(args) -> int:
     out = Path(args.out)
     ctx = context(args)
     world = World.physical(args.torque_limit, args.mu) if args.world == "physical" else World.ideal(args.mu)
+    the_loop = loop(args)
+    plant = None
+    if args.drawn is not None:
+        from ..plants import draw_plants
+
+        plant = draw_plants(ctx.robot, args.drawn + 1, args.draw_seed, spread(args), ctx.gait)[args.drawn]
     results, lambdas = {}, {}
     summary = {"settings": {k: v for k, v in vars(args).items() if k != "func"}, "world": world.to_dict(),
+               "loop": the_loop.to_dict(), "plant": None if plant is None else plant.to_dict(),
                "robot": ctx.robot.identity(),
                "gait_digest": ctx.gait.digest(), "versions": versions(), "walks": {}}
     for case in args.case:
@@ -32,7 +40,7 @@ def run(args) -> int:
         lambdas[label] = mono.lambda_s
         bar = tqdm(total=args.steps, desc=f"{label} walk (x{args.scale:g} Fig. 2 errors)", unit="step", file=sys.stderr)
         try:
-            res, walk = fig2_walk(c, args.scale, args.steps, world=world, rtol=args.rtol,
+            res, walk = fig2_walk(c, args.scale, args.steps, world=world, rtol=args.rtol, loop=the_loop, plant=plant,
                                   callback=lambda rec: bar.update(1))
         finally:
             bar.close()
@@ -41,7 +49,10 @@ def run(args) -> int:
         summary["walks"][label] = {**walk.to_dict(), "lambda_s": mono.lambda_s, "design": c.design.to_dict(),
                                    "speeds": res.speeds().tolist()}
         status = f"FELL after {walk.steps} steps: {walk.fall_reason}" if walk.fell else f"walked {walk.steps} steps"
-        print(f"{label} ({c.design.label}, {world.label()}): lambda_s = {mono.lambda_s:.4f}; {status}; peak |u| = {walk.peak_torque:.4g} N m"
+        where = world.label() + ("" if not the_loop.is_sampled else f", {the_loop.label()}") + (
+            "" if plant is None else f", on {plant.label()}")
+        print(f"{label} ({c.design.label}, {where}): lambda_s = {mono.lambda_s:.4f} (the model's, continuous loop); "
+              f"{status}; peak |u| = {walk.peak_torque:.4g} N m"
               + (f"; final speed {walk.final_speed:.4f} m/s, distance to orbit {walk.final_distance:.3g}" if walk.steps else ""))
     walked = {k: r for k, r in results.items() if r.t.size}
     figs = {f"walk_angles_case{k[-1]}": figure_walk_angles(r, ctx.gait, f"{k}: joint angles vs desired gait")
@@ -74,4 +85,9 @@ def add_parser(sub) -> None:
     p.add_argument("--mu", type=positive_float, default=0.7, help="the ground's friction coefficient (default 0.7)")
     p.add_argument("--rtol", type=positive_float, default=2e-7, help="integrator relative tolerance (default 2e-7, with atol 2e-8)")
     p.add_argument("--out", default="results/simulate", help="output folder (default results/simulate)")
+    add_loop(p)
+    p.add_argument("--drawn", type=int, default=None, metavar="I",
+                   help="walk on the I-th robot drawn around the nominal one (see the drawn-robot options) instead "
+                        "of the exact model")
+    add_spread(p)
     p.set_defaults(func=run)

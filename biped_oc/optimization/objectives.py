@@ -13,6 +13,14 @@
   fixed); a constraint of the constrained controller active on the orbit counts as a failed
   A2 (the monodromy would not describe it); the best candidates are ranked by ``s*`` in the
   physical world (contact checks, torque bound).
+* ``robot``: the physical value plus ``w_robot (1 - score)``, ``score`` the walks of a
+  :class:`RobotTrial`: a fixed ensemble of robots drawn around the model, each walked from
+  the Fig. 2 errors in a robot's sampled loop (1 kHz and 500 Hz, one tick of delay, encoders,
+  IMU and the velocity observer) in the physical world; a walk that settles scores 1, one
+  that falls half the fraction of its steps. The monodromy cannot see what this objective is
+  for: on the model the step map does not depend on ``K_p`` (the correction holds the outputs
+  on their blend), while on a drawn robot the gain is what rejects the model's error, and the
+  sampled loop bounds it (:mod:`biped_oc.sampled`).
 
 A candidate is a :class:`~biped_oc.design.Design` built by :class:`Parameterization` from the
 parameter vector: the output parameters, and with ``gains`` also ``log10 K_p`` and the
@@ -31,7 +39,7 @@ from ..exceptions import BipedOCError, StateError
 from ..model import NQ, NU
 from .parameterization import case1_outputs, case2_outputs
 
-OBJECTIVES = ("paper", "robust", "physical")
+OBJECTIVES = ("paper", "robust", "physical", "robot")
 PENALTY_INVALID = 100.0
 """Objective of a candidate that is not a controller (singular matrices, non-finite monodromy)."""
 PENALTY_UNSTABLE = 10.0
@@ -82,6 +90,16 @@ class Parameterization:
             return case1_outputs(x, name)
         return case2_outputs(np.array(self.H_Tp), x, name)
 
+    def parameters(self, design) -> np.ndarray:
+        """The parameter vector of ``design`` (the inverse of :meth:`design`: a search's start)."""
+        from .parameterization import case1_parameters
+
+        out = design.outputs()
+        x = case1_parameters(out) if self.case == 1 else out.Yv.ravel()
+        if self.gains:
+            x = np.r_[x, np.log10(design.Kp[0]), design.correction]
+        return np.asarray(x, dtype=float)
+
     def design(self, x, name: str = "candidate"):
         """The :class:`~biped_oc.design.Design` of the parameter vector ``x``."""
         from ..design import Design
@@ -97,6 +115,68 @@ class Parameterization:
 
 
 @dataclass(frozen=True)
+class RobotTrial:
+    """The walks of the ``robot`` objective (see the module docstring).
+
+    Attributes:
+        n: robots drawn around the model (:func:`biped_oc.plants.draw_plants`, seed ``seed``,
+            :meth:`~biped_oc.plants.ModelSpread.percent` of ``100 spread``: masses and inertias
+            x U(1 -+ spread), armature x U(0.7, 1.3), centres of mass +-2 cm); robot ``i`` walks
+            at ``rates[i % len(rates)]``.
+        steps: steps of each walk (from the Fig. 2 errors).
+        rates: control rates [Hz]; delay: ticks of delay; sensors: with the robot's sensors
+            (:class:`~biped_oc.sensing.Sensors`) or on the exact state.
+        weight: ``w_robot``, the weight of ``1 - score`` in the objective.
+    """
+
+    n: int = 8
+    steps: int = 10
+    seed: int = 1000
+    spread: float = 0.2
+    rates: tuple = (1000.0, 500.0)
+    delay: int = 1
+    sensors: bool = True
+    weight: float = 1.0
+
+    def loops(self):
+        from ..sensing import Sensors
+        from ..simulation import Loop
+
+        return [Loop(r, self.delay, Sensors() if self.sensors else None) for r in self.rates]
+
+    def plants(self, robot, gait=None):
+        return _trial_plants(robot, self.n, self.seed, self.spread, gait)
+
+
+def _trial_plants(robot, n, seed, spread, gait):
+    """The trial's drawn robots, once per process (they are the same for every candidate)."""
+    key = (robot.digest(), n, seed, spread)
+    if key not in _PLANTS:
+        from ..plants import ModelSpread, draw_plants
+
+        _PLANTS.clear()
+        _PLANTS[key] = draw_plants(robot, n, seed, ModelSpread.percent(100.0 * spread), gait)
+    return _PLANTS[key]
+
+
+_PLANTS: dict = {}
+
+
+def robot_score(controller, trial: RobotTrial) -> tuple[float, list]:
+    """The ``robot`` objective's score of a controller (1: every walk settled) and each walk's outcome."""
+    from ..simulation import World
+    from ..studies import E_Q, E_V, WalkJob, WalkOptions, walk
+
+    loops = trial.loops()
+    outcomes = []
+    for i, plant in enumerate(trial.plants(controller.robot, controller.gait)):
+        opts = WalkOptions(world=World.physical(), loop=loops[i % len(loops)].with_seed(i), plant=plant)
+        outcomes.append(walk(WalkJob(controller, E_Q, E_V, trial.steps, opts)))
+    score = np.mean([1.0 if o.ok else 0.5 * o.steps / trial.steps for o in outcomes])
+    return float(score), outcomes
+
+
+@dataclass(frozen=True)
 class Objective:
     """Which objective, with its constants (see the module docstring)."""
 
@@ -105,17 +185,20 @@ class Objective:
     lambda_floor: float = 0.3
     w_gain: float = 0.1
     w_cond: float = 0.2
+    robot: RobotTrial | None = None
 
     def __post_init__(self):
         if self.kind not in OBJECTIVES:
             raise StateError(f"objective must be one of {OBJECTIVES}, got {self.kind!r}")
+        if self.kind == "robot" and self.robot is None:
+            object.__setattr__(self, "robot", RobotTrial())
 
     def value(self, lam: float, gain: float, cond: float, stable: bool) -> float:
         if not stable:
             return PENALTY_UNSTABLE + min(lam, LAMBDA_CAP)
         if self.kind == "paper":
             return lam
-        # robust and physical
+        # robust, physical and robot (whose walks are added by evaluate)
         return (max(lam, self.lambda_floor) + self.w_gain * np.log10(max(gain, 1.0))
                 + self.w_cond * max(0.0, np.log10(cond / COND_REF)))
 
@@ -134,6 +217,7 @@ class Candidate:
     step_moduli: list = field(default_factory=list)
     unit_distance: float | None = None
     error: str | None = None
+    robot_score: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -164,6 +248,10 @@ def evaluate(context: Context, param: Parameterization, objective: Objective, x,
     if not np.isfinite(lam) or not np.isfinite(gain):
         return Candidate(x.tolist(), PENALTY_INVALID, error="non-finite monodromy")
     stable = m.a1_ok and m.a2_ok and m.a3_ok
-    return Candidate(x.tolist(), float(objective.value(lam, gain, m.decoupling_cond, stable)), lam, gain,
-                     m.decoupling_cond, bool(m.stable), np.abs(m.eigenvalues).tolist(), np.abs(m.step_eigenvalues).tolist(),
-                     m.unit_distance)
+    f = float(objective.value(lam, gain, m.decoupling_cond, stable))
+    score = None
+    if objective.kind == "robot" and stable:
+        score, _ = robot_score(c, objective.robot)
+        f += objective.robot.weight * (1.0 - score)
+    return Candidate(x.tolist(), f, lam, gain, m.decoupling_cond, bool(m.stable), np.abs(m.eigenvalues).tolist(),
+                     np.abs(m.step_eigenvalues).tolist(), m.unit_distance, robot_score=score)

@@ -24,7 +24,8 @@ from ..design import Design
 from ..exceptions import OptimizationError, StateError
 from ..model import NQ
 from ..outputs import Outputs
-from .objectives import CORRECTION_RANGE, LOG_KP_RANGE, OBJECTIVES, Candidate, Objective, Parameterization, evaluate
+from .objectives import (CORRECTION_RANGE, LOG_KP_RANGE, OBJECTIVES, Candidate, Objective, Parameterization, RobotTrial,
+                         evaluate)
 from .parameterization import case2_start
 
 _IN_PROCESS = threading.Lock()
@@ -75,6 +76,9 @@ class Settings:
         controller, correction, extension, phase, regulator: the design's fixed options (see
             :class:`~biped_oc.design.Design`); with ``search_gains`` K_p and the correction are
             searched too (``Kp`` and ``correction`` are then the start).
+        robot_n, robot_steps, robot_seed, robot_spread, robot_rates, robot_sensors, w_robot: the
+            ``robot`` objective's walks (:class:`~biped_oc.optimization.objectives.RobotTrial`);
+            its s* is measured in the sampled loop at ``robot_rates[0]`` with one tick of delay.
     """
 
     case: int = 1
@@ -102,6 +106,13 @@ class Settings:
     phase: str = "time"
     regulator: float = 0.0
     search_gains: bool = False
+    robot_n: int = 8
+    robot_steps: int = 10
+    robot_seed: int = 1000
+    robot_spread: float = 0.2
+    robot_rates: list = field(default_factory=lambda: [1000.0, 500.0])
+    robot_sensors: bool = True
+    w_robot: float = 1.0
 
     def validate(self) -> None:
         if self.case not in (1, 2):
@@ -136,12 +147,25 @@ class Settings:
         return Parameterization(self.case, self.H_Tp, self.search_gains, tuple(template.items()))
 
     def objective_spec(self) -> Objective:
-        return Objective(self.objective, self.intervals, self.lambda_floor, self.w_gain, self.w_cond)
+        trial = None
+        if self.objective == "robot":
+            trial = RobotTrial(self.robot_n, self.robot_steps, self.robot_seed, self.robot_spread,
+                               tuple(float(r) for r in self.robot_rates), 1, self.robot_sensors, self.w_robot)
+        return Objective(self.objective, self.intervals, self.lambda_floor, self.w_gain, self.w_cond, trial)
 
     def walk_world(self):
         from ..simulation import World
 
         return World.physical() if self.world == "physical" else World.ideal()
+
+    def walk_options(self):
+        """Where the search's s* is measured: its world; the ``robot`` objective's in the sampled
+        loop at its first rate with one tick of delay, on the exact state."""
+        from ..simulation import Loop
+        from ..studies import WalkOptions
+
+        loop = Loop.sampled(float(self.robot_rates[0]), 1) if self.objective == "robot" else Loop.continuous()
+        return WalkOptions(world=self.walk_world(), loop=loop)
 
     def outputs(self, x) -> Outputs:
         return self.parameterization().outputs(x)
@@ -150,7 +174,7 @@ class Settings:
     def of(cls, objective: str, **fields) -> "Settings":
         """Settings of an objective with its usual options (:data:`PHYSICAL_OPTIONS` for
         ``"physical"``; none for ``"paper"`` and ``"robust"``), ``fields`` overriding them."""
-        return cls(objective=objective, **{**(PHYSICAL_OPTIONS if objective == "physical" else {}), **fields})
+        return cls(objective=objective, **{**(PHYSICAL_OPTIONS if objective in ("physical", "robot") else {}), **fields})
 
     def start(self, restart: int = 0) -> np.ndarray:
         if self.x0 is not None and restart == 0:
@@ -354,14 +378,16 @@ def optimize(settings: Settings, context: Context, executor: Executor | None = N
                 with _IN_PROCESS:  # building it may compute with the shared robot (a gait variant, a state phase)
                     ctrl = _controller(context, settings, c.x)
                 b = s_star(ctrl, ex, s_max=settings.basin_max, tol=settings.basin_tol, steps=settings.basin_steps,
-                           options=WalkOptions(world=settings.walk_world()), workers=workers)
+                           options=settings.walk_options(), workers=workers)
                 return {**final(c.x), "s_star": b.s_star, "basin": b.to_dict()}
 
             best = final(ranked[0].x)
             result_basin, candidates = None, []
-            if settings.objective in ("robust", "physical"):
+            if settings.objective in ("robust", "physical", "robot"):
                 candidates = run_concurrently([functools.partial(measured, c) for c in _distinct(ranked, settings.top_k)], ex)
-                candidates.sort(key=lambda c: (-c["s_star"], c["f"]))
+                # the robot objective's value has its walks: ranked by it, s* breaking ties
+                candidates.sort(key=(lambda c: (round(c["f"], 6), -c["s_star"])) if settings.objective == "robot"
+                                else (lambda c: (-c["s_star"], c["f"])))
                 best = candidates[0]
                 result_basin = best["basin"]
     finally:
