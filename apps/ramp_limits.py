@@ -15,8 +15,12 @@ fall belongs to the gait and the outputs (README, table C). Every walk is one pr
 With ``--library`` each world's controller walks on the shipped gait library's reference for
 the force and slope estimated from the step before (:mod:`biped_oc.library`).
 
+With ``--control-rate HZ`` (and ``--delay TICKS``, default 1) every walk runs in a sampled loop
+(:mod:`biped_oc.sampled`) instead of the continuous one.
+
 Run: ``python apps/ramp_limits.py [--design physical] [--case 2] [--kind force] [--rate -0.5]
-[--regulator K] [--library] [--steps 40] [--workers 2]`` (paper robot; about a minute).
+[--regulator K] [--library] [--control-rate 1000 --delay 1] [--steps 40] [--workers 2]`` (paper robot;
+about a minute).
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import numpy as np
 from biped_oc.context import Context
 from biped_oc.design import ControlLimits
 from biped_oc.exceptions import BipedOCError
-from biped_oc.simulation import World
+from biped_oc.simulation import Loop, World
 from biped_oc.studies import RampJob, WalkOptions, ramp
 
 
@@ -53,6 +57,9 @@ def main(argv=None) -> int:
     p.add_argument("--rate", type=float, default=-0.5, help="growth per step: N (force) or deg (slope); default -0.5")
     p.add_argument("--regulator", type=float, default=None, help="override the design's speed-regulator gain [s]")
     p.add_argument("--library", action="store_true", help="walk on the shipped gait library (biped_oc.library)")
+    p.add_argument("--control-rate", type=float, default=None, metavar="HZ",
+                   help="run the controller sampled at this rate [Hz] (default: the continuous loop)")
+    p.add_argument("--delay", type=int, default=1, help="ticks of delay of the sampled loop (default 1)")
     p.add_argument("--steps", type=int, default=40)
     p.add_argument("--workers", type=int, default=2)
     args = p.parse_args(argv)
@@ -64,14 +71,16 @@ def main(argv=None) -> int:
     rate = np.deg2rad(args.rate) if args.kind == "slope" else args.rate
     runs = worlds(ctx, args.design, args.case, args.regulator)
     try:
+        loop = Loop.continuous() if args.control_rate is None else Loop.sampled(args.control_rate, args.delay)
         jobs = [RampJob(c.adaptive() if args.library else c, args.kind, rate, args.steps,
-                        WalkOptions(world=w, rtol=1e-7, atol=1e-8, start_tolerance=0.03)) for c, w in runs.values()]
+                        WalkOptions(world=w, rtol=1e-7, atol=1e-8, start_tolerance=0.03, loop=loop))
+                for c, w in runs.values()]
     except BipedOCError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     unit = "deg" if args.kind == "slope" else "N"
     print(f"Case {args.case} {args.design!r}{' with the gait library' if args.library else ''}, {args.kind} ramp "
-          f"{args.rate:+g} {unit} per step, {args.steps} steps")
+          f"{args.rate:+g} {unit} per step, {args.steps} steps; {loop.label()}")
     with ProcessPoolExecutor(args.workers) as pool:
         for name, out in zip(runs, pool.map(ramp, jobs)):
             if not out.fell:

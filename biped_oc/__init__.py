@@ -24,7 +24,7 @@ from .outputs import OutputFunction, Outputs
 from .design import Design, DesignFile
 from .controller import Controller
 from .context import Context
-from .simulation import SimulationResult, simulate
+from .simulation import Loop, SimulationResult, World, simulate
 from .stability import MonodromyResult, monodromy
 
 __version__ = "0.1.0"
@@ -45,6 +45,8 @@ __all__ = [
     "Controller",
     "simulate",
     "SimulationResult",
+    "Loop",
+    "World",
     "monodromy",
     "MonodromyResult",
     "BipedOCError",

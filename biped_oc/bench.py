@@ -37,6 +37,9 @@ Four measurements, each on one core, each against a baseline measured in the sam
    over every tick (``Loop(plant_method="DOP853")``, the naive sampled loop; its walk is
    shorter, :data:`SAMPLED_BASELINE_STEPS`, and compared per simulated second), with the
    post-impact states of the RK4 plant against that reference.
+6. **One QP** (:func:`bench_qp`): the constrained controller's QP and the CLF-QP's
+   (:mod:`biped_oc.clf`) on the same outputs and limits, at the states where both act: the whole
+   law and DAQP's solve alone.
 
 Timings are medians over ``repeats`` (:func:`time.perf_counter`; the integrators and the
 walks use at most 3, alternating the default and the baseline; s* runs once, as do the
@@ -525,6 +528,71 @@ def format_sampled(rows: list[dict]) -> list[str]:
     return lines
 
 
+QP_DESIGN = "paper_qp"
+"""The design whose QPs are timed: the paper's outputs at K_p = 40000 under the physical limits,
+whose QP acts through the first steps of the Fig. 2 walk (the torque bound, then the contact)."""
+QP_STATES = 200
+
+
+def bench_qp(ctx, repeats: int, n: int = QP_STATES, cases=(1, 2), log=None) -> list[dict]:
+    """Per case: the wall time of one QP of the constrained controller (``"qp"``) and of the CLF-QP
+    (the same design with ``controller="clf"``), at the states of the design's Fig. 2 walk (physical
+    world) where both decide by their QP: the whole law (:meth:`~biped_oc.controller.Controller.solve`:
+    dynamics, outputs, the QP's matrices and the solve) and DAQP's solve alone on the same
+    problems; medians over the states of the median of ``repeats`` calls each."""
+    from . import controller as ctrl_module
+    from .controller import Controller
+    from .design import CLFParameters
+    from .simulation import World, simulate
+    from .studies import E_Q, E_V
+
+    log = log or (lambda m: None)
+    rows = []
+    for case in cases:
+        qp = ctx.controller(case, QP_DESIGN)
+        clf = Controller.from_design(ctx.robot, ctx.gait, qp.design.with_(controller="clf", clf=CLFParameters()))
+        q0, v0, _ = ctx.gait.evaluate(0.0)
+        res = simulate(qp, q0 + E_Q, v0 + E_V, steps=2, world=World.physical())
+        cc = qp.correction_coefficients(res.q[0], res.v[0]) if qp.n_c else None
+        states = [(float(r), q, v) for r, q, v in zip(res.rho, res.q, res.v)]
+        states = [s for s in states if qp.solve(*s, c=cc).status != "io" and clf.solve(*s, c=cc).status != "io"][:n]
+        log(f"  QPs of Case {case} ({qp.design.label}): {len(states)} states where both QPs decide, {repeats} calls each")
+        entry = {"case": case, "design": qp.design.label, "states": len(states)}
+        for name, c in (("qp", qp), ("clf", clf)):
+            problems, solve_qp = [], ctrl_module.solve_qp
+
+            def capture(*args, **kw):
+                problems.append((args, kw))
+                return solve_qp(*args, **kw)
+
+            ctrl_module.solve_qp = capture
+            try:
+                law = [_median_time(lambda s=s: c.solve(*s, c=cc, check=False), repeats) for s in states]
+            finally:
+                ctrl_module.solve_qp = solve_qp
+            solve = [_median_time(lambda p=p: solve_qp(*p[0], **p[1]), repeats) for p in problems[::repeats]]
+            entry[name] = {"law_us": 1e6 * float(np.median(law)), "solve_us": 1e6 * float(np.median(solve)),
+                           "solve_us_max": 1e6 * float(np.max(solve)), "variables": int(problems[0][0][0].shape[0]),
+                           "rows": int(problems[0][0][4].shape[0])}
+        rows.append(entry)
+    return rows
+
+
+def format_qp(rows: list[dict]) -> list[str]:
+    if not rows:
+        return []
+    lines = [f"one QP of the constrained controller and of the CLF-QP ({QP_DESIGN}'s outputs and limits), at the "
+             "states of its Fig. 2 walk where both decide by their QP (medians over the states)",
+             f"  {'what':<34s} {'variables':>9s} {'rows':>5s} {'whole law':>11s} {'DAQP solve':>11s} {'(max)':>9s}"]
+    for row in rows:
+        for name, label in (("qp", "constrained QP"), ("clf", "CLF-QP")):
+            e = row[name]
+            lines.append(f"  Case {row['case']} {label:<27s} {e['variables']:9d} {e['rows']:5d} {e['law_us']:8.1f} us "
+                         f"{e['solve_us']:8.1f} us {e['solve_us_max']:6.1f} us")
+        lines.append(f"    ({row['states']} states)")
+    return lines
+
+
 def _pin_one_core() -> str:
     if not hasattr(os, "sched_setaffinity"):
         return "not pinned (no sched_setaffinity on this platform)"
@@ -551,7 +619,7 @@ def run(controller, repeats: int = 5, quick: bool = False, log=None, ctx=None) -
     case = getattr(controller.outputs, "case", 0)
     t0 = time.perf_counter()
     few = 1 if quick else max(1, min(repeats, 3))
-    parts = 5 if ctx is not None else 2
+    parts = 6 if ctx is not None else 2
     out = {"case": case, "design": controller.design.label if controller.design else repr(controller.outputs),
            "robot": controller.robot.name, "repeats": repeats, "quick": quick, "cpu": pinned,
            "threads": {k: os.environ.get(k) for k in THREAD_VARIABLES},
@@ -570,6 +638,8 @@ def run(controller, repeats: int = 5, quick: bool = False, log=None, ctx=None) -
                                      tol=QUICK["s_star_tol"] if quick else S_STAR_TOL, log=log)
         log(f"[5/{parts}] sampled walks (1 kHz, one tick of delay) against the continuous loop and a DOP853 plant ...")
         out["sampled"] = bench_sampled(ctx, few, steps, log=log)
+        log(f"[6/{parts}] one QP: the constrained controller's and the CLF-QP's ...")
+        out["qp"] = bench_qp(ctx, 3 if quick else 21, 20 if quick else QP_STATES, log=log)
     out["total_s"] = time.perf_counter() - t0
     return out
 
@@ -610,6 +680,8 @@ def format_table(r: dict) -> str:
         lines += ["", *format_s_star(r["s_star"])]
     if "sampled" in r:
         lines += ["", *format_sampled(r["sampled"])]
+    if "qp" in r:
+        lines += ["", *format_qp(r["qp"])]
     lines.append(f"\ntotal {r['total_s']:.0f} s")
     return "\n".join(lines)
 

@@ -63,6 +63,7 @@ from .exceptions import SingularMatrixError, StateError
 from .gait import Gait
 from .model import B, NQ, NU, Biped
 from .outputs import OutputFunction, Outputs, Reference
+from .qp import solve_qp
 
 STATE_STEP_LIMIT = 3.0
 """With the state phase a slow step (a backward push, uphill) simply takes longer: a step that
@@ -261,6 +262,10 @@ class Controller:
                   regulator=design.regulator)
         if design.controller == "qp":
             c = ConstrainedController(robot, gait, design.outputs(), limits=design.limits, **kw)
+        elif design.controller == "clf":
+            from .clf import CLFController
+
+            c = CLFController(robot, gait, design.outputs(), limits=design.limits, clf=design.clf, **kw)
         else:
             c = Controller(robot, gait, design.outputs(), **kw)
         c.design = design
@@ -770,32 +775,48 @@ class ConstrainedController(Controller):
                 a[i], u[i], status[i] = self._qp(float(rho[i]), q[i], v[i], c, u[i])
         return a, u, status
 
-    def _qp(self, rho, q, v, c, u_io, terms=None):
-        from .qp import solve_box_qp
+    #: the status of a state where the QP decided (a relaxation is added to it)
+    QP_STATUS = "qp"
 
-        lim = self.limits
-        M, h, Y, phi0 = (self._io_terms(rho, q, v, c) if terms is None else terms)[:4]
+    def _qp(self, rho, q, v, c, u_io, terms=None):
+        terms = self._io_terms(rho, q, v, c) if terms is None else terms
+        M, h, Y, phi0 = terms[:4]
         X = np.linalg.solve(M, np.column_stack([B, h]))
         MinvB, Minvh = X[:, :NU], X[:, NU]
         D = Y @ MinvB
         b = phi0 - Y @ Minvh
+        A, lo, hi, lo_relaxed = self._contact_constraints(q, v, MinvB, Minvh)
+        H, f, x_lo, x_hi, A, lo, hi = self._problem(rho, q, v, c, terms, D, b, A, lo, hi)
+        status = self.QP_STATUS
+        for relax in ("", "normal-force margin dropped", "contact soft"):
+            if relax == "normal-force margin dropped":
+                lo[0] = lo_relaxed
+            sol = solve_qp(H, f, x_lo, x_hi, A, lo, hi, soft=relax == "contact soft")
+            if sol.ok:
+                status = self.QP_STATUS if not relax else f"{self.QP_STATUS}: {relax}"
+                break
+        else:
+            u = np.clip(u_io, -self.limits.torque, self.limits.torque)
+            return MinvB @ u - Minvh, u, "clipped"
+        u = sol.x[:NU]
+        return MinvB @ u - Minvh, u, status
+
+    def _contact_constraints(self, q, v, MinvB, Minvh):
+        """The stance foot's rows ``lo <= A u <= hi`` (3, 4): ``F_n >= F_min``, ``F_t - mu F_n <= 0``,
+        ``-F_t - mu F_n <= 0``; and the first row's lower bound without the margin (``F_n >= 0``)."""
+        lim = self.limits
         Fu, F0 = self._contact_rows(q, v, MinvB, Minvh)
-        # rows: F_n >= F_min;  F_t - mu F_n <= 0;  -F_t - mu F_n <= 0
         A = np.empty((3, NU))
         A[0] = Fu[1]
         A[1] = Fu[0] - lim.mu * Fu[1]
         A[2] = -Fu[0] - lim.mu * Fu[1]
         lo = np.array([lim.normal_force - F0[1], -np.inf, -np.inf])
         hi = np.array([np.inf, -(F0[0] - lim.mu * F0[1]), F0[0] + lim.mu * F0[1]])
-        status = "qp"
-        for relax in ("", "normal-force margin dropped", "contact soft"):
-            if relax == "normal-force margin dropped":
-                lo[0] = -F0[1]
-            sol = solve_box_qp(D.T @ D, D.T @ b, lim.torque, A, lo, hi, soft=relax == "contact soft")
-            if sol.ok:
-                status = "qp" if not relax else f"qp: {relax}"
-                break
-        else:
-            u = np.clip(u_io, -lim.torque, lim.torque)
-            return MinvB @ u - Minvh, u, "clipped"
-        return MinvB @ sol.x - Minvh, sol.x, status
+        return A, lo, hi, -F0[1]
+
+    def _problem(self, rho, q, v, c, terms, D, b, A, lo, hi):
+        """The QP ``min 1/2 x'Hx + f'x`` s.t. bounds on ``x`` and ``lo <= A x <= hi``, ``x = u``:
+        the residual ``|D u + b|^2`` of the imposed output dynamics within the torque bound and the
+        contact rows (a subclass may add variables after ``u`` and rows after the contact's)."""
+        box = self.limits.torque
+        return D.T @ D, D.T @ b, np.full(NU, -box), np.full(NU, box), A, lo, hi

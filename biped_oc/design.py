@@ -58,10 +58,45 @@ def gains(K, name: str) -> np.ndarray:
     return k.copy()  # never an alias of the caller's array
 
 
-CONTROLLERS = ("io", "qp")
+CONTROLLERS = ("io", "qp", "clf")
 """Control laws: ``"io"`` the paper's input-output linearization (eq. 12), unconstrained;
 ``"qp"`` the constrained one (torque bound, unilateral contact, friction; equal to ``"io"``
-wherever no constraint is active)."""
+wherever no constraint is active); ``"clf"`` the rapidly exponentially stabilizing CLF-QP
+(:mod:`biped_oc.clf`) under the same limits."""
+
+
+CLF_NOMINALS = ("io", "zero")
+"""What the CLF-QP's torque stays closest to: ``"io"`` the IO law (the output residual Phi),
+``"zero"`` the output-zeroing feedforward (the outputs' highest derivative, Ames et al.'s
+min-norm form)."""
+
+
+@dataclass(frozen=True)
+class CLFParameters:
+    """The CLF-QP's own parameters (:class:`biped_oc.clf.CLFController`); its ``eps`` is the
+    design's gains' (``K_p = 1 / eps^2``, Case 1; ``1 / eps``, Case 2).
+
+    Attributes:
+        c: the decay asked of ``V``: ``dV/dt <= -(c / eps) V + delta``; at most
+            :func:`biped_oc.clf.c_max` for the IO law itself to satisfy it (then the CLF-QP is
+            the IO law wherever no limit is active).
+        weight: ``p`` of the relaxation's cost ``p delta^2`` (per ``(N m)^2`` of the torque-sized
+            cost): large, the decay is kept unless the limits forbid it.
+        nominal: :data:`CLF_NOMINALS`.
+    """
+
+    c: float = 1.0
+    weight: float = 1e3
+    nominal: str = "io"
+
+    def __post_init__(self):
+        val.scalar(self.c, "CLF decay c", 0.0)
+        val.scalar(self.weight, "CLF relaxation weight", 0.0)
+        if self.nominal not in CLF_NOMINALS:
+            raise StateError(f"CLF nominal must be one of {CLF_NOMINALS}, got {self.nominal!r}")
+
+    def to_dict(self) -> dict:
+        return {"c": self.c, "weight": self.weight, "nominal": self.nominal}
 
 
 @dataclass(frozen=True)
@@ -103,7 +138,8 @@ class Design:
             paper's controller): the outputs start each step from their measured value and
             are blended to zero by ``correction * T`` instead of being driven there at the
             rate K_p (:meth:`biped_oc.controller.Controller.correction_coefficients`).
-        controller: ``"io"`` (the paper's law) or ``"qp"`` (constrained, with ``limits``).
+        controller: ``"io"`` (the paper's law), ``"qp"`` (constrained, with ``limits``) or ``"clf"``
+            (the CLF-QP, with ``limits`` and ``clf``).
         extension: the reference beyond T (:data:`biped_oc.gait.EXTENSIONS`: ``"polynomial"``,
             the Bezier polynomials continued, or ``"hold"``, a smooth stop).
         phase: the phase variable of the reference (:data:`biped_oc.phase.PHASES`): ``"time"``,
@@ -112,6 +148,7 @@ class Design:
             controller): each step leans the torso by ``k`` times the post-impact hip rate's
             shortfall (:class:`biped_oc.controller.SpeedRegulator`).
         limits: the constrained controller's :class:`ControlLimits` (None for ``"io"``).
+        clf: the CLF-QP's :class:`CLFParameters` (``"clf"`` only).
         robot_digest, gait_digest: what it was made for (None: not recorded, not checked).
         record: how it was made and what it measured (free-form, JSON-able).
     """
@@ -125,6 +162,7 @@ class Design:
     correction: float = 0.0
     controller: str = "io"
     limits: ControlLimits | None = None
+    clf: CLFParameters | None = None
     extension: str = "polynomial"
     phase: str = "time"
     regulator: float = 0.0
@@ -155,10 +193,19 @@ class Design:
                 raise StateError(f"unknown controller limits {sorted(unknown)}; the limits are "
                                  f"{list(ControlLimits.__dataclass_fields__)}")
             object.__setattr__(self, "limits", ControlLimits(**self.limits))
-        if self.controller == "qp" and self.limits is None:
+        if self.controller in ("qp", "clf") and self.limits is None:
             object.__setattr__(self, "limits", ControlLimits())
         if self.controller == "io" and self.limits is not None:
-            raise StateError("limits belong to the constrained controller (controller='qp')")
+            raise StateError("limits belong to the constrained controllers (controller='qp' or 'clf')")
+        if isinstance(self.clf, dict):
+            unknown = set(self.clf) - set(CLFParameters.__dataclass_fields__)
+            if unknown:
+                raise StateError(f"unknown CLF parameters {sorted(unknown)}; they are {list(CLFParameters.__dataclass_fields__)}")
+            object.__setattr__(self, "clf", CLFParameters(**self.clf))
+        if self.controller == "clf" and self.clf is None:
+            object.__setattr__(self, "clf", CLFParameters())
+        if self.controller != "clf" and self.clf is not None:
+            raise StateError("clf parameters belong to the CLF-QP (controller='clf')")
         from .gait import EXTENSIONS
 
         if self.extension not in EXTENSIONS:
@@ -189,7 +236,11 @@ class Design:
         if self.controller == "io":
             return "IO-linearizing (unconstrained)"
         lim = self.limits
-        return f"constrained QP (|u| <= {lim.torque:g} N m, mu {lim.mu:g}, F_n >= {lim.normal_force:g} N)"
+        bounds = f"|u| <= {lim.torque:g} N m, mu {lim.mu:g}, F_n >= {lim.normal_force:g} N"
+        if self.controller == "clf":
+            k = self.clf
+            return f"CLF-QP (c {k.c:g}, weight {k.weight:g}, nominal {k.nominal}; {bounds})"
+        return f"constrained QP ({bounds})"
 
     def with_(self, **changes) -> "Design":
         """A copy with some fields changed (e.g. ``design.with_(Kp=100.0)``)."""
@@ -217,6 +268,7 @@ class Design:
             "correction": self.correction, "controller": self.controller, "extension": self.extension,
             "phase": self.phase, **({"regulator": self.regulator} if self.regulator else {}),
             "limits": None if self.limits is None else self.limits.to_dict(),
+            **({"clf": self.clf.to_dict()} if self.clf is not None else {}),
             "robot_digest": self.robot_digest, "gait_digest": self.gait_digest, "record": self.record,
         }
 
@@ -226,7 +278,7 @@ class Design:
         if not isinstance(d, dict) or "H_Tp" not in d:
             raise FileFormatError(f"a design entry must be an object with H_Tp, got {type(d).__name__}")
         H_Tv = d.get("H_Tv")
-        known = {"name", "case", "H_Tp", "H_Tv", "Kp", "Kd", "correction", "controller", "limits", "extension",
+        known = {"name", "case", "H_Tp", "H_Tv", "Kp", "Kd", "correction", "controller", "limits", "clf", "extension",
                  "phase", "regulator", "robot_digest", "gait_digest", "record"}
         record = dict(d.get("record") or {}, **{k: v for k, v in d.items() if k not in known})
         H_Tv_arr = None if H_Tv is None else np.array(H_Tv, dtype=float)
@@ -236,7 +288,7 @@ class Design:
         return cls(
             name=name or d.get("name", ""), case=int(case), H_Tp=np.array(d["H_Tp"], dtype=float), H_Tv=H_Tv_arr,
             Kp=d.get("Kp", DEFAULT_KP), Kd=d.get("Kd"), correction=d.get("correction", 0.0),
-            controller=d.get("controller", "io"), limits=d.get("limits"), extension=d.get("extension", "polynomial"),
+            controller=d.get("controller", "io"), limits=d.get("limits"), clf=d.get("clf"), extension=d.get("extension", "polynomial"),
             phase=d.get("phase", "time"), regulator=d.get("regulator", 0.0),
             robot_digest=d.get("robot_digest") or robot_digest,
             gait_digest=d.get("gait_digest") or gait_digest, record=record,

@@ -29,17 +29,26 @@ class QPSolution:
 def solve_box_qp(H: np.ndarray, f: np.ndarray, box: float, A: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                  *, soft: bool = False) -> QPSolution:
     """``min 1/2 x'Hx + f'x`` s.t. ``|x_i| <= box`` and ``lo <= A x <= hi`` (``A`` rows soft if ``soft``)."""
+    n = H.shape[0]
+    return solve_qp(H, f, np.full(n, -box), np.full(n, box), A, lo, hi, soft=soft)
+
+
+def solve_qp(H: np.ndarray, f: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, A: np.ndarray, lo: np.ndarray,
+             hi: np.ndarray, *, soft: bool = False) -> QPSolution:
+    """``min 1/2 x'Hx + f'x`` s.t. ``x_lo <= x <= x_hi`` and ``lo <= A x <= hi`` (``A`` rows soft if
+    ``soft``; infinite bounds are none)."""
     import daqp
 
     n, m = H.shape[0], A.shape[0]
     bu, bl = np.empty(n + m), np.empty(n + m)
-    bu[:n], bl[:n] = box, -box
+    np.minimum(x_hi, _INF, out=bu[:n])
+    np.maximum(x_lo, -_INF, out=bl[:n])
     np.minimum(hi, _INF, out=bu[n:])
     np.maximum(lo, -_INF, out=bl[n:])
     sense = np.zeros(n + m, dtype=np.int32)
     if soft:
         sense[n:] = _SOFT
     x, _, flag, _ = daqp.solve(np.ascontiguousarray(H), np.ascontiguousarray(f), np.ascontiguousarray(A), bu, bl, sense)
-    x = np.clip(np.asarray(x, dtype=float), -box, box)  # DAQP may overshoot a bound by its tolerance (~1e-7)
+    x = np.clip(np.asarray(x, dtype=float), x_lo, x_hi)  # DAQP may overshoot a bound by its tolerance (~1e-7)
     ok = (flag == 1 or (soft and flag == 2)) and bool(np.all(np.isfinite(x)))
     return QPSolution(x, ok, int(flag))

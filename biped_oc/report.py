@@ -361,7 +361,7 @@ def write_report(outdir, results: dict, context, log=print, overview: bool = Fal
                      e_rows) if e_rows else "<p>(no loop studies)</p>"
     loop_text = ""
     if loops:
-        loop_text = (f"<p>Physical world ({html.escape(loops['world']['label'])}). Loops: "
+        loop_text = (f"<p>Every walk here: {html.escape(loops['world']['label'])}. Loops: "
                      + "; ".join(f"<b>{html.escape(v)}</b>: {html.escape(d['label'])}, drawn robots "
                                  f"{html.escape(_spread_label(d['spread']))}" for v, d in loops["variants"].items())
                      + f". s*: on the model, a walk of {results['plan']['walk_steps']} steps that settles (its last 5 step "

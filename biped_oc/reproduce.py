@@ -13,10 +13,6 @@ interrupted run resumes; ``fresh=True`` recomputes):
    design file ``designs.json`` (usable as ``--design`` with ``--gait gait.json``) is written
    from this stage's record on every run, with the derived designs of :data:`DERIVED`
    (their output matrices with other options: cheap, so a resumed run gets the current set).
-3. ``basins``: s* of every design in the ideal and the physical world (those the designs
-   stage measured are taken from its record), and basin maps.
-4. ``convergence``: the Fig. 2 walk of every design in its world (the distance to the orbit
-   per step against ``lambda_s^k``, the last two steps: Fig. 3).
 2b. ``robot``: the ``robot`` family (:mod:`biped_oc.optimization.objectives`: the physical
    objective plus walks of drawn robots in a robot's sampled loop), warm-started at the
    physical family. Its search takes ~20 min on 2 cores, so a run takes the shipped robot
@@ -25,7 +21,8 @@ interrupted run resumes; ``fresh=True`` recomputes):
    its own without shipped designs).
 3. ``basins``: s* of every design in the ideal and the physical world (those the designs
    stage measured are taken from its record), and basin maps.
-4. ``convergence``: the Fig. 2 walk of every design in its world.
+4. ``convergence``: the Fig. 2 walk of every design in its world (the distance to the orbit
+   per step against ``lambda_s^k``, the last two steps: Fig. 3).
 5. ``ramps``: a COM force growing 0.5 N per step, a slope growing +-1 deg per step, both
    signs, until a fall or 40 steps (Fig. 4), for the designs of :data:`RAMP_DESIGNS` in
    their worlds, and for the designs of :data:`LIBRARY_DESIGNS` with the robot's shipped gait
@@ -70,7 +67,7 @@ from .io import read_json, versions, write_json_atomic
 from .model import Biped
 from .optimization import Settings, optimize
 from .optimization.search import OptimizationResult
-from .simulation import World
+from .simulation import Loop, World
 from .studies import (DEG, RampJob, RecordedWalkJob, WalkOptions, basin_map, bounded_map, executor_or_pool, ramp,
                       recorded_walk, run_concurrently, s_star)
 
@@ -96,6 +93,17 @@ the objective's own options, :meth:`~biped_oc.optimization.Settings.of`)."""
 ROBOT_FAMILY = "robot"
 """The family of the ``robot`` objective (stage ``robot``), warm-started at :data:`ROBOT_BASE`."""
 ROBOT_BASE = "physical"
+ROBOT_ROUNDS = (
+    {"budget": (96, 144), "robot_n": 8, "robot_steps": 10, "robot_seed": 1000, "robot_scales": [], "w_robot": 1.0,
+     "sigma0": 0.1},
+    {"budget": (60, 90), "robot_n": 16, "robot_steps": 12, "robot_seed": 2000, "robot_scales": [3.0], "w_robot": 2.0,
+     "sigma0": 0.08},
+)
+"""The robot family's searches (Settings fields of :meth:`~biped_oc.optimization.Settings.of`,
+``budget`` per case): a first round on 8 drawn robots, then a second on 16 others and the model
+itself from 3x the Fig. 2 errors, the drawn robots' score weighed twice. The second generalizes
+better (drawn robots of another seed, 1 kHz with a tick of delay: 82 % / 96 % for Cases 1 / 2
+against 74 % / 94 % after the first)."""
 DERIVED = {
     "paper_qp": ("paper", {"controller": "qp", "extension": "hold"}),
     "paper_state": ("paper", {"phase": "state", "extension": "hold"}),
@@ -131,9 +139,10 @@ LOOP_VARIANTS = {
 robots' spread [%], :meth:`biped_oc.plants.ModelSpread.percent` with centres of mass +-2 cm).
 A plan walks the first ``Plan.loop_variants`` of them."""
 LOOP_DESIGNS = ("robot",)
-"""Designs walked in every loop variant of the plan (and against the control rate)."""
+"""Designs walked in every loop variant of the plan, with s* in each sampled loop on the exact
+state and against the control rate."""
 LOOP_BRIEF = ("physical", "physical_state", "physical_lean", "paper_qp", "robust", "paper")
-"""Designs walked in the first loop variant only (the others in ``--full``)."""
+"""Designs walked in the first loop variant only, drawn robots without s* (all of it in ``--full``)."""
 RAMPS = (("force", 0.5), ("force", -0.5), ("slope", DEG), ("slope", -DEG))
 """The Fig. 4 experiments: (kind, growth per step) in [N] and [rad]."""
 OBJECTIVE_LABEL = {"paper": "paper objective", "robust": "robust objective", "physical": "physical objective"}
@@ -145,7 +154,10 @@ class Plan:
 
     ``gait`` is ``"design"`` (design it from scratch with ``gait_nodes`` RK4 nodes) or
     ``"shipped"`` (start from the gait shipped for the robot). Budgets are (Case 1, Case 2)
-    objective evaluations per design family.
+    objective evaluations per design family. ``robot``: ``"shipped"`` or ``"search"`` (the robot
+    family, :data:`ROBOT_ROUNDS`). The loops stage walks the first ``loop_variants`` loops of
+    :data:`LOOP_VARIANTS` on ``loop_robots`` robots drawn with ``loop_seed``, s* to ``loop_tol`` and
+    at the extra ``loop_rates`` [Hz]; ``loop_all``: every family in every loop, with s*.
     """
 
     gait: str = "design"
@@ -165,21 +177,20 @@ class Plan:
     ramp_steps: int = 40
     seed: int = 1
     robot: str = "shipped"
-    budget_robot: tuple = (96, 144)
-    robot_robots: int = 8
-    robot_steps: int = 10
-    loop_variants: int = 5
-    loop_robots: int = 8
+    robot_rounds: tuple = ROBOT_ROUNDS
+    loop_variants: int = 3
+    loop_robots: int = 4
     loop_seed: int = 1
     loop_tol: float = 0.5
-    loop_rates: tuple = (250.0, 2000.0)
+    loop_rates: tuple = (2000.0,)
     loop_all: bool = False
 
     @classmethod
     def quick(cls) -> "Plan":
         return cls(gait="shipped", budget_paper=(40, 40), budget_robust=(40, 40), budget_physical=(16, 16), restarts=1,
                    top_k=1, basin_max=2.0, basin_tol=0.5, walk_steps=12, grid=3, grid_steps=3, ramp_steps=4,
-                   loop_variants=2, loop_robots=2, loop_rates=(), budget_robot=(8, 8), robot_robots=2)
+                   loop_variants=2, loop_robots=2, loop_rates=(),
+                   robot_rounds=({"budget": (8, 8), "robot_n": 2, "robot_steps": 6, "sigma0": 0.1},))
 
     @classmethod
     def full(cls) -> "Plan":
@@ -196,8 +207,7 @@ STAGE_FIELDS = {
     "designs": ("budget_paper", "budget_robust", "budget_physical", "restarts", "top_k", "basin_max", "basin_tol",
                 "walk_steps", "seed"),
     "basins": ("basin_max", "basin_tol", "walk_steps", "grid", "grid_steps", "grid_a", "grid_b"),
-    "robot": ("robot", "budget_robot", "robot_robots", "robot_steps", "seed", "top_k", "basin_max", "basin_tol",
-              "walk_steps"),
+    "robot": ("robot", "robot_rounds", "seed", "top_k", "walk_steps"),
     "convergence": ("walk_steps",),
     "ramps": ("ramp_steps",),
     "loops": ("loop_variants", "loop_robots", "loop_seed", "loop_tol", "loop_rates", "loop_all", "basin_max",
@@ -448,8 +458,9 @@ class Reproduction:
     # -- 2b
     def robot_designs(self, designs: dict) -> dict:
         """The ``robot`` family: the shipped one when it was made on this gait (``Plan.robot ==
-        "shipped"``), else the two-step search of the ``robot`` objective warm-started at the
-        :data:`ROBOT_BASE` designs of this run (Case 2's ``H_Tp`` the robot Case 1's)."""
+        "shipped"``), else the two-step searches of the ``robot`` objective of ``Plan.robot_rounds``
+        (:data:`ROBOT_ROUNDS`), the first warm-started at the :data:`ROBOT_BASE` designs of this run,
+        each next at the last one's (Case 2's ``H_Tp`` always the round's Case 1's)."""
         from .design import shipped_designs
         from .exceptions import StateError
 
@@ -467,22 +478,28 @@ class Reproduction:
             self.log(f"  {ROBOT_FAMILY}: no shipped designs for this gait: searching them")
         elif self.plan.robot != "search":
             raise StateError(f"plan.robot must be 'shipped' or 'search', got {self.plan.robot!r}")
-        p, out, H_Tp = self.plan, {"source": "search"}, None
-        for case in (1, 2):
-            st = Settings.of("robot", case=case, budget=int(p.budget_robot[case - 1]), seed=p.seed, restarts=1,
-                             sigma0=0.1, top_k=p.top_k, basin_max=p.basin_max, basin_tol=p.basin_tol,
-                             basin_steps=p.walk_steps, H_Tp=H_Tp, robot_n=p.robot_robots, robot_steps=p.robot_steps)
-            st.x0 = st.parameterization().parameters(ctx.designs.get(ROBOT_BASE, case)).tolist()
-            key = hashlib.sha256(json.dumps([ctx.gait.digest(), asdict(st)], sort_keys=True, default=list).encode())
-            ckpt = self.out / "checkpoints" / f"{ROBOT_FAMILY}_case{case}_{key.hexdigest()[:12]}.json"
-            r = optimize(st, ctx, self.ex, checkpoint=ckpt, progress=True, workers=self.workers)
-            if case == 1:
-                H_Tp = r.outputs.H_Tp.tolist()
-            d = r.to_dict()
-            d.pop("history")
-            self.log(f"  {ROBOT_FAMILY} case {case}: lambda_s = {d['best']['lambda_s']:.4g}, score of the drawn robots "
-                     f"{d['best'].get('robot_score')}, s* (sampled) = {d['best'].get('s_star')}")
-            out[f"case{case}"] = d
+        out, start = {"source": "search", "rounds": []}, {case: ctx.designs.get(ROBOT_BASE, case) for case in (1, 2)}
+        for i, rnd in enumerate(self.plan.robot_rounds):
+            H_Tp, results = None, {}
+            for case in (1, 2):
+                fields = {k: v for k, v in rnd.items() if k != "budget"}
+                st = Settings.of("robot", case=case, budget=int(rnd["budget"][case - 1]), seed=self.plan.seed, restarts=1,
+                                 top_k=self.plan.top_k, basin_max=6.0, basin_steps=self.plan.walk_steps, H_Tp=H_Tp,
+                                 **{"basin_tol": 0.25, **fields})
+                st.x0 = st.parameterization().parameters(start[case]).tolist()
+                key = hashlib.sha256(json.dumps([ctx.gait.digest(), asdict(st)], sort_keys=True, default=list).encode())
+                ckpt = self.out / "checkpoints" / f"{ROBOT_FAMILY}{i + 1}_case{case}_{key.hexdigest()[:12]}.json"
+                r = optimize(st, ctx, self.ex, checkpoint=ckpt, progress=True, workers=self.workers)
+                if case == 1:
+                    H_Tp = r.outputs.H_Tp.tolist()
+                d = r.to_dict()
+                d.pop("history")
+                self.log(f"  {ROBOT_FAMILY} round {i + 1} case {case}: lambda_s = {d['best']['lambda_s']:.4g}, score of "
+                         f"the drawn robots {d['best'].get('robot_score')}, s* (sampled) = {d['best'].get('s_star')}")
+                results[f"case{case}"] = d
+                start[case] = r.design(ROBOT_FAMILY)
+            out["rounds"].append(results)
+            out.update(results)  # the last round's are the family's
         return out
 
     def _made(self, name: str) -> bool:
@@ -590,22 +607,24 @@ class Reproduction:
                 c = self._controller(name, case)
                 for v in mine:
                     rate, delay, sensed, spread = LOOP_VARIANTS[v]
-                    opts = WalkOptions(world=world, loop=_loop(rate, delay, sensed))
+                    opts = WalkOptions(world=world, loop=Loop.sampled(rate, delay, sensed))
                     key = f"{name}_case{case}|{v}"
                     walks[key] = functools.partial(ensemble, c, plants[spread], self.ex, options=opts,
                                                    steps=p.walk_steps, workers=self.workers)
-                    if spread == LOOP_VARIANTS[variants[0]][3]:  # s* walks the model: one per loop
+                    # s* walks the model, on the exact state: one per loop, for the designs of every variant
+                    if (name in LOOP_DESIGNS or p.loop_all) and spread == LOOP_VARIANTS[variants[0]][3] and (
+                            not sensed or p.loop_all):
                         searches[key] = functools.partial(s_star, c, self.ex, s_max=p.basin_max, tol=p.loop_tol,
                                                           steps=p.walk_steps, options=opts, workers=self.workers)
                 if name in LOOP_DESIGNS:
                     for rate in p.loop_rates:
                         searches[f"{name}_case{case}|{rate:g} Hz"] = functools.partial(
                             s_star, c, self.ex, s_max=p.basin_max, tol=p.loop_tol, steps=p.walk_steps,
-                            options=WalkOptions(world=world, loop=_loop(rate, 1, False)), workers=self.workers)
+                            options=WalkOptions(world=world, loop=Loop.sampled(rate, 1, False)), workers=self.workers)
         ramp_jobs = []
         for name in (n for n in LOOP_DESIGNS if self._made(n)):
             for case in (1, 2):
-                opts = WalkOptions(world=world, loop=_loop(*LOOP_VARIANTS[variants[0]][:3]), start_tolerance=0.03)
+                opts = WalkOptions(world=world, loop=Loop.sampled(*LOOP_VARIANTS[variants[0]][:3]), start_tolerance=0.03)
                 ramp_jobs += [(name, case, RampJob(self._controller(name, case), kind, r, p.ramp_steps, opts))
                               for kind, r in RAMPS]
         ramp_task = functools.partial(bounded_map, self.ex, ramp, [j for *_, j in ramp_jobs], self.workers)
@@ -615,21 +634,13 @@ class Reproduction:
             self.log(f"  loops of {name}: " + "; ".join(
                 f"case {k.split('case')[1][0]} {k.split('|')[1]}: share {shares[k].share:.2f}" for k in walks
                 if k.startswith(name + "_case")))
-        return {"world": world.to_dict(), "variants": {v: _loop(*LOOP_VARIANTS[v][:3]).to_dict() | {
+        return {"world": world.to_dict(), "variants": {v: Loop.sampled(*LOOP_VARIANTS[v][:3]).to_dict() | {
                     "spread": ModelSpread.percent(LOOP_VARIANTS[v][3]).to_dict()} for v in variants},
                 "robots": p.loop_robots, "seed": p.loop_seed,
                 "s_star": {k: v.to_dict() for k, v in stars.items()}, "ensembles": {k: v.to_dict() for k, v in shares.items()},
                 "rates": {"designs": [n for n in LOOP_DESIGNS if self._made(n)], "rates": list(p.loop_rates)},
                 "ramps": [{"design": n, "case": c, "loop": variants[0], **r.to_dict()}
                           for (n, c, _), r in zip(ramp_jobs, res[-1])]}
-
-
-def _loop(rate: float, delay: int, sensors: bool):
-    """A sampled :class:`~biped_oc.simulation.Loop` (with the robot's sensors, or the exact state)."""
-    from .sensing import Sensors
-    from .simulation import Loop
-
-    return Loop(rate, delay, Sensors() if sensors else None)
 
 
 def _library_digest(robot: Biped) -> str | None:
@@ -660,4 +671,5 @@ def lean_gain(robot: Biped, gait, case1, case2) -> tuple[float | None, dict]:
 
 
 def _jsonable(x):
-    return list(x) if isinstance(x, tuple) else x
+    """``x`` as its JSON round trip (tuples become lists, at any depth): what a stage record stores."""
+    return json.loads(json.dumps(x))

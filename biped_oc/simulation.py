@@ -159,8 +159,13 @@ class Loop:
 
     @classmethod
     def sampled(cls, rate: float = LOOP_RATE, delay: int = 1, sensors=None) -> "Loop":
-        """A sampled loop at ``rate`` [Hz] with ``delay`` ticks, on the exact state (or ``sensors``)."""
-        return cls(rate, delay, sensors)
+        """A sampled loop at ``rate`` [Hz] with ``delay`` ticks, on the exact state (``sensors`` None
+        or False), the robot's :class:`~biped_oc.sensing.Sensors` (True) or the ones given."""
+        if sensors is True:
+            from .sensing import Sensors
+
+            sensors = Sensors()
+        return cls(rate, delay, sensors or None)
 
     @classmethod
     def robot(cls, rate: float = LOOP_RATE, delay: int = 1, seed: int = 0) -> "Loop":
@@ -830,7 +835,7 @@ def _contact_summary(s) -> dict:
     st = s["status"]
     return {"min_normal_force": float(np.min(Fn)), "max_friction_ratio": float(np.max(ratio)),
             "constrained": float(np.mean([x != "io" for x in st])) if st else 0.0,
-            "relaxed": int(sum(x.startswith("qp:") or x == "clipped" for x in st))}
+            "relaxed": int(sum(":" in x or x == "clipped" for x in st))}  # "qp: ...", "clf: ..."
 
 
 def _check_path(integ: _StepIntegrator, s) -> None:

@@ -71,6 +71,7 @@ class WalkOptions:
     plant: object = None
 
     def __post_init__(self):
+        object.__setattr__(self, "world", World.of(self.world))
         object.__setattr__(self, "loop", Loop.of(self.loop))
 
     def kwargs(self) -> dict:

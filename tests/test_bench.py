@@ -106,3 +106,19 @@ def test_sampled_structure(ctx, monkeypatch):
     assert d["steps"] == 1 and positive(d["rtf"]) and 0 <= d["state_error"] < 1e-5
     text = "\n".join(bench.format_sampled(rows))
     assert "DOP853 plant" in text and "sampled 1 kHz, 1 tick, sensors" in text
+
+
+def test_qp_structure(ctx):
+    """Part 6: both QPs timed at the same states, where both act; the CLF-QP has the relaxation
+    as a fifth variable and the decay as a fourth row; the solver is put back afterwards."""
+    from biped_oc import controller as ctrl_module
+
+    solver = ctrl_module.solve_qp
+    rows = bench.bench_qp(ctx, repeats=1, n=3, cases=(2,))
+    assert ctrl_module.solve_qp is solver
+    (row,) = rows
+    assert row["states"] == 3 and (row["qp"]["variables"], row["qp"]["rows"]) == (4, 3)
+    assert (row["clf"]["variables"], row["clf"]["rows"]) == (5, 4)
+    for e in (row["qp"], row["clf"]):
+        assert positive(e["law_us"]) and 0 < e["solve_us"] <= e["solve_us_max"] and e["solve_us"] < e["law_us"]
+    assert "CLF-QP" in "\n".join(bench.format_qp(rows))

@@ -55,7 +55,7 @@ def test_stability_json_matches_the_api(capsys, ctx):
     assert code == 0
     d = json.loads(out)
     assert d["case2"]["lambda_s"] == pytest.approx(monodromy(ctx.controller(2)).lambda_s, rel=1e-12)
-    assert d["case2"]["design"]["name"] == "physical" and d["case2"]["stable"] is True
+    assert d["case2"]["design"]["name"] == "robot" and d["case2"]["stable"] is True
 
 
 def test_stability_of_a_named_design_with_a_gain_override(capsys, ctx):
@@ -88,6 +88,43 @@ def test_bad_flags_exit_2(capsys, argv, message):
         main(argv)
     assert e.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_simulate_in_a_sampled_loop_on_a_drawn_robot(capsys, tmp_path):
+    code, out, _ = run(capsys, "simulate", "--case", "2", "--steps", "1", "--world", "physical", "--rate", "500",
+                       "--sensors", "--drawn", "2", "--out", str(tmp_path))
+    assert code == 0 and "sampled loop at 500 Hz, 1 tick of delay, 16-bit encoders" in out and "drawn robot 2" in out
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["loop"]["rate"] == 500 and s["loop"]["sensors"]["encoder_bits"] == 16 and s["plant"]["record"]["draw"] == 2
+    from biped_oc.simulation import load_result
+
+    r = load_result(tmp_path / "walk_case2.npz")
+    assert r.settings["loop"]["delay"] == 1 and r.q_hat.shape == r.q.shape
+
+
+def test_ensemble_prints_the_share_and_writes_its_record(capsys, tmp_path):
+    code, out, _ = run(capsys, "ensemble", "--case", "2", "--robots", "2", "--steps", "6", "--rate", "1000", "--quiet",
+                       "--workers", "1", "--out", str(tmp_path))
+    assert code == 0 and "of 2 robots walked 6 steps" in out
+    rec = json.loads((tmp_path / "ensemble.json").read_text())
+    e = rec["cases"]["case2"]["ensemble"]
+    assert e["n"] == 2 and len(e["outcomes"]) == 2 and rec["loop"]["rate"] == 1000 and rec["spread"]["mass"] == 0.2
+    assert (tmp_path / "ensemble_speeds.png").is_file()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "--delay", "1"], "--delay and --sensors belong to a sampled loop"),
+    (["ensemble", "--rate", "-3"], None),
+])
+def test_loop_flags_are_checked(capsys, tmp_path, monkeypatch, argv, message):
+    monkeypatch.chdir(tmp_path)
+    if message is None:
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2 and "must be a positive finite number" in capsys.readouterr().err
+        return
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and message in err
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -21,7 +21,7 @@ from biped_oc.gait import Gait, GaitParameters
 from biped_oc.model import default_urdf
 from biped_oc.robots import load_robot
 
-SHIPPED = ("default", "default_state", "physical", "physical_state", "robust", "robust_state", "paper",
+SHIPPED = ("default", "default_state", "robot", "physical", "physical_state", "robust", "robust_state", "paper",
            "paper_state", "paper_qp", "hand_picked")
 IDEAL = ("robust", "robust_state", "paper", "paper_state", "paper_qp", "hand_picked")
 """Designs of the IO law (or the paper's gains under the QP) at the paper's K_p = 40000."""
@@ -73,12 +73,23 @@ def test_shipped_designs_are_tied_to_the_shipped_gait(which, case, robot, gait):
     np.testing.assert_array_equal(c.outputs.H_Tp, Outputs.default(case, which).H_Tp)
 
 
-def test_default_is_the_physical_set_and_outputs_default_the_robust_one(robot):
+@pytest.mark.parametrize("robot_name", ["paper", "rabbit"])
+def test_default_is_the_robot_set_and_outputs_default_the_robust_one(robot_name):
+    """The shipped default is the robot family (made for a sampled loop on drawn robots), made by
+    the reproduction's robot stage from the physical designs on this gait; Outputs.default is the
+    robust set (the IO law's, at the paper's K_p)."""
+    from biped_oc.reproduce import ROBOT_ROUNDS
+
+    robot = load_robot(robot_name)
     f = shipped_designs(robot)
-    assert f.aliases == {"default": "physical", "default_state": "physical_state"}
+    assert f.aliases == {"default": "robot", "default_state": "physical_state"}
     for case in (1, 2):
-        assert f.get("default", case) is f.get("physical", case)
-        np.testing.assert_array_equal(Outputs.default(case).H_Tp, f.get("robust", case).H_Tp)
+        d = f.get("default", case)
+        assert d is f.get("robot", case) and d.controller == "qp" and d.phase == "time"
+        assert d.gait_digest == Gait.default(robot).digest() and d.record["settings"]["objective"] == "robot"
+        assert [r["settings"]["robot_seed"] for r in d.record["rounds"]] == [r.get("robot_seed") for r in ROBOT_ROUNDS]
+        if robot_name == "paper":
+            np.testing.assert_array_equal(Outputs.default(case).H_Tp, f.get("robust", case).H_Tp)
 
 
 def test_unknown_design_names_what_exists(robot):
@@ -94,7 +105,7 @@ def test_no_designs_shipped_for_another_robot(heavier_urdf):
 # --------------------------------------------------------------------------- identity is checked
 def test_a_design_for_another_gait_is_refused(robot, gait):
     d = shipped_designs(robot).get("default", 2).with_(gait_digest="f" * 64)
-    with pytest.raises(IdentityError, match=r"design 'physical case 2' was made for another gait \(digest ffffffffffff\)"):
+    with pytest.raises(IdentityError, match=r"design 'robot case 2' was made for another gait \(digest ffffffffffff\)"):
         Controller.from_design(robot, gait, d)
     with pytest.warns(UserWarning, match="made for another gait"):
         Controller.from_design(robot, gait, d, allow_mismatch=True)
@@ -148,7 +159,7 @@ def test_design_file_round_trip(tmp_path, robot, gait):
             np.testing.assert_array_equal(a.H_Tp, b.H_Tp)
             assert (a.H_Tv is None) == (b.H_Tv is None) and a.record == b.record
     assert resolve(f"{path}:paper", 1).name == "paper"
-    assert resolve(str(path), 2).name == "physical"  # the file's default
+    assert resolve(str(path), 2).name == "robot"  # the file's default
 
 
 def test_legacy_outputs_file_loads(tmp_path):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from biped_oc.controller import Controller
+from biped_oc.exceptions import StateError
 from biped_oc.optimization import (
     Settings,
     case1_outputs,
@@ -183,3 +184,56 @@ def test_searches_side_by_side_find_what_they_find_alone(ctx):
         together = run_concurrently([functools.partial(optimize, st, ctx, pool) for st in runs], pool)
     assert [r.best["x"] for r in together] == alone
     assert alone[0] != alone[1]
+
+
+def test_a_designs_parameters_build_it_back(ctx):
+    """Parameterization.parameters inverts Parameterization.design (a search's warm start)."""
+    for case in (1, 2):
+        d = ctx.designs.get("physical", case)
+        st = Settings.of("robot", case=case, H_Tp=None if case == 1 else d.H_Tp.tolist())
+        param = st.parameterization()
+        back = param.design(param.parameters(d))
+        a, b = Controller.from_design(ctx.robot, ctx.gait, d), Controller.from_design(ctx.robot, ctx.gait, back)
+        q, v, _ = ctx.gait.evaluate(0.2)
+        np.testing.assert_allclose(a.solve(0.2, q + 0.01, v).u, b.solve(0.2, q + 0.01, v).u, rtol=1e-9, atol=1e-9)
+        assert back.Kp[0] == pytest.approx(d.Kp[0]) and back.correction == pytest.approx(d.correction)
+
+
+def test_the_robot_objective_adds_its_walks(ctx):
+    """The robot objective is the physical value plus w (1 - score); its score is the trial's walks
+    (a robot that walks and settles 1, one that falls half its fraction of steps), and its s* is
+    measured in the sampled loop."""
+    from biped_oc.optimization.objectives import robot_score
+
+    st = Settings.of("robot", case=2, H_Tp=ctx.designs.get("physical", 1).H_Tp.tolist(), robot_n=2, robot_steps=6,
+                     robot_scales=[2.0])
+    x = st.parameterization().parameters(ctx.designs.get("physical", 2))
+    phys = Settings.of("physical", case=2, H_Tp=st.H_Tp)
+    a = evaluate(ctx, st.parameterization(), st.objective_spec(), x)
+    b = evaluate(ctx, phys.parameterization(), phys.objective_spec(), x)
+    assert a.robot_score is not None and b.robot_score is None
+    assert a.f == pytest.approx(b.f + (1.0 - a.robot_score))
+    score, outcomes = robot_score(Controller.from_design(ctx.robot, ctx.gait, st.parameterization().design(x)),
+                                  st.objective_spec().robot)
+    assert len(outcomes) == 3 and outcomes[-1].scale == 2.0 and score == pytest.approx(a.robot_score)
+    assert score == pytest.approx(np.mean([1.0 if o.ok else 0.5 * o.steps / 6 for o in outcomes]))
+    assert st.walk_options().loop.rate == 1000.0 and phys.walk_options().loop.rate is None
+
+
+def test_the_clf_parameters_are_searched_with_the_outputs(ctx):
+    """search_clf adds the CLF-QP's c and log10 weight to the parameters (clipped to their ranges),
+    keeps the template's nominal, and needs controller='clf'."""
+    from biped_oc.design import CLFParameters
+    from biped_oc.optimization.objectives import CLF_C_RANGE
+
+    d = ctx.design(2, "physical").with_(controller="clf", clf=CLFParameters(0.7, 30.0, "zero"))
+    st = Settings.of("physical", case=2, H_Tp=d.H_Tp.tolist(), controller="clf", search_clf=True, clf_nominal="zero")
+    p = st.parameterization()
+    x = p.parameters(d)
+    assert x.size == p.size == 20 + 4 and x[-2:] == pytest.approx([0.7, np.log10(30.0)])
+    back = p.design(x)
+    assert back.clf.c == pytest.approx(0.7) and back.clf.weight == pytest.approx(30.0) and back.clf.nominal == "zero"
+    assert p.design(np.r_[x[:-2], 99.0, 1.0]).clf.c == CLF_C_RANGE[1]
+    assert st.start(3).size == p.size and st.stds(x)[-2:].tolist() == pytest.approx([0.2 / st.sigma0, 1.0 / st.sigma0])
+    with pytest.raises(StateError, match="needs controller='clf'"):
+        Settings.of("physical", case=1, search_clf=True).validate()

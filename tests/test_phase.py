@@ -135,7 +135,7 @@ def test_relative_degree_and_decoupling_matrix(case, state_ctrl, held):
     c = state_ctrl[case]
     q, v, a = held.evaluate(0.2)
     q, v = q + 0.01, v - 0.05
-    M, h, Y, phi0, _ = c._io_terms(0.2, q, v, None)
+    M, h, Y, phi0 = c._io_terms(0.2, q, v, None)[:4]
     e, de, P, cc, *_ = c._state.errors(q, v)
 
     def residual(acc):

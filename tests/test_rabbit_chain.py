@@ -105,7 +105,7 @@ def test_every_design_family_is_shipped(rctx):
         for case in (1, 2):
             d = rctx.design(case, family)
             assert d.gait_digest == rctx.gait.digest()
-    assert rctx.design(2, "default").name == "physical" and rctx.design(1, "default_state").phase == "state"
+    assert rctx.design(2, "default").name == "robot" and rctx.design(1, "default_state").phase == "state"
 
 
 @pytest.mark.slow

@@ -15,8 +15,9 @@ from biped_oc.reproduce import DERIVED, DESIGN_RUNS, LIBRARY_DESIGNS, RAMP_DESIG
 from biped_oc.studies import SerialExecutor
 
 TINY = dict(gait="shipped", budget_paper=(16, 16), budget_robust=(16, 16), budget_physical=(8, 8), restarts=1, top_k=1,
-            basin_max=0.5, basin_tol=0.5, walk_steps=2, grid=2, grid_steps=1, ramp_steps=2, budget_robot=(2, 2),
-            robot_robots=1, robot_steps=2, loop_variants=2, loop_robots=2, loop_rates=(250.0,))
+            basin_max=0.5, basin_tol=0.5, walk_steps=2, grid=2, grid_steps=1, ramp_steps=2,
+            robot_rounds=({"budget": (2, 2), "robot_n": 1, "robot_steps": 2},), loop_variants=2, loop_robots=2,
+            loop_rates=(250.0,))
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +75,8 @@ def test_report_files(first_run, robot, gait):
     # the loops: s* and drawn robots per variant, the rate sweep, the sampled ramps; table E and its figures
     loops = results["loops"]
     assert set(loops["variants"]) == {"1 kHz", "500 Hz"} and loops["robots"] == 2
-    assert {"robot_case1|1 kHz", "robot_case2|500 Hz", "robot_case2|250 Hz", "physical_case1|1 kHz"} <= set(loops["s_star"])
+    assert {"robot_case1|1 kHz", "robot_case2|500 Hz", "robot_case2|250 Hz"} <= set(loops["s_star"])
+    assert "physical_case1|1 kHz" in loops["ensembles"] and "physical_case1|1 kHz" not in loops["s_star"]
     assert "physical_case1|500 Hz" not in loops["ensembles"]  # the brief designs walk the first variant only
     assert all(e["n"] == 2 and len(e["plants"]) == 2 for e in loops["ensembles"].values())
     assert len(loops["ramps"]) == 2 * 4 and {r["design"] for r in loops["ramps"]} == {"robot"}
@@ -126,16 +128,34 @@ def test_a_rerun_resumes_every_stage(first_run):
 
 
 @pytest.mark.slow
-def test_a_changed_plan_recomputes_that_stage_and_the_later_ones(first_run):
+def test_a_changed_plan_recomputes_that_stage(first_run):
     out, _, _ = first_run
     logs = []
-    changed = Reproduction(out, Plan(**{**TINY, "grid_steps": 2}), SerialExecutor(), log=logs.append).run()
+    changed = Reproduction(out, Plan(**{**TINY, "loop_seed": 2}), SerialExecutor(), log=logs.append).run()
     resumed = [line.split("]")[0][1:] for line in logs if "(resume)" in line]
     recomputed = [line.split("]")[0][1:] for line in logs if "running" in line]
-    assert resumed == ["gait", "designs", "robot"] and recomputed == ["basins", "convergence", "ramps", "loops"]
-    stored = json.loads((out / "stage_basins.json").read_text())
-    assert stored["plan"]["grid_steps"] == 2 and changed["plan"]["grid_steps"] == 2
+    assert resumed == ["gait", "designs", "robot", "basins", "convergence", "ramps"] and recomputed == ["loops"]
+    stored = json.loads((out / "stage_loops.json").read_text())
+    assert stored["plan"]["loop_seed"] == 2 and changed["plan"]["loop_seed"] == 2 and changed["loops"]["seed"] == 2
 
+
+def test_a_recomputed_stage_recomputes_the_later_ones(tmp_path):
+    """Stages run in order of dependence: once one is recomputed (its plan fields changed), every
+    later one is too, even if its own fields did not change (stub stages, the real bookkeeping)."""
+    made = []
+
+    def stages(rep):
+        return {name: (lambda name=name: made.append(name) or {"made": name}) for name in ("basins", "ramps", "loops")}
+
+    rep = Reproduction(tmp_path, Plan(**TINY), SerialExecutor(), log=lambda *_: None)
+    assert rep._stages(stages(rep)) == [{"made": "basins"}, {"made": "ramps"}, {"made": "loops"}]
+    rep = Reproduction(tmp_path, Plan(**TINY), SerialExecutor(), log=lambda *_: None)
+    made.clear()
+    rep._stages(stages(rep))
+    assert made == []  # all resumed
+    rep = Reproduction(tmp_path, Plan(**{**TINY, "ramp_steps": 3}), SerialExecutor(), log=lambda *_: None)
+    rep._stages(stages(rep))
+    assert made == ["ramps", "loops"]  # basins kept, ramps changed, loops after it
 
 def _ship():
     """apps/ship.py as a module (apps are scripts, not part of the package)."""
@@ -208,3 +228,29 @@ def test_run_concurrently_keeps_order_and_errors_and_runs_in_process_work_in_ord
     serial, seen = SerialExecutor(), []
     run_concurrently([lambda i=i: seen.append((i, threading.get_ident())) for i in range(3)], serial)
     assert seen == [(i, threading.get_ident()) for i in range(3)]
+
+
+@pytest.mark.slow
+def test_the_robot_family_is_searched_in_rounds_from_the_physical_designs(first_run):
+    """Plan.robot = "search": each round's two-step search starts where the last ended (the first at
+    the run's physical designs), Case 2 on its round's Case 1 H_Tp; the last round is the family."""
+    from biped_oc.optimization import OptimizationResult, Settings
+
+    out, _, _ = first_run
+    rounds = ({"budget": (2, 2), "robot_n": 1, "robot_steps": 2},
+              {"budget": (2, 2), "robot_n": 1, "robot_steps": 2, "robot_seed": 7, "robot_scales": [1.0]})
+    rep = Reproduction(out, Plan(**{**TINY, "robot": "search", "robot_rounds": rounds}), SerialExecutor(),
+                       log=lambda *_: None)
+    got = rep.robot_designs({})
+    assert got["source"] == "search" and len(got["rounds"]) == 2 and got["case2"] == got["rounds"][1]["case2"]
+    first, second = (OptimizationResult.from_dict(r["case1"]) for r in got["rounds"])
+
+    def start_of(result, design):
+        return Settings(**result.settings).parameterization().parameters(design).tolist()
+
+    assert first.settings["x0"] == pytest.approx(start_of(first, rep.context.designs.get("physical", 1)))
+    assert second.settings["x0"] == pytest.approx(start_of(second, first.design("robot")))
+    for r in got["rounds"]:
+        c1, c2 = (OptimizationResult.from_dict(r[f"case{c}"]) for c in (1, 2))
+        assert c2.settings["H_Tp"] == c1.outputs.H_Tp.tolist() and c2.settings["objective"] == "robot"
+    assert second.settings["robot_seed"] == 7 and second.settings["robot_scales"] == [1.0]

@@ -145,18 +145,21 @@ def test_sensing_errors_are_what_the_sensors_say(c2, x0):
 
 
 def test_the_observer_and_the_touchdown_reset_beat_a_plain_difference(c2, x0):
-    """Velocity error away from the landings (rms) and right after them (max), 16-bit encoders, no IMU noise."""
+    """Velocity error away from the landings (rms: the observer beats a backward difference) and
+    within 10 ms after them (max: the impact-map reset beats the same observer without it, which
+    keeps the pre-impact velocity), 16-bit encoders, no IMU noise. Measured with the shipped Case 2:
+    rms 0.027 against 0.048 rad/s; 0.76 against 7.8 rad/s after the landings."""
     q, v = x0
     out = {}
-    for vel, td in (("difference", "none"), ("observer", "impact")):
+    for vel, td in (("difference", "none"), ("observer", "none"), ("observer", "impact")):
         s = Sensors(imu_noise=0, imu_bias=0, gyro_noise=0, gyro_bias=0, velocity=vel, touchdown=td)
         r = simulate(c2, q, v, steps=2, world="ideal", loop=Loop(1000, 1, s))
         land = np.array([st.t_impact for st in r.steps])
         near = np.any((r.t[:, None] > land) & (r.t[:, None] < land + 0.01), axis=1)
         e = np.abs(r.v_hat - r.v)
-        out[vel] = (np.sqrt(np.mean(e[~near] ** 2)), e[near].max())
-    assert out["observer"][0] < 0.6 * out["difference"][0]
-    assert out["observer"][1] < 0.2 * out["difference"][1]
+        out[vel, td] = (np.sqrt(np.mean(e[~near] ** 2)), e[near].max())
+    assert out["observer", "impact"][0] < 0.6 * out["difference", "none"][0]
+    assert out["observer", "impact"][1] < 0.2 * out["observer", "none"][1]
 
 
 def test_loop_options_are_checked():
@@ -224,3 +227,25 @@ def test_the_touchdown_transient_is_the_impacts_not_a_slip():
     r = simulate(c, q + E_Q, v + E_V, steps=3, world="physical", loop=Loop.sampled(1000, 1))
     assert not r.fell and len(r.steps) == 3
     assert max(s.max_friction_ratio for s in r.steps) > 0.7
+
+
+def test_the_robot_loop_app_measures_and_tabulates(tmp_path, capsys):
+    """apps/robot_loop.py on 2 drawn robots, one loop, a coarse s*: its JSON has every measure and
+    its table a row per design and case; an unknown loop is refused by name."""
+    import json
+
+    from test_controller import load_app
+
+    app = load_app("robot_loop")
+    out = tmp_path / "loop.json"
+    assert app.main(["--robots", "2", "--variants", "1 kHz", "--tol", "3", "--json", str(out)]) == 0
+    got = json.loads(out.read_text())
+    assert set(got["cases"]) == {"default_case1", "default_case2"} and got["versions"]
+    for m in got["cases"].values():
+        assert m["1 kHz"]["n"] == 2 and 0 <= m["1 kHz"]["share"] <= 1 and m["s*"]["s_star"] >= 0
+        assert m["s*"]["trials"] and m["design"]["name"]
+    text = capsys.readouterr().out
+    assert "| Case 1 `default` |" in text and "| Case 2 `default` |" in text
+    with pytest.raises(SystemExit):
+        app.main(["--robots", "1", "--variants", "2 kHz"])
+    assert "unknown loop variants ['2 kHz']" in capsys.readouterr().err

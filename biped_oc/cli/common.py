@@ -125,6 +125,12 @@ def add_loop(p) -> None:
                    help="the controller sees 16-bit encoders, an IMU (noise and bias) and a velocity observer "
                         "instead of the exact state (needs --rate; biped_oc.sensing)")
     g.add_argument("--sensor-seed", type=int, default=0, metavar="SEED", help="seed of the sensors' noise (default 0)")
+    g.add_argument("--velocity", choices=("observer", "filter", "difference"), default="observer",
+                   help="with --sensors: the joint velocities from a model-predicting filter (default), a plain "
+                        "filtered difference or the backward difference of the encoders")
+    g.add_argument("--touchdown", choices=("impact", "none"), default="impact",
+                   help="with --sensors: reset the velocity estimate by the model's impact map at the contact signal "
+                        "(default) or not")
 
 
 def loop(args):
@@ -138,7 +144,8 @@ def loop(args):
             raise StateError("--delay and --sensors belong to a sampled loop: give --rate HZ too")
         return Loop.continuous()
     delay = 1 if args.delay is None else args.delay
-    return Loop(args.rate, delay, Sensors(seed=args.sensor_seed) if args.sensors else None)
+    sensors = Sensors(velocity=args.velocity, touchdown=args.touchdown, seed=args.sensor_seed) if args.sensors else None
+    return Loop(args.rate, delay, sensors)
 
 
 def add_spread(p) -> None:

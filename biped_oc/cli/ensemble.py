@@ -70,6 +70,8 @@ def add_parser(sub) -> None:
     add_context(p)
     add_cases(p)
     p.add_argument("--robots", type=positive_int, default=100, help="robots to draw (default 100)")
+    p.add_argument("--kp", type=positive_float, default=None,
+                   help="override the design's K_p [1/s (Case 2), 1/s^2 (Case 1)] (Kd then 2 sqrt(Kp))")
     add_spread(p)
     p.add_argument("--steps", type=positive_int, default=15, help="steps of each walk (default 15)")
     p.add_argument("--scale", type=positive_float, default=1.0, help="multiple of the Fig. 2 errors (default 1)")

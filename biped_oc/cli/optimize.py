@@ -27,8 +27,13 @@ def run(args) -> int:
             H_Tp = ctx.design(1, which).H_Tp.tolist()
         for case in sorted(args.case):
             budget = args.budget[case - 1] if len(args.budget) > 1 else args.budget[0]
+            robot = {}
+            if args.objective == "robot":
+                robot = dict(robot_n=args.robots, robot_steps=args.robot_steps, sigma0=0.1, restarts=1)
             st = Settings.of(args.objective, case=case, budget=budget, seed=args.seed, H_Tp=H_Tp if case == 2 else None,
-                             **fixed)
+                             **fixed, **robot)
+            if args.start:  # a warm start: that design's parameters
+                st.x0 = st.parameterization().parameters(ctx.design(case, args.start)).tolist()
             ckpt = None if args.no_checkpoint else ckpt_dir / f"case{case}_{name}.json"
             if ckpt and not args.resume and ckpt.exists():
                 ckpt.unlink()
@@ -36,6 +41,7 @@ def run(args) -> int:
             b = r.best
             print(f"Case {case} ({name}, {st.world} world): lambda_s = {b['lambda_s']:.5g}, transient gain {b['gain']:.4g}, "
                   f"decoupling cond {b['cond']:.4g}" + (f", s* = {b['s_star']:.3g}" if "s_star" in b else "")
+                  + (f", drawn robots' score {b['robot_score']:.3g}" if b.get("robot_score") is not None else "")
                   + f"  [{r.evaluations} evaluations, {r.elapsed_s:.0f} s]")
             if case == 1:
                 H_Tp = r.outputs.H_Tp.tolist()
@@ -59,8 +65,13 @@ def add_parser(sub) -> None:
                                    "K_p and the post-impact correction searched, s* in the physical world); writes "
                                    "(or merges into) a design file.")
     add_context(p)
-    p.add_argument("--objective", choices=["paper", "robust", "physical"], default="paper",
-                   help="objective (default paper)")
+    p.add_argument("--objective", choices=["paper", "robust", "physical", "robot"], default="paper",
+                   help="objective (default paper; robot: the physical one plus walks of drawn robots in a robot's "
+                        "sampled loop, biped_oc.optimization.objectives)")
+    p.add_argument("--start", metavar="NAME", default=None,
+                   help="start the search at this design's parameters (robot: e.g. physical)")
+    p.add_argument("--robots", type=positive_int, default=8, help="robot objective: drawn robots walked (default 8)")
+    p.add_argument("--robot-steps", type=positive_int, default=10, help="robot objective: steps of each walk (default 10)")
     p.add_argument("--phase", choices=["time", "state"], default="time",
                    help="phase of the reference: the paper's time rho, or the state phase tau(q) (default time)")
     p.add_argument("--kp", type=positive_float, default=None,

@@ -15,7 +15,11 @@ def run(args) -> int:
     robot = load_robot(args.robot)
     out = Path(args.out) if args.out else Path("results/reproduce") / robot.name
     with executor(args) as ex:
-        plan = Plan.quick() if args.quick else Plan()
+        if args.quick and args.full:
+            from ..exceptions import StateError
+
+            raise StateError("--quick and --full are two sizes of the run: give one")
+        plan = Plan.quick() if args.quick else Plan.full() if args.full else Plan()
         overview = args.out is None  # the default layout results/reproduce/<robot>/ gets an index of robots
         Reproduction(out, plan, ex, robot=robot, workers=args.workers, fresh=args.fresh, overview=overview,
                      log=lambda m: print(m, file=sys.stderr, flush=True)).run()
@@ -27,11 +31,14 @@ def add_parser(sub) -> None:
     p = sub.add_parser("reproduce", help="the whole chain from scratch: gait, optimizations, walks, basins, ramps, report",
                        description="Design the gait, run the two-step optimization with the paper's, the robust and "
                                    "the physical objective (time and state phase), the Fig. 2-4 experiments and the "
-                                   "basin maps in the ideal and the physical world, and write a report folder. A "
-                                   "rerun resumes the finished stages.")
+                                   "basin maps in the ideal and the physical world, the sampled-loop and drawn-robot "
+                                   "studies, and write a report folder. A rerun resumes the finished stages.")
     add_robot(p)
     p.add_argument("--out", default=None, help="report folder (default results/reproduce/<robot>)")
     p.add_argument("--quick", action="store_true", help="a reduced run (CI)")
+    p.add_argument("--full", action="store_true",
+                   help="the larger run: the robot family searched again, 100 drawn robots in every loop variant, "
+                        "s* to 0.1 (about an hour on 2 cores)")
     p.add_argument("--fresh", action="store_true", help="recompute every stage (default: resume finished stages)")
     add_executor(p, "run walks and evaluations")
     p.set_defaults(func=run)

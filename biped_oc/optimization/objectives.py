@@ -20,7 +20,8 @@
   that falls half the fraction of its steps. The monodromy cannot see what this objective is
   for: on the model the step map does not depend on ``K_p`` (the correction holds the outputs
   on their blend), while on a drawn robot the gain is what rejects the model's error, and the
-  sampled loop bounds it (:mod:`biped_oc.sampled`).
+  sampled loop bounds it (:mod:`biped_oc.sampled`). With ``w_flip`` a negative step-map
+  eigenvalue left of -:data:`FLIP_FLOOR` costs too (a drawn robot's walk limps when one reaches -1).
 
 A candidate is a :class:`~biped_oc.design.Design` built by :class:`Parameterization` from the
 parameter vector: the output parameters, and with ``gains`` also ``log10 K_p`` and the
@@ -53,19 +54,31 @@ LOG_KP_RANGE = (1.0, 5.0)
 slower than a step or stiffer than the integrators need."""
 CORRECTION_RANGE = (0.0, 0.8)
 """Searched post-impact correction length, as a fraction of T."""
+CLF_C_RANGE = (0.05, 4.0)
+"""Searched CLF-QP decay ``c`` (:class:`~biped_oc.design.CLFParameters`): from a tenth of
+Case 1's ``c_max`` (0.586 at ``K_d = 2 sqrt(K_p)``) to twice Case 2's (2)."""
+LOG_WEIGHT_RANGE = (0.0, 6.0)
+"""Searched ``log10`` of the CLF-QP's relaxation weight."""
+FLIP_FLOOR = 0.25
+"""A step-map eigenvalue left of ``-FLIP_FLOOR`` costs ``w_flip`` per unit (``w_flip`` 0: no cost): on
+a robot that is not the model such an eigenvalue moves to -1 first, and the walk limps (a period-2
+gait: a flip). The paper robot's time-phase Case 1 designs have one at -0.52 to -0.57."""
 
 
 @dataclass(frozen=True)
 class Parameterization:
     """How a parameter vector becomes a design: Case 1 (a null direction, 5 numbers) or
-    Case 2 with ``H_Tp`` fixed (the 20 entries of ``H H_Tv``), and with ``gains`` two more
-    numbers, ``log10 K_p`` and the correction. ``template``: the design's fixed fields
-    (``Kp``, ``correction``, ``controller``, ``extension``, ``phase``)."""
+    Case 2 with ``H_Tp`` fixed (the 20 entries of ``H H_Tv``), with ``gains`` two more
+    numbers, ``log10 K_p`` and the correction, and with ``clf`` two more, the CLF-QP's decay
+    ``c`` and ``log10`` of its relaxation weight (:data:`CLF_C_RANGE`, :data:`LOG_WEIGHT_RANGE`).
+    ``template``: the design's fixed fields (``Kp``, ``correction``, ``controller``,
+    ``extension``, ``phase``, ``clf``)."""
 
     case: int
     H_Tp: tuple | None = None
     gains: bool = False
     template: tuple = ()
+    clf: bool = False
 
     def __post_init__(self):
         if self.case not in (1, 2):
@@ -82,7 +95,7 @@ class Parameterization:
 
     @property
     def size(self) -> int:
-        return self.n_outputs + 2 * self.gains
+        return self.n_outputs + 2 * self.gains + 2 * self.clf
 
     def outputs(self, x, name: str = ""):
         x = np.asarray(x, dtype=float)[: self.n_outputs]
@@ -98,6 +111,8 @@ class Parameterization:
         x = case1_parameters(out) if self.case == 1 else out.Yv.ravel()
         if self.gains:
             x = np.r_[x, np.log10(design.Kp[0]), design.correction]
+        if self.clf:
+            x = np.r_[x, design.clf.c, np.log10(design.clf.weight)]
         return np.asarray(x, dtype=float)
 
     def design(self, x, name: str = "candidate"):
@@ -111,6 +126,13 @@ class Parameterization:
             fields["Kp"] = 10.0 ** float(np.clip(x[self.n_outputs], *LOG_KP_RANGE))
             fields["correction"] = float(np.clip(x[self.n_outputs + 1], *CORRECTION_RANGE))
             fields.pop("Kd", None)
+        if self.clf:
+            from ..design import CLFParameters
+
+            i = self.n_outputs + 2 * self.gains
+            nominal = fields["clf"].nominal if fields.get("clf") is not None else "io"
+            fields["clf"] = CLFParameters(float(np.clip(x[i], *CLF_C_RANGE)),
+                                          10.0 ** float(np.clip(x[i + 1], *LOG_WEIGHT_RANGE)), nominal)
         return Design(name, self.case, out.H_Tp, out.H_Tv if self.case == 2 else None, **fields)
 
 
@@ -127,6 +149,9 @@ class RobotTrial:
         rates: control rates [Hz]; delay: ticks of delay; sensors: with the robot's sensors
             (:class:`~biped_oc.sensing.Sensors`) or on the exact state.
         weight: ``w_robot``, the weight of ``1 - score`` in the objective.
+        scales: the model itself is walked too, from these multiples of the Fig. 2 errors, at
+            ``rates[0]`` with one tick of delay on the exact state (the basin the drawn robots do
+            not measure: s* in the sampled loop); each such walk counts as one robot.
     """
 
     n: int = 8
@@ -137,6 +162,7 @@ class RobotTrial:
     delay: int = 1
     sensors: bool = True
     weight: float = 1.0
+    scales: tuple = ()
 
     def loops(self):
         from ..sensing import Sensors
@@ -167,11 +193,16 @@ def robot_score(controller, trial: RobotTrial) -> tuple[float, list]:
     from ..simulation import World
     from ..studies import E_Q, E_V, WalkJob, WalkOptions, walk
 
+    from ..simulation import Loop
+
     loops = trial.loops()
     outcomes = []
     for i, plant in enumerate(trial.plants(controller.robot, controller.gait)):
         opts = WalkOptions(world=World.physical(), loop=loops[i % len(loops)].with_seed(i), plant=plant)
         outcomes.append(walk(WalkJob(controller, E_Q, E_V, trial.steps, opts)))
+    model = WalkOptions(world=World.physical(), loop=Loop.sampled(trial.rates[0], trial.delay))
+    for s in trial.scales:
+        outcomes.append(walk(WalkJob(controller, s * E_Q, s * E_V, trial.steps, model, scale=s)))
     score = np.mean([1.0 if o.ok else 0.5 * o.steps / trial.steps for o in outcomes])
     return float(score), outcomes
 
@@ -186,6 +217,7 @@ class Objective:
     w_gain: float = 0.1
     w_cond: float = 0.2
     robot: RobotTrial | None = None
+    w_flip: float = 0.0
 
     def __post_init__(self):
         if self.kind not in OBJECTIVES:
@@ -193,14 +225,19 @@ class Objective:
         if self.kind == "robot" and self.robot is None:
             object.__setattr__(self, "robot", RobotTrial())
 
-    def value(self, lam: float, gain: float, cond: float, stable: bool) -> float:
+    def value(self, lam: float, gain: float, cond: float, stable: bool, eigenvalues=()) -> float:
+        """The objective of a candidate from its monodromy's measures (``eigenvalues``: the step
+        map's, for the flip term ``w_flip max(0, -min Re lambda - FLIP_FLOOR)``)."""
         if not stable:
             return PENALTY_UNSTABLE + min(lam, LAMBDA_CAP)
         if self.kind == "paper":
             return lam
         # robust, physical and robot (whose walks are added by evaluate)
+        flip = 0.0
+        if self.w_flip and len(eigenvalues):
+            flip = self.w_flip * max(0.0, -float(np.min(np.real(eigenvalues))) - FLIP_FLOOR)
         return (max(lam, self.lambda_floor) + self.w_gain * np.log10(max(gain, 1.0))
-                + self.w_cond * max(0.0, np.log10(cond / COND_REF)))
+                + self.w_cond * max(0.0, np.log10(cond / COND_REF)) + flip)
 
 
 @dataclass(frozen=True)
@@ -248,7 +285,7 @@ def evaluate(context: Context, param: Parameterization, objective: Objective, x,
     if not np.isfinite(lam) or not np.isfinite(gain):
         return Candidate(x.tolist(), PENALTY_INVALID, error="non-finite monodromy")
     stable = m.a1_ok and m.a2_ok and m.a3_ok
-    f = float(objective.value(lam, gain, m.decoupling_cond, stable))
+    f = float(objective.value(lam, gain, m.decoupling_cond, stable, m.step_eigenvalues))
     score = None
     if objective.kind == "robot" and stable:
         score, _ = robot_score(c, objective.robot)

@@ -24,8 +24,8 @@ from ..design import Design
 from ..exceptions import OptimizationError, StateError
 from ..model import NQ
 from ..outputs import Outputs
-from .objectives import (CORRECTION_RANGE, LOG_KP_RANGE, OBJECTIVES, Candidate, Objective, Parameterization, RobotTrial,
-                         evaluate)
+from .objectives import (CLF_C_RANGE, CORRECTION_RANGE, LOG_KP_RANGE, LOG_WEIGHT_RANGE, OBJECTIVES, Candidate,
+                         Objective, Parameterization, RobotTrial, evaluate)
 from .parameterization import case2_start
 
 _IN_PROCESS = threading.Lock()
@@ -40,6 +40,8 @@ CASE1_START = (0.3931394725234767, -0.49291114130766517, -0.3112679142998585, 0.
 robots; ``Settings.x0`` overrides it."""
 GAIN_STD = (0.5, 0.1)
 """CMA-ES's initial steps of log10 K_p and of the correction (fraction of T)."""
+CLF_STD = (0.2, 1.0)
+"""CMA-ES's initial steps of the CLF-QP's decay c and of log10 of its relaxation weight."""
 DISTINCT = 1e-2
 """Two candidates are distinct when their unit parameter vectors differ by more than this."""
 
@@ -76,9 +78,14 @@ class Settings:
         controller, correction, extension, phase, regulator: the design's fixed options (see
             :class:`~biped_oc.design.Design`); with ``search_gains`` K_p and the correction are
             searched too (``Kp`` and ``correction`` are then the start).
-        robot_n, robot_steps, robot_seed, robot_spread, robot_rates, robot_sensors, w_robot: the
+        clf_c, clf_weight, clf_nominal: the CLF-QP's parameters (``controller="clf"``,
+            :class:`~biped_oc.design.CLFParameters`); with ``search_clf`` ``c`` and ``log10`` of
+            the weight are searched too (from these).
+        robot_n, robot_steps, robot_seed, robot_spread, robot_rates, robot_sensors, w_robot, robot_scales: the
             ``robot`` objective's walks (:class:`~biped_oc.optimization.objectives.RobotTrial`);
             its s* is measured in the sampled loop at ``robot_rates[0]`` with one tick of delay.
+        w_flip: the weight of a negative step-map eigenvalue (robust, physical and robot objectives;
+            :data:`~biped_oc.optimization.objectives.FLIP_FLOOR`).
     """
 
     case: int = 1
@@ -106,6 +113,10 @@ class Settings:
     phase: str = "time"
     regulator: float = 0.0
     search_gains: bool = False
+    clf_c: float = 1.0
+    clf_weight: float = 1000.0
+    clf_nominal: str = "io"
+    search_clf: bool = False
     robot_n: int = 8
     robot_steps: int = 10
     robot_seed: int = 1000
@@ -113,6 +124,8 @@ class Settings:
     robot_rates: list = field(default_factory=lambda: [1000.0, 500.0])
     robot_sensors: bool = True
     w_robot: float = 1.0
+    robot_scales: list = field(default_factory=list)
+    w_flip: float = 0.0
 
     def validate(self) -> None:
         if self.case not in (1, 2):
@@ -144,14 +157,21 @@ class Settings:
     def parameterization(self) -> Parameterization:
         template = {"Kp": self.Kp, "correction": self.correction, "controller": self.controller,
                     "extension": self.extension, "phase": self.phase, "regulator": self.regulator}
-        return Parameterization(self.case, self.H_Tp, self.search_gains, tuple(template.items()))
+        if self.controller == "clf":
+            from ..design import CLFParameters
+
+            template["clf"] = CLFParameters(self.clf_c, self.clf_weight, self.clf_nominal)
+        elif self.search_clf:
+            raise StateError("search_clf searches the CLF-QP's parameters: it needs controller='clf'")
+        return Parameterization(self.case, self.H_Tp, self.search_gains, tuple(template.items()), self.search_clf)
 
     def objective_spec(self) -> Objective:
         trial = None
         if self.objective == "robot":
             trial = RobotTrial(self.robot_n, self.robot_steps, self.robot_seed, self.robot_spread,
-                               tuple(float(r) for r in self.robot_rates), 1, self.robot_sensors, self.w_robot)
-        return Objective(self.objective, self.intervals, self.lambda_floor, self.w_gain, self.w_cond, trial)
+                               tuple(float(r) for r in self.robot_rates), 1, self.robot_sensors, self.w_robot,
+                               tuple(float(x) for x in self.robot_scales))
+        return Objective(self.objective, self.intervals, self.lambda_floor, self.w_gain, self.w_cond, trial, self.w_flip)
 
     def walk_world(self):
         from ..simulation import World
@@ -180,6 +200,8 @@ class Settings:
         if self.x0 is not None and restart == 0:
             return np.asarray(self.x0, dtype=float)
         gains = np.array([np.log10(self.Kp), self.correction]) if self.search_gains else np.zeros(0)
+        if self.search_clf:
+            gains = np.r_[gains, self.clf_c, np.log10(self.clf_weight)]
         if restart > 0:
             rng = np.random.default_rng([self.seed, restart])
             if self.case == 1:
@@ -188,7 +210,9 @@ class Settings:
                 base = case2_start(self.H_Tp)
                 x = base * (1.0 + RESTART_SPREAD * rng.normal(size=base.size))
             if self.search_gains:
-                gains = np.array([rng.uniform(*LOG_KP_RANGE), rng.uniform(*CORRECTION_RANGE)])
+                gains[:2] = [rng.uniform(*LOG_KP_RANGE), rng.uniform(*CORRECTION_RANGE)]
+            if self.search_clf:
+                gains[-2:] = [rng.uniform(*CLF_C_RANGE), rng.uniform(*LOG_WEIGHT_RANGE)]
             return np.r_[x, gains]
         if self.case == 1:  # a fixed start, independent of what the package ships as default
             return np.r_[CASE1_START, gains]
@@ -202,7 +226,9 @@ class Settings:
         if self.case == 2:  # H H_Tv entries ~ 1/k: relative to their size
             out[:n] = float(np.sqrt(np.mean(x_start[:n] ** 2)))
         if self.search_gains:
-            out[n:] = [GAIN_STD[0] / self.sigma0, GAIN_STD[1] / self.sigma0]
+            out[n:n + 2] = [GAIN_STD[0] / self.sigma0, GAIN_STD[1] / self.sigma0]
+        if self.search_clf:
+            out[-2:] = [CLF_STD[0] / self.sigma0, CLF_STD[1] / self.sigma0]
         return out
 
 
