@@ -166,7 +166,7 @@ class GaitSpec:
     def robust(cls, **kwargs) -> "GaitSpec":
         """The request of the shipped gaits: clearance over the middle 40 % of the step, a
         single-support friction ratio within half of mu, and impact margins for landings
-        from 10 % early to 10 % late (the timing-robustness issue)."""
+        from 10 % early to 10 % late."""
         return cls(**{"clearance_window": (0.3, 0.7), "friction_path": 0.5, "band": (0.9, 0.95, 1.05, 1.1),
                       "torque_limit": 60.0, **kwargs})
 

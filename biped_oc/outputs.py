@@ -194,7 +194,7 @@ class Outputs(OutputFunction):
         The default ``"robust"`` set is made for the IO law at the paper's ``K_p = 40000``,
         the :class:`~biped_oc.controller.Controller` default, so ``Controller(robot, gait,
         Outputs.default(case))`` is a stable controller of the ideal world. The shipped
-        ``"default"`` design (the physical one) needs its own ``K_p`` and correction: build it
+        ``"default"`` design (the robot family) needs its own ``K_p`` and correction: build it
         with ``Controller.from_design(robot, gait, case)``.
         """
         from .design import shipped_designs

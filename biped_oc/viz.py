@@ -1,4 +1,4 @@
-"""Meshcat playback of gaits and simulations in a browser (issue 8).
+"""Meshcat playback of gaits and simulations in a browser.
 
 This module is optional: ``biped_oc/__init__.py`` does not import it, so ``import
 biped_oc`` neither imports meshcat nor starts a server. A :class:`Player` starts its
