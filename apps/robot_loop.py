@@ -17,7 +17,8 @@ With ``--design a,b,...`` several designs are measured and ``--variants`` choose
 (names of :data:`biped_oc.reproduce.LOOP_VARIANTS`); the measures end in a Markdown table.
 
 Run: ``python apps/robot_loop.py [--robot paper] [--design default] [--robots 100] [--workers 2]``
-(paper robot: about 10 min on 2 cores with 100 robots).
+(paper robot, 100 robots, the four default loops: 1103 s on 2 cores that another study shared;
+one loop of one case alone, ``biped-oc ensemble --robots 100 --case 2 --rate 1000``: 70 s).
 """
 
 from __future__ import annotations

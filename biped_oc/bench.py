@@ -539,7 +539,8 @@ def bench_qp(ctx, repeats: int, n: int = QP_STATES, cases=(1, 2), log=None) -> l
     (the same design with ``controller="clf"``), at the states of the design's Fig. 2 walk (physical
     world) where both decide by their QP: the whole law (:meth:`~biped_oc.controller.Controller.solve`:
     dynamics, outputs, the QP's matrices and the solve) and DAQP's solve alone on the same
-    problems; medians over the states of the median of ``repeats`` calls each."""
+    problems (collected in a pass of their own, so that the timed laws call the solver itself);
+    medians over the states (and problems) of the median of ``repeats`` calls each."""
     from . import controller as ctrl_module
     from .controller import Controller
     from .design import CLFParameters
@@ -565,12 +566,14 @@ def bench_qp(ctx, repeats: int, n: int = QP_STATES, cases=(1, 2), log=None) -> l
                 problems.append((args, kw))
                 return solve_qp(*args, **kw)
 
-            ctrl_module.solve_qp = capture
+            ctrl_module.solve_qp = capture  # one pass collects the QPs (each relaxation tried is one)
             try:
-                law = [_median_time(lambda s=s: c.solve(*s, c=cc, check=False), repeats) for s in states]
+                for s in states:
+                    c.solve(*s, c=cc, check=False)
             finally:
                 ctrl_module.solve_qp = solve_qp
-            solve = [_median_time(lambda p=p: solve_qp(*p[0], **p[1]), repeats) for p in problems[::repeats]]
+            law = [_median_time(lambda s=s: c.solve(*s, c=cc, check=False), repeats) for s in states]
+            solve = [_median_time(lambda p=p: solve_qp(*p[0], **p[1]), repeats) for p in problems]
             entry[name] = {"law_us": 1e6 * float(np.median(law)), "solve_us": 1e6 * float(np.median(solve)),
                            "solve_us_max": 1e6 * float(np.max(solve)), "variables": int(problems[0][0][0].shape[0]),
                            "rows": int(problems[0][0][4].shape[0])}

@@ -75,6 +75,10 @@ def c_max(case: int, Kp, Kd=None) -> float:
     """The largest ``c`` the IO law itself satisfies: ``min_i (eps_max / eps_i) / lambda_max(P0_i)``
     (``eps_max`` the slowest output's, which sets the asked rate ``c / eps_max``)."""
     eps, P0, _, _ = rapid_form(case, Kp, Kd)
+    return _c_max(eps, P0)
+
+
+def _c_max(eps: np.ndarray, P0: np.ndarray) -> float:
     return float(np.min(eps.max() / eps / np.linalg.eigvalsh(P0)[:, -1]))
 
 
@@ -109,8 +113,8 @@ class CLFController(ConstrainedController):
         self.clf = clf or CLFParameters()
         case = 1 if self.relative_degree == 2 else 2
         Kd = self.Kd if case == 1 else None
-        self.eps, _, self._A, self._P = rapid_form(case, self.Kp, Kd)
-        self.c_max = c_max(case, self.Kp, Kd)
+        self.eps, P0, self._A, self._P = rapid_form(case, self.Kp, Kd)
+        self.c_max = _c_max(self.eps, P0)
         self.rate = self.clf.c / self.eps.max()  # the asked decay of V [1/s]
 
     def __repr__(self) -> str:

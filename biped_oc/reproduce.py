@@ -101,9 +101,9 @@ ROBOT_ROUNDS = (
 )
 """The robot family's searches (Settings fields of :meth:`~biped_oc.optimization.Settings.of`,
 ``budget`` per case): a first round on 8 drawn robots, then a second on 16 others and the model
-itself from 3x the Fig. 2 errors, the drawn robots' score weighed twice. The second generalizes
-better (drawn robots of another seed, 1 kHz with a tick of delay: 82 % / 96 % for Cases 1 / 2
-against 74 % / 94 % after the first)."""
+itself from 3x the Fig. 2 errors, the drawn robots' score weighed twice. The shipped result, on
+100 robots of another seed (``apps/robot_loop.py``, physical world, 1 kHz with a tick of delay):
+79 % / 99 % walk 15 steps and settle for Cases 1 / 2 (97 % / 100 % walk them)."""
 DERIVED = {
     "paper_qp": ("paper", {"controller": "qp", "extension": "hold"}),
     "paper_state": ("paper", {"phase": "state", "extension": "hold"}),

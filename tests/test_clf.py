@@ -48,7 +48,7 @@ def test_the_rapid_form_solves_its_lyapunov_equation(case):
         worst = min(worst, -Vdot / V * eps.max())
     assert cm <= worst + 1e-9 and worst < 1.2 * cm  # the bound holds and is nearly reached
     if case == 2:
-        assert cm == pytest.approx(2.0 * eps.max() / eps.max())  # P0 = 1/2 for every output
+        assert cm == pytest.approx(2.0)  # P0 = 1/2 for every output: the slowest sets c_max
 
 
 @pytest.mark.parametrize("case", CASES)

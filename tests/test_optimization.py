@@ -237,3 +237,15 @@ def test_the_clf_parameters_are_searched_with_the_outputs(ctx):
     assert st.start(3).size == p.size and st.stds(x)[-2:].tolist() == pytest.approx([0.2 / st.sigma0, 1.0 / st.sigma0])
     with pytest.raises(StateError, match="needs controller='clf'"):
         Settings.of("physical", case=1, search_clf=True).validate()
+
+
+def test_the_flip_term_costs_only_eigenvalues_left_of_its_floor():
+    """w_flip adds w (-min Re lambda - FLIP_FLOOR) for a step-map eigenvalue left of -FLIP_FLOOR, nothing
+    otherwise, and nothing at w_flip 0 (the default)."""
+    from biped_oc.optimization.objectives import FLIP_FLOOR, Objective
+
+    base = Objective("physical").value(0.5, 10.0, 50.0, True)
+    flip = Objective("physical", w_flip=2.0)
+    assert flip.value(0.5, 10.0, 50.0, True, np.array([0.5, -0.2])) == base
+    assert flip.value(0.5, 10.0, 50.0, True, np.array([0.5, -0.6 + 0.1j])) == pytest.approx(base + 2.0 * (0.6 - FLIP_FLOOR))
+    assert Objective("physical").value(0.5, 10.0, 50.0, True, np.array([-0.9])) == base
