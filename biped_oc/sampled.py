@@ -121,23 +121,139 @@ def _relabel_torque(u: np.ndarray) -> np.ndarray:
 _ROWS = ("t", "rho", "step", "q", "v", "u", "y", "F", "stance_foot", "slope", "q_hat", "v_hat")
 
 
+class _Ticks:
+    """The controller's side of a sampled loop, whatever integrates the plant (this module's RK4
+    plant, or MuJoCo: :mod:`biped_oc.mujoco`): at each tick what it reads (its sensors' estimate
+    or the exact state), the contact signal that starts its step (its correction coefficients,
+    the gait library's estimate), its law, the queue of ``delay`` ticks, the motors' bound, and
+    the decoupling check of its ticks; ``rows`` are the walk's dense rows (the plant adds them)."""
+
+    def __init__(self, run, loop, x0: np.ndarray, impact_reset: bool = False, impact_ticks: int = 0):
+        self.run, self.loop = run, loop
+        self.impact_reset = impact_reset and loop.sensors is None
+        self.impact_ticks, self.hold = impact_ticks, 0
+        self.last = None
+        self.base = run.controller
+        self.est = None if loop.sensors is None else loop.sensors.estimator(loop.dt, x0[:NQ], x0[NQ:], self.base.robot)
+        self.limit = run.world.torque_limit
+        self.queue: deque = deque()
+        self.seen, self.relabel = True, False  # the controller's step starts at this tick; its estimator must relabel
+        self.transient, self.held = False, 0  # the touchdown's: torques of the last step still reaching the motors
+        self.T_c, self.c, self.ctrl = 0.0, None, None
+        self.lib: tuple = ([], [], [])  # what the controller measured over its step (the library's estimate)
+        self.estimate = self.estimate_used = (0.0, 0.0)
+        self.rows: list[tuple] = []  # one per tick, in the order of _ROWS
+        self.ctrl_terms, self.ctrl_first, self.ctrl_c = [], 0, None  # its step's decoupling terms, first row
+        self.passed = False  # the plant's: whether the swing foot passed the stance foot in this step
+        self.n = 0
+
+    def tick(self, t: float, x: np.ndarray, k: int):
+        """The tick at ``t`` on the plant's state ``x`` ``(10,)`` in step ``k``: ``(u, rho, y, q_hat,
+        v_hat)``, ``u`` the torque the motors apply until the next tick (saturated)."""
+        run, base, est = self.run, self.base, self.est
+        q, v = x[:NQ], x[NQ:]
+        if est is None:
+            qh, vh = q, v
+        else:
+            if self.relabel:
+                est.touchdown()
+                self.relabel = False
+            qh, vh = est.measure(q, v)
+        if self.seen:  # the contact signal: a new step for the controller
+            if self.n > 0:
+                self.check_decoupling()
+                if base.library is not None:
+                    rho_s, q_s, v_s = (np.array(a) for a in self.lib)
+                    self.estimate = run.estimate(k, rho_s, q_s, v_s, q_s[-1], t)
+            self.ctrl = run.reference(k, self.estimate)
+            self.estimate_used = self.estimate
+            # a soft landing is not over at the contact signal: start on the model's impact map
+            v_c = self.base.robot.impact(*self.last).v if self.impact_reset and self.n > 0 else vh
+            self.T_c, self.c = t, self.ctrl.correction_coefficients(qh, v_c)
+            if v_c is not vh:
+                self.v_hold, self.hold = v_c, self.impact_ticks
+            self.ctrl_c, self.ctrl_terms, self.ctrl_first = self.c, [], len(self.rows)
+            self.lib = ([], [], [])
+            self.seen = False
+        if self.hold > 0:  # the landing's transient: its velocities read as the model's impact map's
+            vh = self.v_hold
+            self.hold -= 1
+        ctrl, rho = self.ctrl, t - self.T_c
+        if rho > ctrl.step_time_limit:
+            tail = "" if self.passed else ": the swing foot never passed the stance foot"
+            raise _Fall(f"no landing within the time limit ({ctrl.step_time_limit:.3f} s){tail}", t)
+        try:
+            u_c, y, status, Y, M = ctrl._tick(rho, qh, vh, self.c)
+        except BipedOCError as exc:
+            raise _Fall(f"controller failed: {exc}", t) from exc
+        self.ctrl_terms.append((Y, M))
+        if base.library is not None:
+            for a, value in zip(self.lib, (rho, qh, vh)):
+                a.append(value)
+        if self.n == 0:
+            self.queue.extend([u_c] * self.loop.delay)
+        self.queue.append(u_c)
+        u = self.queue.popleft()
+        self.transient = self.held > 0  # a torque computed before the last landing
+        self.held = max(self.held - 1, 0)
+        limit = self.limit
+        if limit is not None and max(u.max(), -u.min()) > limit:
+            u = np.clip(u, -limit, limit)
+        if est is not None:
+            est.applied(u)
+        self.status = status
+        self.last = (qh, vh)
+        self.n += 1
+        return u, rho, y, qh, vh
+
+    def landed(self) -> None:
+        """A landing of the plant: the queued torques are relabelled with the legs, and the
+        controller learns of it at its next tick (the contact signal)."""
+        self.queue = deque(_relabel_torque(w) for w in self.queue)
+        self.seen = self.relabel = self.transient = True
+        self.held = len(self.queue)
+
+    def check_decoupling(self) -> None:
+        """The decoupling matrices of the controller's ticks since its step began (the one-state
+        check of :meth:`~biped_oc.controller.Controller.solve`, at once): a fall at the first whose
+        condition number reaches ``COND_MAX``, the rows after it dropped."""
+        if not self.ctrl_terms:
+            return
+        Y, M = (np.array(a) for a in zip(*self.ctrl_terms))
+        bad = np.flatnonzero(~(self.ctrl.decoupling_condition_batch(Y, M) < COND_MAX))
+        if not bad.size:
+            return
+        row = self.ctrl_first + int(bad[0])
+        t, rho, q, v = (self.rows[row][_ROWS.index(k)] for k in ("t", "rho", "q_hat", "v_hat"))
+        del self.rows[row + 1:]
+        self.ctrl_terms = []
+        try:
+            self.ctrl.solve(self.ctrl.gait.check_phase(rho) if self.ctrl._state is None else rho, q, v,
+                            c=self.ctrl_c)
+        except BipedOCError as exc:  # the one-state check's own message
+            raise _Fall(f"controller failed: {exc}", t) from exc
+        raise _Fall("controller failed: the decoupling matrix Y M^-1 B is singular", t)
+
+    def flush(self) -> None:
+        """The dense rows into the run (one chunk)."""
+        if not self.rows:
+            return
+        s = {k: np.array(col, dtype=int if k == "step" else float) for k, col in zip(_ROWS, zip(*self.rows))}
+        self.run.append(s, 0.0, 0, None, 0.0)
+
+
 class _Sampled:
-    """One sampled walk (see the module docstring)."""
+    """One sampled walk on this module's plant (see the module docstring)."""
 
     def __init__(self, run, loop, steps: int):
         self.run, self.loop, self.steps = run, loop, steps
         self.dt = loop.dt
         self.nsub = max(1, math.ceil(self.dt / loop.plant_step - 1e-9))
         self.h = self.dt / self.nsub
-        self.limit = run.world.torque_limit
         self.contact = run.world.contact
-        self.transient, self.held = False, 0  # the touchdown's: torques of the last step still reaching the motors
         self.mu = run.world.mu
-        self.rows: list[tuple] = []  # one per tick, in the order of _ROWS
         self.t_step = run.t
-        self.estimate_used = (0.0, 0.0)
-        # the controller's step: its ticks' decoupling terms (checked at once) and first row
-        self.ctrl, self.ctrl_terms, self.ctrl_first = None, [], 0
+        self.ticks: _Ticks | None = None
 
     # ---------------------------------------------------------------- the plant's steps
     def _new_step(self, k: int):
@@ -147,17 +263,16 @@ class _Sampled:
         self.ode = _PlantODE(self.plant, self.run.plant.friction, self.loop.plant_method)
         self.step_u, self.step_F, self.step_status = [], [], []
         self.passed = False
+        if self.ticks is not None:
+            self.ticks.passed = False
 
     def _check_contact(self, x, fx, t):
         """The physical world's contact at ``x`` with ``fx = f(x, u)`` (a fall at ``t`` if lost)."""
-        self._check_reaction(self.ode.reaction(x, fx), t)
+        check_reaction(self.ode.reaction(x, fx), self.mu, t)
 
-    def _check_reaction(self, F, t):
-        Ft, Fn = F
-        if not Fn > 0:
-            raise _Fall(f"normal ground force <= 0 ({Fn:.4g} N): the stance foot lifts off", t)
-        if abs(Ft) > self.mu * Fn:
-            raise _Fall(f"friction cone violated: |F_t/F_n| = {abs(Ft / Fn):.3f} > mu = {self.mu}", t)
+    @property
+    def transient(self) -> bool:
+        return self.ticks.transient
 
     def _substep(self, x, u, t, h, ev, k1=None):
         """One plant step of length ``h`` from (t, x) with torque ``u`` (``k1 = f(x, u)`` if known),
@@ -184,7 +299,7 @@ class _Sampled:
                 evp = ode.events(xp)
                 if evp[1] < 0:
                     raise _Fall("swing foot below the ground when it passes the stance foot", t + s_pass)
-                self.passed = True
+                self.passed = self.ticks.passed = True
                 if ev1[1] <= 0.0:  # passed and came down within the same plant step
                     return self._land(xp, u, t + s_pass, h - s_pass, evp)
         elif ev1[1] <= 0.0 < ev[1]:
@@ -205,11 +320,11 @@ class _Sampled:
         t_imp = t + s
         if ode.events(xm)[0] <= 0:
             raise _Fall("swing foot came down behind the stance foot", t_imp)
-        self._check_decoupling()  # the controller's ticks of this step, before the landing is recorded
+        self.ticks.check_decoupling()  # the controller's ticks of this step, before the landing is recorded
         qm, vm = xm[:NQ], xm[NQ:]
         samples = {"u": np.array(self.step_u).reshape(-1, 4), "F": np.array(self.step_F).reshape(-1, 2),
                    "status": self.step_status}
-        imp = self.run.land(self.k, self.plant, self.env, self.t_step, t_imp, qm, vm, samples, self.estimate_used)
+        imp = self.run.land(self.k, self.plant, self.env, self.t_step, t_imp, qm, vm, samples, self.ticks.estimate_used)
         self.t_step = t_imp
         if len(self.run.records) == self.steps:
             raise _Done
@@ -217,109 +332,41 @@ class _Sampled:
         x_plus = np.r_[imp.q, imp.v]
         return x_plus, self.ode.events(x_plus), h - s
 
-    def _check_decoupling(self) -> None:
-        """The decoupling matrices of the controller's ticks since its step began (the one-state
-        check of :meth:`~biped_oc.controller.Controller.solve`, at once): a fall at the first whose
-        condition number reaches ``COND_MAX``, the rows after it dropped."""
-        if not self.ctrl_terms:
-            return
-        Y, M = (np.array(a) for a in zip(*self.ctrl_terms))
-        bad = np.flatnonzero(~(self.ctrl.decoupling_condition_batch(Y, M) < COND_MAX))
-        if not bad.size:
-            return
-        row = self.ctrl_first + int(bad[0])
-        t, rho, q, v = (self.rows[row][_ROWS.index(k)] for k in ("t", "rho", "q_hat", "v_hat"))
-        del self.rows[row + 1:]
-        self.ctrl_terms = []
-        try:
-            self.ctrl.solve(self.ctrl.gait.check_phase(rho) if self.ctrl._state is None else rho, q, v,
-                            c=self.ctrl_c)
-        except BipedOCError as exc:  # the one-state check's own message
-            raise _Fall(f"controller failed: {exc}", t) from exc
-        raise _Fall("controller failed: the decoupling matrix Y M^-1 B is singular", t)
-
     # ---------------------------------------------------------------- the loop
     def walk(self, q, v, start_tolerance: float) -> None:
         run = self.run
+        x = np.r_[q, v]
+        self.ticks = _Ticks(run, self.loop, x)
         self._new_step(0)
         self.plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
         try:
             try:
-                self._ticks(np.r_[q, v], run.t)
+                self._walk_ticks(x, run.t)
             finally:
                 if not isinstance(sys.exc_info()[1], _Done):
-                    self._check_decoupling()  # an earlier singular matrix is the fall
+                    self.ticks.check_decoupling()  # an earlier singular matrix is the fall
         except _Done:
             pass
         except _Fall as f:
             run.fall = f
-        self._flush()
+        self.ticks.flush()
 
-    def _ticks(self, x, t0):
-        run, loop, dt, h = self.run, self.loop, self.dt, self.h
-        base = run.controller
-        est = None if loop.sensors is None else loop.sensors.estimator(dt, x[:NQ], x[NQ:], base.robot)
-        queue: deque = deque()
-        seen, relabel = True, False  # the controller's step starts at this tick; its estimator must relabel
-        T_c, c, ctrl = t0, None, None
-        lib_rho, lib_q, lib_v = [], [], []  # what the controller measured over its step (the library's estimate)
-        estimate = (0.0, 0.0)
+    def _walk_ticks(self, x, t0):
+        run, dt, h, ticks = self.run, self.dt, self.h, self.ticks
         ev = self.ode.events(x)
-        add = self.rows.append
-        limit = self.limit
+        add = ticks.rows.append
         n = 0
         while True:
             t = t0 + n * dt
-            q, v = x[:NQ], x[NQ:]
-            if est is None:
-                qh, vh = q, v
-            else:
-                if relabel:
-                    est.touchdown()
-                    relabel = False
-                qh, vh = est.measure(q, v)
-            if seen:  # the contact signal: a new step for the controller
-                if n > 0:
-                    self._check_decoupling()
-                    if base.library is not None:
-                        estimate = run.estimate(self.k, np.array(lib_rho), np.array(lib_q), np.array(lib_v), lib_q[-1], t)
-                ctrl = self.ctrl = run.reference(self.k, estimate)
-                self.estimate_used = estimate
-                T_c, c = t, ctrl.correction_coefficients(qh, vh)
-                self.ctrl_c, self.ctrl_terms, self.ctrl_first = c, [], len(self.rows)
-                lib_rho, lib_q, lib_v = [], [], []
-                seen = False
-            rho = t - T_c
-            if rho > ctrl.step_time_limit:
-                tail = "" if self.passed else ": the swing foot never passed the stance foot"
-                raise _Fall(f"no landing within the time limit ({ctrl.step_time_limit:.3f} s){tail}", t)
-            try:
-                u_c, y, status, Y, M = ctrl._tick(rho, qh, vh, c)
-            except BipedOCError as exc:
-                raise _Fall(f"controller failed: {exc}", t) from exc
-            self.ctrl_terms.append((Y, M))
-            if base.library is not None:
-                lib_rho.append(rho)
-                lib_q.append(qh)
-                lib_v.append(vh)
-            if n == 0:
-                queue.extend([u_c] * loop.delay)
-            queue.append(u_c)
-            u = queue.popleft()
-            self.transient = self.held > 0  # a torque computed before the last landing
-            self.held = max(self.held - 1, 0)
-            if limit is not None and max(u.max(), -u.min()) > limit:
-                u = np.clip(u, -limit, limit)
-            if est is not None:
-                est.applied(u)
+            u, rho, y, qh, vh = ticks.tick(t, x, self.k)
             k1 = self.ode.f(x, u)
             F = self.ode.reaction(x, k1)
-            add((t, rho, self.k, q, v, u, y, F, run.foot_w, self.env[0], qh, vh))
+            add((t, rho, self.k, x[:NQ], x[NQ:], u, y, F, run.foot_w, self.env[0], qh, vh))
             self.step_u.append(u)
             self.step_F.append(F)
-            self.step_status.append(status)
-            if self.contact and not self.transient:
-                self._check_reaction(F, t)
+            self.step_status.append(ticks.status)
+            if self.contact and not ticks.transient:
+                check_reaction(F, self.mu, t)
             # the plant over the tick
             tt = t
             for j in range(self.nsub):
@@ -327,20 +374,21 @@ class _Sampled:
                 tt += h
                 while left is not None:  # landed: the rest of this plant step in the new stance
                     u = _relabel_torque(u)
-                    queue = deque(_relabel_torque(w) for w in queue)
-                    seen = relabel = self.transient = True
-                    self.held = len(queue)
+                    ticks.landed()
                     x, ev, left = (x, ev, None) if left <= 0 else self._substep(x, u, tt - left, left, ev)
-            if self.contact and not self.transient:
+            if self.contact and not ticks.transient:
                 self._check_contact(x, self.ode.f(x, u), t + dt)
             n += 1
 
-    def _flush(self) -> None:
-        """The dense rows into the run (one chunk)."""
-        if not self.rows:
-            return
-        s = {k: np.array(col, dtype=int if k == "step" else float) for k, col in zip(_ROWS, zip(*self.rows))}
-        self.run.append(s, 0.0, 0, None, 0.0)
+
+def check_reaction(F, mu: float, t: float) -> None:
+    """A fall at ``t`` if the ground reaction ``F`` (tangential, normal) [N] is not a contact's:
+    a normal force that is not positive, or a reaction outside the friction cone ``mu``."""
+    Ft, Fn = F
+    if not Fn > 0:
+        raise _Fall(f"normal ground force <= 0 ({Fn:.4g} N): the stance foot lifts off", t)
+    if abs(Ft) > mu * Fn:
+        raise _Fall(f"friction cone violated: |F_t/F_n| = {abs(Ft / Fn):.3f} > mu = {mu}", t)
 
 
 class _Done(Exception):

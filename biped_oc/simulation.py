@@ -108,6 +108,8 @@ class World:
 LOOP_RATE = 1000.0
 """The sampled loop's default control rate [Hz]: a robot's 1 kHz."""
 PLANT_METHODS = ("RK4", "DOP853")
+ENGINES = ("biped_oc", "mujoco")
+"""What integrates a walk: this library (Pinocchio's dynamics, rigid impacts) or MuJoCo."""
 
 
 @dataclass(frozen=True)
@@ -496,8 +498,8 @@ class _StepIntegrator:
         return sol
 
 
-def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | str = "ideal",
-             loop: Loop | str = "continuous", plant=None, force: Schedule = 0.0, slope: Schedule = 0.0,
+def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | str | None = None,
+             loop: Loop | str | None = None, plant=None, engine: str = "biped_oc", force: Schedule = 0.0, slope: Schedule = 0.0,
              method: str = "Radau5", rtol: float = 2e-7, atol: float = 2e-8, max_step: float = np.inf,
              hip_min: float | None = None, start_tolerance: float = 0.03,
              callback: Callable[[StepRecord], None] | None = None, t0: float = 0.0,
@@ -508,13 +510,17 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         controller: the :class:`~biped_oc.controller.Controller` (its robot is the nominal model).
         q0, v0: initial state at phase 0, shape ``(5,)`` [rad], [rad/s].
         steps: number of steps to complete.
-        world: the plant's :class:`World`: ``"ideal"`` (default, the paper's: stance foot
-            glued, unlimited torque), ``"physical"`` (unilateral contact with mu 0.7, |u| <=
-            100 N m) or a ``World(...)``.
-        loop: how the controller drives the plant (:class:`Loop`): ``"continuous"`` (default, the
-            paper's: at every instant, on the exact state), ``"sampled"`` (1 kHz, one tick of
-            delay, exact state), ``"robot"`` (the same with encoders, an IMU and a velocity
-            estimate) or a ``Loop(rate=, delay=, sensors=)`` (:mod:`biped_oc.sampled`).
+        world: the plant's :class:`World`: ``"ideal"`` (the default of this library's engine,
+            the paper's: stance foot glued, unlimited torque), ``"physical"`` (unilateral contact
+            with mu 0.7, |u| <= 100 N m; MuJoCo's default and only kind) or a ``World(...)``.
+        loop: how the controller drives the plant (:class:`Loop`): ``"continuous"`` (the default
+            of this library's engine, the paper's: at every instant, on the exact state),
+            ``"sampled"`` (1 kHz, one tick of delay, exact state; MuJoCo's default), ``"robot"``
+            (the same with encoders, an IMU and a velocity estimate) or a ``Loop(rate=, delay=,
+            sensors=)`` (:mod:`biped_oc.sampled`).
+        engine: ``"biped_oc"`` (default: this library's, Pinocchio's dynamics with rigid impacts)
+            or ``"mujoco"`` (:mod:`biped_oc.mujoco`: MuJoCo's soft contact at its own time step,
+            the controller in a sampled loop; the extra ``[mujoco]``).
         plant: the robot the simulation integrates when it is not the controller's model: a
             :class:`~biped_oc.model.Biped` or a :class:`~biped_oc.plants.Plant` (a drawn robot,
             joint friction); None: the controller's robot (the exact model).
@@ -547,7 +553,17 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
     from .plants import Plant
 
     base = controller.robot
-    world, loop = World.of(world), Loop.of(loop)
+    if engine not in ENGINES:
+        raise StateError(f"engine must be one of {ENGINES}, got {engine!r}")
+    mujoco = engine == "mujoco"
+    world = World.of(("physical" if mujoco else "ideal") if world is None else world)
+    loop = Loop.of(("sampled" if mujoco else "continuous") if loop is None else loop)
+    if mujoco and not world.contact:
+        raise StateError("MuJoCo's stance foot is a contact (unilateral, with friction): the ideal world's glued foot "
+                         "has no MuJoCo counterpart; use world='physical' or World(contact=True, ...)")
+    if mujoco and not loop.is_sampled:
+        raise StateError("MuJoCo steps at its own time step: its controller runs in a sampled loop "
+                         "(loop='sampled', 'robot' or Loop(rate=...)), not the continuous one")
     plant = Plant.of(base if plant is None else plant)
     if plant.robot.urdf != base.urdf and plant.robot.leg_length != base.leg_length:
         raise StateError(f"the plant {plant.robot.name!r} has another geometry than the controller's robot "
@@ -569,7 +585,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         raise StateError(f"callback must be callable (it gets each StepRecord), got {callback!r}")
     opts = {"method": method, "rtol": val.scalar(rtol, "rtol", 0.0), "atol": val.scalar(atol, "atol", 0.0),
             "max_step": max_step}
-    settings = dict(opts, world=world.to_dict(), loop=loop.to_dict(), steps=steps, hip_min=hip_min, q0=q.tolist(),
+    settings = dict(opts, world=world.to_dict(), loop=loop.to_dict(), engine=engine, steps=steps, hip_min=hip_min, q0=q.tolist(),
                     v0=v.tolist(), force=None if callable(force) else force, slope=None if callable(slope) else slope,
                     outputs=getattr(controller.outputs, "to_dict", lambda: repr(controller.outputs))(),
                     Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest(),
@@ -577,7 +593,11 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
                     library=None if controller.library is None else controller.library.summary())
     run = _Run(controller, world, plant, force_of, slope_of, hip_min, callback, float(t0),
                np.asarray(stance_foot, dtype=float), settings)
-    if loop.is_sampled:
+    if mujoco:
+        from .mujoco import run_mujoco
+
+        run_mujoco(run, loop, q, v, steps, start_tolerance)
+    elif loop.is_sampled:
         from .sampled import run_sampled
 
         run_sampled(run, loop, q, v, steps, start_tolerance)
@@ -626,11 +646,20 @@ class _Run:
         bad = imp.a2_violations(self.world.mu)
         if bad:
             raise _Fall("A2 violated at landing: " + "; ".join(bad), t_imp)
+        self.record(k, plant, env, t_start, t_imp, qm, vm, imp.q, imp.v, imp.impulse, samples, estimate)
+        return imp
+
+    def record(self, k, plant, env, t_start, t_imp, qm, vm, q_plus, v_plus, impulse, samples, estimate,
+               step_length=None) -> StepRecord:
+        """Step ``k``'s record (landing at ``t_imp`` from (qm, vm), the post-landing state (q_plus,
+        v_plus), the landing's impulse [N s]), the callback, the next stance foot; ``step_length``
+        [m] (default: the swing foot along the ground at qm)."""
         foot_g = plant.swing_foot_ground(qm, vm)
+        length = float(foot_g[0]) if step_length is None else float(step_length)
         duration = t_imp - t_start
         self.records.append(StepRecord(
-            index=k, t_start=t_start, t_impact=t_imp, duration=duration, q_minus=qm, v_minus=vm, q_plus=imp.q,
-            v_plus=imp.v, step_length=float(foot_g[0]), speed=float(foot_g[0] / duration), impulse=imp.impulse,
+            index=k, t_start=t_start, t_impact=t_imp, duration=duration, q_minus=qm, v_minus=vm, q_plus=q_plus,
+            v_plus=v_plus, step_length=length, speed=length / duration, impulse=np.asarray(impulse, dtype=float),
             peak_torque=float(np.max(np.abs(samples["u"]))) if len(samples["u"]) else 0.0, slope=env[0], force=env[1],
             stance_foot=self.foot_w.copy(), **_contact_summary(samples),
             estimate=None if self.controller.library is None else estimate,
@@ -638,7 +667,7 @@ class _Run:
         if self.callback is not None:
             self.callback(self.records[-1])
         self.foot_w = self.foot_w + plant.points(qm)["swing_foot"]
-        return imp
+        return self.records[-1]
 
     def estimate(self, k, rho, q, v, qm, t):
         """The environment read from step ``k``'s samples (a fall at ``t`` if it cannot be)."""

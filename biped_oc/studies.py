@@ -61,6 +61,8 @@ class WalkOptions:
             continuous one); its sensors' seed is the walk's (an ensemble seeds each walk).
         plant: the robot walked when it is not the controller's model (a
             :class:`~biped_oc.plants.Plant` or a :class:`~biped_oc.model.Biped`); None: the model.
+        engine: what integrates the walks: ``"biped_oc"`` (this library) or ``"mujoco"``
+            (:mod:`biped_oc.mujoco`: a contact world and a sampled loop).
     """
 
     world: World = field(default_factory=World.ideal)
@@ -69,24 +71,33 @@ class WalkOptions:
     start_tolerance: float = BASIN_START_TOLERANCE
     loop: Loop = field(default_factory=Loop.continuous)
     plant: object = None
+    engine: str = "biped_oc"
 
     def __post_init__(self):
+        from .simulation import ENGINES
+
         object.__setattr__(self, "world", World.of(self.world))
         object.__setattr__(self, "loop", Loop.of(self.loop))
+        if self.engine not in ENGINES:
+            raise StateError(f"engine must be one of {ENGINES}, got {self.engine!r}")
+        if self.engine == "mujoco" and (not self.world.contact or not self.loop.is_sampled):
+            raise StateError("MuJoCo walks need a contact world (world='physical') and a sampled loop "
+                             f"(loop='sampled'), got the {self.world.name} world and the {self.loop.name} loop")
 
     def kwargs(self) -> dict:
         return {"world": self.world, "rtol": self.rtol, "atol": self.atol, "start_tolerance": self.start_tolerance,
-                "loop": self.loop, "plant": self.plant}
+                "loop": self.loop, "plant": self.plant, "engine": self.engine}
 
     @property
     def exact(self) -> bool:
         """Whether the walks are the paper's: the continuous loop on the controller's own model
         (they converge to the designed orbit; otherwise they settle on a gait of their own)."""
-        return not self.loop.is_sampled and self.plant is None
+        return not self.loop.is_sampled and self.plant is None and self.engine == "biped_oc"
 
     def label(self) -> str:
         plant = "the exact model" if self.plant is None else getattr(self.plant, "label", lambda: "another robot")()
-        return f"{self.world.label()}; {self.loop.label()}; {plant}"
+        engine = "" if self.engine == "biped_oc" else "; in MuJoCo"
+        return f"{self.world.label()}; {self.loop.label()}; {plant}{engine}"
 
 
 def initial_state(gait, scale: float = 1.0, dq=E_Q, dv=E_V) -> tuple[np.ndarray, np.ndarray]:

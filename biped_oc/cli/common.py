@@ -133,12 +133,22 @@ def add_loop(p) -> None:
                         "(default) or not")
 
 
+def add_engine(p) -> None:
+    """``--engine``: what integrates the walks (this library or MuJoCo)."""
+    p.add_argument("--engine", choices=("biped_oc", "mujoco"), default="biped_oc",
+                   help="what integrates the walk: this library (default) or MuJoCo (biped_oc.mujoco, the extra "
+                        "[mujoco]; the physical world, and a sampled loop: --rate defaults to 1000 there)")
+
+
 def loop(args):
-    """The :class:`~biped_oc.simulation.Loop` of ``--rate``, ``--delay`` and ``--sensors``."""
+    """The :class:`~biped_oc.simulation.Loop` of ``--rate``, ``--delay`` and ``--sensors`` (MuJoCo's
+    default: 1 kHz with one tick of delay)."""
     from ..exceptions import StateError
     from ..sensing import Sensors
-    from ..simulation import Loop
+    from ..simulation import LOOP_RATE, Loop
 
+    if args.rate is None and getattr(args, "engine", "biped_oc") == "mujoco":
+        args.rate = LOOP_RATE
     if args.rate is None:
         if args.delay or args.sensors:
             raise StateError("--delay and --sensors belong to a sampled loop: give --rate HZ too")

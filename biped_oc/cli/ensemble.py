@@ -6,8 +6,8 @@ import sys
 import time
 from pathlib import Path
 
-from .common import (add_cases, add_context, add_executor, add_loop, add_spread, context, controller, executor, loop,
-                     positive_float, positive_int, spread)
+from .common import (add_cases, add_context, add_engine, add_executor, add_loop, add_spread, context, controller,
+                     executor, loop, positive_float, positive_int, spread)
 
 
 def run(args) -> int:
@@ -23,14 +23,14 @@ def run(args) -> int:
     ctx = context(args)
     world = World.physical(args.torque_limit, args.mu) if args.world == "physical" else World.ideal(args.mu)
     the_loop, the_spread = loop(args), spread(args)
-    options = WalkOptions(world=world, loop=the_loop)
+    options = WalkOptions(world=world, loop=the_loop, engine=args.engine)
     plants = draw_plants(ctx.robot, args.robots, args.draw_seed, the_spread, ctx.gait)
     record = {"settings": {k: v for k, v in vars(args).items() if k != "func"}, "robot": ctx.robot.identity(),
               "gait_digest": ctx.gait.digest(), "world": world.to_dict(), "loop": the_loop.to_dict(),
-              "spread": the_spread.to_dict(), "versions": versions(), "cases": {}}
+              "engine": args.engine, "spread": the_spread.to_dict(), "versions": versions(), "cases": {}}
     speeds = {}
     print(f"{args.robots} robots drawn around {ctx.robot.name!r} ({the_spread.label()}, seed {args.draw_seed}); "
-          f"{world.label()}; {the_loop.label()}", file=sys.stderr)
+          f"{options.label()}", file=sys.stderr)
     with executor(args) as dask, executor_or_pool(dask if dask else (SerialExecutor() if args.workers == 1 else None),
                                                    args.workers) as ex:
         for case in args.case:
@@ -79,6 +79,7 @@ def add_parser(sub) -> None:
     p.add_argument("--torque-limit", type=positive_float, default=100.0, help="physical world: the motors' bound [N m]")
     p.add_argument("--mu", type=positive_float, default=0.7, help="the ground's friction coefficient (default 0.7)")
     add_loop(p)
+    add_engine(p)
     p.add_argument("--s-star", action="store_true", help="also measure s* on the model in this world and loop")
     p.add_argument("--s-max", type=positive_float, default=6.0, help="s*: the largest multiple tried (default 6)")
     p.add_argument("--tol", type=positive_float, default=0.1, help="s*: the bracket's width (default 0.1)")

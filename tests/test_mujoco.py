@@ -1,0 +1,164 @@
+"""The MuJoCo engine (biped_oc.mujoco): the model equals Biped's, the coordinates map both ways,
+the motors get the package's torques, and the shipped designs walk there."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from biped_oc import Controller, Gait, load_robot, simulate  # noqa: E402
+from biped_oc.exceptions import StateError  # noqa: E402
+from biped_oc.mujoco import LEAST_INERTIA, MujocoBiped, mjcf  # noqa: E402
+from biped_oc.plants import JointFriction, Plant, draw_plants  # noqa: E402
+from biped_oc.simulation import load_result  # noqa: E402
+from biped_oc.studies import E_Q, E_V, WalkOptions  # noqa: E402
+
+ROBOTS = ("paper", "rabbit")
+
+
+@pytest.fixture(scope="module")
+def chains():
+    out = {}
+    for name in ROBOTS:
+        robot = load_robot(name)
+        gait = Gait.default(robot)
+        out[name] = (robot, gait, {c: Controller.from_design(robot, gait, c) for c in (1, 2)})
+    return out
+
+
+def _states(seed=0, n=3):
+    rng = np.random.default_rng(seed)
+    return [(rng.uniform(-0.6, 0.6, 5), rng.uniform(-3, 3, 5)) for _ in range(n)]
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+@pytest.mark.parametrize("slope, force", [(0.0, 0.0), (0.12, -25.0)])
+def test_mujoco_mass_matrix_and_bias_reduced_to_the_pinned_foot_equal_bipeds(name, slope, force):
+    robot = load_robot(name).with_environment(slope=slope, force=force)
+    mb = MujocoBiped(robot)
+    # the least inertia is the only difference: the paper robot's point masses get 1e-9 kg m^2
+    rtol_M = 1e-8 if name == "paper" else 1e-12
+    for stance in (0, 1):
+        for q, v in _states(stance):
+            M, b = mb.pinned_terms(q, v, stance)
+            M0, b0 = robot.mass_matrix(q), robot.bias(q, v)
+            assert np.abs(M - M0).max() <= rtol_M * np.abs(M0).max()
+            assert np.abs(b - b0).max() <= 1e-11 * np.abs(b0).max()
+
+
+def test_a_point_mass_gets_the_least_inertia_and_it_shows_in_the_mass_matrix():
+    robot = load_robot("paper")
+    assert f'diaginertia="{LEAST_INERTIA:.17g}' in mjcf(robot)
+    M, _ = MujocoBiped(robot).pinned_terms(*_states()[0])
+    err = np.abs(M - robot.mass_matrix(_states()[0][0])).max()
+    assert 0 < err < 50 * LEAST_INERTIA  # it is there, and it is that small
+
+
+@pytest.mark.parametrize("stance", (0, 1))
+def test_coordinates_map_both_ways_and_the_jacobian_is_the_maps_derivative(stance):
+    mb = MujocoBiped(load_robot("rabbit").with_environment(slope=-0.07))
+    for q, v in _states(3):
+        qpos, qvel = mb.from_package(q, v, stance, foot_x=0.4)
+        q2, v2 = mb.to_package(qpos, qvel, stance)
+        np.testing.assert_allclose(q2, q, atol=1e-14)
+        np.testing.assert_allclose(v2, v, atol=1e-13)
+        # qvel = J v, and J is d qpos / d q (central differences)
+        J, _ = mb.jacobian(q, v, stance)
+        h = 1e-6
+        Jfd = np.column_stack([(mb.from_package(q + h * e, v, stance)[0] - mb.from_package(q - h * e, v, stance)[0])
+                               / (2 * h) for e in np.eye(5)])
+        np.testing.assert_allclose(J, Jfd, atol=1e-8)
+        # the stance foot's sphere sits at the point foot, on the ground line
+        mb.set_state(qpos, qvel)
+        np.testing.assert_allclose(mb.foot_positions()[stance], [0.4, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("stance", (0, 1))
+def test_the_motors_get_the_packages_torques_with_the_same_power(stance):
+    mb = MujocoBiped(load_robot("paper"))
+    rng = np.random.default_rng(4)
+    for q, v in _states(5):
+        u = rng.uniform(-50, 50, 4)
+        _, qvel = mb.from_package(q, v, stance)
+        ctrl = mb.motor_command(u, stance)
+        joint_rates = qvel[3:]  # hip_a, knee_a, hip_b, knee_b: the motors' joints
+        assert ctrl @ joint_rates == pytest.approx(u @ v[1:], rel=1e-12, abs=1e-12)
+
+
+def test_the_robot_stands_on_its_feet_with_its_weight_on_the_ground():
+    """Both feet on the ground, motors holding the pose: the ground carries the weight."""
+    robot = load_robot("paper")
+    gait = Gait.default(robot)
+    mb = MujocoBiped(robot)
+    q0, _, _ = gait.evaluate(0.0)
+    mb.set_state(*mb.from_package(q0, np.zeros(5), 0))
+    mb.mj.mj_step(mb.model, mb.data)
+    F, other = mb.foot_forces()
+    assert other is None
+    assert F[:, 1].sum() == pytest.approx(robot.total_mass * 9.81, rel=0.3)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_a_short_mujoco_walk_of_the_default_design_keeps_this_librarys_step_speed_and_length(chains, name):
+    robot, gait, ctrls = chains[name]
+    q0, v0, _ = gait.evaluate(0.0)
+    c = ctrls[2]
+    res = simulate(c, q0 + E_Q, v0 + E_V, steps=5, engine="mujoco")
+    assert not res.fell, res.fall_reason
+    assert res.settings["engine"] == "mujoco" and res.settings["loop"]["rate"] == 1000.0
+    ref = simulate(c, q0, v0, steps=5, world="physical", loop="sampled")
+    for a, b in zip(res.steps[-2:], ref.steps[-2:]):
+        assert a.speed == pytest.approx(b.speed, rel=0.05)
+        assert a.step_length == pytest.approx(b.step_length, rel=0.05)
+    # the dense rows are the ticks, the contact is MuJoCo's: a stance foot that carries the robot
+    assert np.all(np.diff(res.t) > 0) and res.F[:, 1].max() > robot.total_mass * 9.81
+    assert res.peak_torque <= 100.0 + 1e-9
+
+
+def test_a_mujoco_walk_saves_and_loads_like_any_other(chains, tmp_path):
+    _, gait, ctrls = chains["paper"]
+    q0, v0, _ = gait.evaluate(0.0)
+    res = simulate(ctrls[2], q0, v0, steps=2, engine="mujoco")
+    res.save(tmp_path / "w.npz")
+    back = load_result(tmp_path / "w.npz")
+    assert back.settings["engine"] == "mujoco" and len(back.steps) == 2
+    np.testing.assert_array_equal(back.q, res.q)
+
+
+def test_a_robot_without_control_falls_in_mujoco_with_a_reason(chains):
+    robot, gait, _ = chains["paper"]
+    weak = Controller.from_design(robot, gait, 2)
+    q0, v0, _ = gait.evaluate(0.0)
+    res = simulate(weak, q0, v0, steps=3, engine="mujoco", world=dict(contact=True, torque_limit=1.0, mu=0.7))
+    assert res.fell
+    assert any(w in res.fall_reason for w in ("hip too low", "touched the ground", "slid", "no landing", "scuffed"))
+
+
+def test_drawn_robots_and_joint_friction_walk_in_mujoco(chains):
+    robot, gait, ctrls = chains["rabbit"]
+    q0, v0, _ = gait.evaluate(0.0)
+    plant = draw_plants(robot, 1, 1, gait=gait)[0]
+    res = simulate(ctrls[2], q0, v0, steps=3, engine="mujoco", plant=plant)
+    assert not res.fell, res.fall_reason
+    assert res.settings["plant"] is not None
+    rubbed = Plant(robot, JointFriction(viscous=(0.5, 0.5), coulomb=(1.0, 1.0)))
+    res_f = simulate(ctrls[2], q0, v0, steps=3, engine="mujoco", plant=rubbed)
+    assert not res_f.fell, res_f.fall_reason
+    assert not np.allclose(res_f.u[:200], simulate(ctrls[2], q0, v0, steps=1, engine="mujoco").u[:200])
+
+
+def test_mujoco_refuses_the_ideal_world_and_the_continuous_loop(chains):
+    _, gait, ctrls = chains["paper"]
+    q0, v0, _ = gait.evaluate(0.0)
+    with pytest.raises(StateError, match="glued foot"):
+        simulate(ctrls[2], q0, v0, steps=1, engine="mujoco", world="ideal")
+    with pytest.raises(StateError, match="sampled loop"):
+        simulate(ctrls[2], q0, v0, steps=1, engine="mujoco", loop="continuous")
+    with pytest.raises(StateError, match="engine must be"):
+        simulate(ctrls[2], q0, v0, steps=1, engine="bullet")
+    with pytest.raises(StateError, match="MuJoCo walks need"):
+        WalkOptions(engine="mujoco")
+    with pytest.raises(StateError, match="under the ground|below"):
+        simulate(ctrls[2], q0 + np.array([-1.9, 0, 0, 0, 0]), v0, steps=1, engine="mujoco")
