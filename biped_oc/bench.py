@@ -36,7 +36,8 @@ Four measurements, each on one core, each against a baseline measured in the sam
    the same walk in the continuous loop and against a plant integrated by scipy's DOP853
    over every tick (``Loop(plant_method="DOP853")``, the naive sampled loop; its walk is
    shorter, :data:`SAMPLED_BASELINE_STEPS`, and compared per simulated second), with the
-   post-impact states of the RK4 plant against that reference.
+   post-impact states of the RK4 plant against that reference; and the same walk in MuJoCo
+   (:mod:`biped_oc.mujoco`, when the extra is installed).
 6. **One QP** (:func:`bench_qp`): the constrained controller's QP and the CLF-QP's
    (:mod:`biped_oc.clf`) on the same outputs and limits, at the states where both act: the whole
    law and DAQP's solve alone.
@@ -55,6 +56,7 @@ The command line is :mod:`biped_oc.cli.bench`; this module does the measurements
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import sys
 import time
@@ -462,6 +464,10 @@ SAMPLED_BASELINE_STEPS = 3
 """Steps of the DOP853-per-tick baseline walk (it runs near real time): compared per simulated second."""
 
 
+MUJOCO_LOOP = "MuJoCo, sampled 1 kHz, 1 tick, exact state"
+"""Part 5's MuJoCo walk (biped_oc.mujoco; measured when the extra [mujoco] is installed)."""
+
+
 def bench_sampled(ctx, repeats: int, steps: int = WALK_STEPS, cases=(1, 2), log=None) -> list[dict]:
     """Real-time factors of sampled walks (see the module docstring, part 5): per case, the
     RK4 plant on the exact state and with sensors, the continuous loop, and scipy's DOP853 plant
@@ -475,12 +481,15 @@ def bench_sampled(ctx, repeats: int, steps: int = WALK_STEPS, cases=(1, 2), log=
     loops = {"sampled 1 kHz, 1 tick, exact state": Loop.sampled(1000.0, 1),
              "sampled 1 kHz, 1 tick, sensors": Loop(1000.0, 1, Sensors()),
              "continuous loop (baseline)": Loop.continuous()}
+    if importlib.util.find_spec("mujoco") is not None:
+        loops[MUJOCO_LOOP] = Loop.sampled(1000.0, 1)
     rows = []
     for case in cases:
         c = ctx.controller(case, SAMPLED_DESIGN)
 
-        def walk(loop, n=steps):
-            return simulate(c, q0, v0, n, world=World.physical(), loop=loop, start_tolerance=BASIN_START_TOLERANCE)
+        def walk(loop, n=steps, engine="biped_oc"):
+            return simulate(c, q0, v0, n, world=World.physical(), loop=loop, start_tolerance=BASIN_START_TOLERANCE,
+                            engine=engine)
 
         log(f"  sampled walks, Case {case} ({c.design.label}): {repeats} x {len(loops)} loops, then the DOP853 plant")
         times = {k: [] for k in loops}
@@ -488,7 +497,7 @@ def bench_sampled(ctx, repeats: int, steps: int = WALK_STEPS, cases=(1, 2), log=
         for _ in range(repeats):
             for k, lp in loops.items():
                 t = time.perf_counter()
-                res = walk(lp)
+                res = walk(lp, engine="mujoco" if k == MUJOCO_LOOP else "biped_oc")
                 times[k].append(time.perf_counter() - t)
                 first.setdefault(k, res)
         base = float(np.median(times["continuous loop (baseline)"]))

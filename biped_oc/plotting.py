@@ -282,6 +282,25 @@ def figure_walk_steps(results: dict, gait: Gait, title: str, lambdas: dict | Non
     return fig
 
 
+def figure_engine_steps(walks: dict, gait: Gait, title: str) -> Figure:
+    """Step speed [m/s] and step length [m] per step of one walk in several engines: ``walks``
+    maps a label to a record with ``speeds`` and ``lengths`` (``apps/engines.py``)."""
+    fig, axes = _figure(1, 2, size=(11.0, 4.2))
+    for k, (label, w) in enumerate(walks.items()):
+        n = np.arange(1, len(w["speeds"]) + 1)
+        axes[0, 0].plot(n, w["speeds"], "o-", color=f"C{k}", label=label)
+        axes[0, 1].plot(n, w["lengths"], "o-", color=f"C{k}", label=label)
+    axes[0, 0].axhline(gait.speed(), color="k", lw=0.8, ls="--", label="gait")
+    axes[0, 1].axhline(gait.step_length(), color="k", lw=0.8, ls="--", label="gait")
+    axes[0, 0].set(xlabel="step", ylabel="step speed [m/s]")
+    axes[0, 1].set(xlabel="step", ylabel="step length [m]")
+    for ax in axes[0]:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.suptitle(title)
+    return fig
+
+
 # --------------------------------------------------------------------------- studies (basin maps, Fig. 4 ramps)
 def figure_basin_maps(a: np.ndarray, b: np.ndarray, maps: dict) -> Figure:
     """Walk success (1 green, 0 red) on the grid ``a`` (multiples of the Fig. 2 errors, columns) x

@@ -63,6 +63,8 @@ class WalkOptions:
             :class:`~biped_oc.plants.Plant` or a :class:`~biped_oc.model.Biped`); None: the model.
         engine: what integrates the walks: ``"biped_oc"`` (this library) or ``"mujoco"``
             (:mod:`biped_oc.mujoco`: a contact world and a sampled loop).
+        settle_spread: a walk that is not the paper's settles when its last :data:`SETTLE_STEPS`
+            speeds lie within this fraction of their mean (:func:`settled`).
     """
 
     world: World = field(default_factory=World.ideal)
@@ -72,6 +74,7 @@ class WalkOptions:
     loop: Loop = field(default_factory=Loop.continuous)
     plant: object = None
     engine: str = "biped_oc"
+    settle_spread: float = SETTLE_SPREAD
 
     def __post_init__(self):
         from .simulation import ENGINES
@@ -212,7 +215,7 @@ def walk(job: WalkJob) -> WalkOutcome:
         return WalkOutcome(False, str(exc), 0, scale=job.scale)
     d = step_distances(c.gait, res)
     speeds = res.speeds()
-    calm = settled(speeds)
+    calm = settled(speeds, spread=job.options.settle_spread)
     if job.options.exact:
         ok, why = converged(d, job.tol, job.fraction), "did not converge"
     else:

@@ -106,6 +106,7 @@ def test_sampled_structure(ctx, monkeypatch):
     assert d["steps"] == 1 and positive(d["rtf"]) and 0 <= d["state_error"] < 1e-5
     text = "\n".join(bench.format_sampled(rows))
     assert "DOP853 plant" in text and "sampled 1 kHz, 1 tick, sensors" in text
+    assert bench.MUJOCO_LOOP in loops and bench.MUJOCO_LOOP in text  # the [test] extra brings MuJoCo
 
 
 def test_qp_structure(ctx):

@@ -162,3 +162,38 @@ def test_mujoco_refuses_the_ideal_world_and_the_continuous_loop(chains):
         WalkOptions(engine="mujoco")
     with pytest.raises(StateError, match="under the ground|below"):
         simulate(ctrls[2], q0 + np.array([-1.9, 0, 0, 0, 0]), v0, steps=1, engine="mujoco")
+
+
+def test_walk_jobs_carry_the_engine_and_the_settle_spread(chains):
+    from biped_oc.simulation import Loop, World
+    from biped_oc.studies import WalkJob, walk
+
+    _, _, ctrls = chains["paper"]
+    opts = WalkOptions(world=World.physical(), loop=Loop.sampled(1000.0, 1), engine="mujoco", settle_spread=0.1)
+    ok = walk(WalkJob(ctrls[2], 0 * E_Q, 0 * E_V, 6, opts))
+    assert ok.ok and ok.steps == 6 and ok.settled
+    strict = walk(WalkJob(ctrls[2], 0 * E_Q, 0 * E_V, 6, WalkOptions(**{**opts.__dict__, "settle_spread": 1e-6})))
+    assert not strict.ok and strict.reason == "did not settle on a periodic gait"
+    assert "in MuJoCo" in opts.label()
+
+
+def test_the_engines_app_measures_both_engines_and_tabulates(tmp_path, capsys):
+    """apps/engines.py on a short run: every measure in both engines, a row per engine, the
+    targets, the figure."""
+    import json
+
+    from test_controller import load_app
+
+    app = load_app("engines")
+    out, fig = tmp_path / "e.json", tmp_path / "steps.png"
+    assert app.main(["--design", "default", "--case", "2", "--steps", "6", "--ramp-steps", "3", "--s-max", "1", "--tol", "2",
+                     "--json", str(out), "--figure", str(fig)]) == 0
+    got = json.loads(out.read_text())
+    assert set(got["results"]) == {"default_case2"} and got["versions"]
+    for m in got["results"].values():
+        for e in ("biped_oc", "mujoco"):
+            assert m[e]["orbit"]["steps"] == 6 and len(m[e]["ramps"]) == 4 and m[e]["s_star"]["trials"]
+            assert m[e]["orbit"]["simulated_s"] > 3 and m[e]["orbit"]["wall_s"] > 0
+    text = capsys.readouterr().out
+    assert "| `default` | 2 | mujoco |" in text and "default_case2: orbit speed" in text and "real-time factor" in text
+    assert fig.stat().st_size > 10_000
