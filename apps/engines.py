@@ -18,17 +18,19 @@ Markdown table, the targets (MuJoCo's s* and ramps >= 0.8 x this library's), wri
 measurements as JSON (``--json``, atomically, with the versions) and a figure of one walk's step
 speeds and lengths in both engines (``--figure``). Every walk is a task of one process pool.
 
-Run: ``python apps/engines.py [--robot paper] [--design default] [--workers 2] [--json F] [--figure F.png]``
+Run: ``python apps/engines.py [--robot paper] [--design default] [--workers 2] [--json F [--resume]] [--figure F.png]``
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -39,6 +41,7 @@ from biped_oc.simulation import Loop, World, simulate
 from biped_oc.studies import E_Q, E_V, RampJob, WalkOptions, bounded_map, ramp, run_concurrently, s_star
 
 ENGINES = ("biped_oc", "mujoco")
+LABELS = {"biped_oc": "this library (rigid impacts)", "mujoco": "MuJoCo (soft contact)"}
 SKIP = ("robot",)  # the same design as "default"
 RAMP_STEPS = 40
 WINDOW = 5
@@ -90,6 +93,26 @@ def measure(c, ex, args) -> dict:
                                                  steps=args.steps, workers=args.workers) for e in ENGINES], ex)
     for e, b in zip(ENGINES, basins):
         out[e]["s_star"] = b.to_dict()
+    return out
+
+
+def aliases(ctx, names) -> dict:
+    """``{name: earlier name}`` for the designs of ``names`` that are another's under a second name
+    (the same matrices, gains, correction, controller and phase in both cases): measured once."""
+    def key(name):
+        out = []
+        for case in (1, 2):
+            d = ctx.design(case, name).to_dict()
+            out.append(json.dumps({k: v for k, v in d.items() if k not in ("name", "record")}, sort_keys=True))
+        return tuple(out)
+
+    seen, out = {}, {}
+    for n in names:
+        k = key(n)
+        if k in seen:
+            out[n] = seen[k]
+        else:
+            seen[k] = n
     return out
 
 
@@ -158,24 +181,37 @@ def main(argv=None) -> int:
     p.add_argument("--s-max", type=float, default=6.0, help="s*: the largest multiple tried (default 6)")
     p.add_argument("--tol", type=float, default=0.1, help="s*: bracket width (default 0.1)")
     p.add_argument("--json", metavar="FILE", help="write the measurements to FILE")
+    p.add_argument("--resume", action="store_true", help="keep the designs already measured in --json FILE")
     p.add_argument("--figure", metavar="PNG", help="the default design's Case 2 orbit walk in both engines")
     args = p.parse_args(argv)
     ctx = Context.load(args.robot)
-    names = ([d.strip() for d in args.design.split(",")] if args.design
-             else [n for n in ctx.designs.names() if n not in SKIP])
+    have = ctx.designs.names()
+    names = ([d.strip() for d in args.design.split(",")] if args.design else [n for n in have if n not in SKIP])
+    missing = [n for n in names if n not in have]
+    if missing:
+        p.error(f"{ctx.robot.name!r} has no designs {missing}; it has: {', '.join(have)}")
+    same = aliases(ctx, names)
     out = {"robot": ctx.robot.identity(), "loop": Loop.sampled(1000.0, 1).to_dict(),
-           "world": World.physical().to_dict(), "versions": versions(), "results": {}}
+           "world": World.physical().to_dict(), "versions": versions(), "aliases": same, "results": {}}
+    if args.resume and args.json and Path(args.json).is_file():  # what an earlier run measured is kept
+        old = json.loads(Path(args.json).read_text())
+        if old.get("robot") == out["robot"]:
+            out["results"] = {k: v for k, v in old["results"].items() if k.rsplit("_case", 1)[0] not in same}
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as ex:
-        for name in names:
+        for name in (n for n in names if n not in same):
             for case in args.case:
                 key = f"{name}_case{case}"
+                if key in out["results"]:
+                    continue
                 t1 = time.perf_counter()
                 out["results"][key] = measure(ctx.controller(case, name), ex, args)
                 print(f"{key}: {time.perf_counter() - t1:.0f} s", file=sys.stderr, flush=True)
                 if args.json:  # what is measured is kept
                     write_json_atomic(args.json, out)
     print("\n".join(rows(out["results"])))
+    if same:
+        print("\n" + "; ".join(f"`{a}` is `{b}`" for a, b in same.items()) + " (measured once)")
     print()
     print("\n".join(targets(out["results"])))
     walks = [m[e]["orbit"] for m in out["results"].values() for e in ENGINES]
@@ -188,13 +224,11 @@ def main(argv=None) -> int:
     if args.json:
         write_json_atomic(args.json, out)
     if args.figure:
-        from pathlib import Path
-
         from biped_oc.plotting import figure_engine_steps, save_figures
 
         key = "default_case2" if "default_case2" in out["results"] else next(iter(out["results"]))
         m = out["results"][key]
-        fig = figure_engine_steps({e: m[e]["orbit"] for e in ENGINES}, ctx.gait,
+        fig = figure_engine_steps({LABELS[e]: m[e]["orbit"] for e in ENGINES}, ctx.gait,
                                   f"{ctx.robot.name}, {key}: from the orbit, 1 kHz with one tick of delay, physical world")
         path = Path(args.figure)
         save_figures({path.stem: fig}, path.parent)

@@ -27,6 +27,26 @@ gravity), and a motor command ``u`` to MuJoCo's actuators (hip_s, knee_s, hip_w,
 ``(-u2, -u1, u3, u4)`` (the same power). :class:`MujocoBiped` does both directions and the
 check of :func:`pinned_terms`: MuJoCo's mass matrix and bias reduced to the pinned stance foot
 (``J' M J``, ``J' (M Jdot v + b)`` with ``J`` the map's Jacobian), which equal ``Biped``'s.
+
+**The walk** (``simulate(..., engine="mujoco")``, :func:`run_mujoco`). MuJoCo steps at its time
+step (:data:`TIMESTEP`, 0.25 ms; implicit-fast integration, elliptic friction cones) and the
+design's controller runs through the sampled loop's controller side (``biped_oc.sampled``: its
+rate, zero-order hold, ticks of delay and sensors) on MuJoCo's state mapped to the package's
+coordinates with the leg that stands. Touchdown is the swing foot's first contact ahead of the
+stance foot (MuJoCo's contact list, after every MuJoCo step); the legs swap roles there and the
+controller learns of it at its next tick (the contact signal). A soft landing is not over at that
+tick: the controller starts its step (its post-impact correction) on the model's impact map of
+its last reading before the landing (:data:`IMPACT_RESET`) and reads the impact map's velocities
+for :data:`IMPACT_TICKS` ticks, as the robot's velocity observer does at the contact signal. The
+trailing foot may stay on the ground for :data:`LIFTOFF_TIME` (double support); a fall is the
+hip below its bound, the torso on the ground, the stance foot sliding :data:`SLIDE_LIMIT` along
+it, the swing foot touching down behind the stance foot, no landing within the step's time
+limit, or a state that is not finite. A walk's first trailing foot may start under the ground
+(the package's start tolerance): it goes through the ground until it has risen above it. The
+result is the same :class:`~biped_oc.simulation.SimulationResult`: the dense rows are the ticks
+(``F`` MuJoCo's ground force on the stance foot), a step's record has its landing's time,
+pre-landing state and step length (the feet's distance at the first contact) and, as its
+post-landing state, MuJoCo's state ``1 + IMPACT_TICKS`` ticks after the touchdown.
 """
 
 from __future__ import annotations
@@ -285,7 +305,9 @@ class MujocoBiped:
 
     def foot_positions(self) -> np.ndarray:
         """The feet's centres ``(2, 2)`` (leg a, leg b; x, z) [m] in the ground's frame."""
-        return self.data.geom_xpos[list(self.foot_geoms)][:, [0, 2]]
+        xp = self.data.geom_xpos
+        a, b = self.foot_geoms
+        return np.array(((xp[a, 0], xp[a, 2]), (xp[b, 0], xp[b, 2])))
 
 
 # --------------------------------------------------------------------------- the walk

@@ -197,3 +197,9 @@ def test_the_engines_app_measures_both_engines_and_tabulates(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "| `default` | 2 | mujoco |" in text and "default_case2: orbit speed" in text and "real-time factor" in text
     assert fig.stat().st_size > 10_000
+    # a resumed run keeps what was measured and measures nothing again
+    assert app.main(["--design", "default", "--case", "2", "--json", str(out), "--resume"]) == 0
+    assert json.loads(out.read_text())["results"] == got["results"]
+    with pytest.raises(SystemExit):
+        app.main(["--robot", "rabbit", "--design", "physical_lean"])
+    assert "no designs ['physical_lean']" in capsys.readouterr().err
