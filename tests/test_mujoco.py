@@ -125,6 +125,11 @@ def test_a_mujoco_walk_saves_and_loads_like_any_other(chains, tmp_path):
     back = load_result(tmp_path / "w.npz")
     assert back.settings["engine"] == "mujoco" and len(back.steps) == 2
     np.testing.assert_array_equal(back.q, res.q)
+    # ... and plays back in the browser viewer like any other walk
+    from biped_oc.viz import export_html
+
+    export_html(back, tmp_path / "w.html", robot=load_robot("paper"))
+    assert "MeshCat" in (tmp_path / "w.html").read_text()
 
 
 def test_a_robot_without_control_falls_in_mujoco_with_a_reason(chains):
