@@ -404,3 +404,22 @@ def resolve(spec="default", case: int = 2, robot=None) -> Design:
     if Path(path).suffix.lower() == ".json" or Path(path).is_file():
         return DesignFile.load(path).get(which, case)
     return shipped_designs(robot).get(text, case)
+
+
+def shipped_outputs(case: int = 2, which: str = "robust", robot=None) -> Outputs:
+    """The shipped output matrices of design ``which`` for Case 1 or Case 2 (``robot``: default
+    the paper's robot).
+
+    Only the matrices: a design's gains, controller, correction and phase are not included.
+    The default ``"robust"`` set is made for the IO law at the paper's ``K_p = 40000``,
+    the :class:`~biped_oc.controller.Controller` default, so ``Controller(robot, gait,
+    shipped_outputs(case))`` is a stable controller of the ideal world. The shipped
+    ``"default"`` design (the robot family) needs its own ``K_p`` and correction: build it
+    with ``Controller.from_design(robot, gait, case)``.
+    """
+    return shipped_designs(robot).get(which, case).outputs()
+
+
+def load_outputs(path, case: int, which: str = "default") -> Outputs:
+    """The output matrices of design ``which`` for ``case`` from a design file."""
+    return DesignFile.load(path).get(which, case).outputs()

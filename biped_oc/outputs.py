@@ -178,25 +178,3 @@ class Outputs(OutputFunction):
     def from_dict(cls, d: dict) -> "Outputs":
         H_Tv = d.get("H_Tv")
         return cls(np.array(d["H_Tp"]), None if H_Tv is None else np.array(H_Tv), d.get("name", ""))
-
-    @classmethod
-    def load(cls, path, case: int, which: str = "default") -> "Outputs":
-        """The output matrices of design ``which`` for ``case`` from a design file (see :mod:`biped_oc.design`)."""
-        from .design import DesignFile
-
-        return DesignFile.load(path).get(which, case).outputs()
-
-    @classmethod
-    def default(cls, case: int = 2, which: str = "robust") -> "Outputs":
-        """The shipped matrices of the paper's robot for Case 1 or Case 2 (``which`` selects a named set).
-
-        Only the matrices: a design's gains, controller, correction and phase are not included.
-        The default ``"robust"`` set is made for the IO law at the paper's ``K_p = 40000``,
-        the :class:`~biped_oc.controller.Controller` default, so ``Controller(robot, gait,
-        Outputs.default(case))`` is a stable controller of the ideal world. The shipped
-        ``"default"`` design (the robot family) needs its own ``K_p`` and correction: build it
-        with ``Controller.from_design(robot, gait, case)``.
-        """
-        from .design import shipped_designs
-
-        return shipped_designs().get(which, case).outputs()

@@ -45,6 +45,7 @@ import pytest
 from biped_oc import B, GaitError, SingularMatrixError, StateError
 from biped_oc.controller import DEFAULT_KP, ClosedLoop, Controller
 from biped_oc.numdiff import jacobian
+from biped_oc.design import shipped_outputs
 from biped_oc.outputs import OutputFunction, OutputJacobian, Outputs
 
 APPS = Path(__file__).resolve().parent.parent / "apps"
@@ -59,7 +60,7 @@ def well_conditioned(rng: np.random.Generator, n: int = 5) -> np.ndarray:
 @pytest.fixture(scope="module")
 def controllers(robot, gait):
     """Case 1 and Case 2 controllers with the shipped output matrices and K_p = 40000."""
-    return {case: Controller(robot, gait, Outputs.default(case)) for case in CASES}
+    return {case: Controller(robot, gait, shipped_outputs(case)) for case in CASES}
 
 
 def near_gait(gait, rng, rho=None, dq: float = 0.05, dv: float = 0.3):
@@ -212,7 +213,7 @@ def column_error(J: np.ndarray, Jfd: np.ndarray) -> float:
 @pytest.mark.parametrize("Kp", [DEFAULT_KP, 25.0])  # a low gain too: at 40000 the gain terms swamp the model's
 @pytest.mark.parametrize("seed", range(3))
 def test_vector_field_jacobian_matches_finite_differences(case, Kp, robot, gait, rng):
-    c = Controller(robot, gait, Outputs.default(case), Kp=Kp)
+    c = Controller(robot, gait, shipped_outputs(case), Kp=Kp)
     phases = np.r_[off_node_phases(gait, rng, 2), 0.2 * gait._h, gait.T - 0.5 * gait._h]  # incl. both ends of the step
     for rho in phases:
         _, q, v = near_gait(gait, rng, rho)
@@ -325,26 +326,26 @@ def test_bad_relative_degree_is_rejected(robot, gait):
 )
 def test_gain_validation(robot, gait, kw, err, match):
     with pytest.raises(err, match=match):
-        Controller(robot, gait, Outputs.default(1), **kw)
+        Controller(robot, gait, shipped_outputs(1), **kw)
 
 
 def test_default_gains(robot, gait):
-    c = Controller(robot, gait, Outputs.default(1))
+    c = Controller(robot, gait, shipped_outputs(1))
     np.testing.assert_array_equal(c.Kp, np.full(4, DEFAULT_KP))
     assert DEFAULT_KP == 40000.0  # Section IV
     np.testing.assert_allclose(c.Kd, np.full(4, 400.0), rtol=1e-15)
     Kp = np.array([100.0, 400.0, 900.0, 1600.0])
     for form in (Kp, np.diag(Kp), Kp.tolist()):
-        c = Controller(robot, gait, Outputs.default(1), Kp=form)
+        c = Controller(robot, gait, shipped_outputs(1), Kp=form)
         np.testing.assert_array_equal(c.Kp, Kp)
         np.testing.assert_allclose(c.Kd, 2.0 * np.sqrt(Kp), rtol=1e-15)  # critically damped
-    c = Controller(robot, gait, Outputs.default(1), Kp=Kp, Kd=7.0)
+    c = Controller(robot, gait, shipped_outputs(1), Kp=Kp, Kd=7.0)
     np.testing.assert_array_equal(c.Kd, np.full(4, 7.0))
 
 
 def test_gains_are_copied(robot, gait):
     Kp, Kd = np.full(4, 900.0), np.full(4, 60.0)
-    c = Controller(robot, gait, Outputs.default(1), Kp=Kp, Kd=Kd)
+    c = Controller(robot, gait, shipped_outputs(1), Kp=Kp, Kd=Kd)
     Kp[:] = 1.0
     Kd[:] = 1.0
     np.testing.assert_array_equal(c.Kp, np.full(4, 900.0))
@@ -356,7 +357,7 @@ def test_gains_are_copied(robot, gait):
 @pytest.mark.parametrize("seed", range(3))
 def test_gauge_invariance_of_the_output_rows(case, robot, gait, rng):
     """Scalar gains: Y -> S Y (S invertible 4x4) leaves the closed loop unchanged."""
-    base = Outputs.default(case)
+    base = shipped_outputs(case)
     Kp = float(rng.uniform(1e3, 4e4))
     c = Controller(robot, gait, base, Kp=Kp)
     S = well_conditioned(rng, 4)
@@ -376,7 +377,7 @@ def test_gauge_invariance_of_the_output_rows(case, robot, gait, rng):
 @pytest.mark.parametrize("case", CASES)
 def test_gauge_needs_scalar_gains(case, robot, gait, rng):
     """Negative control: with distinct diagonal gains S Y is a different controller."""
-    base = Outputs.default(case)
+    base = shipped_outputs(case)
     Kp = np.array([1e3, 5e3, 2e4, 4e4])
     S = well_conditioned(rng, 4)
     c, c_S = Controller(robot, gait, base, Kp=Kp), Controller(robot, gait, regauged(base, S), Kp=Kp)
@@ -388,7 +389,7 @@ def test_gauge_needs_scalar_gains(case, robot, gait, rng):
 @pytest.mark.parametrize("seed", range(2))
 def test_row_0_of_H_T_does_not_matter(case, robot, gait, rng):
     """y = H H_T (...) never reads row 0 of H_Tp (nor of H_Tv)."""
-    base = Outputs.default(case)
+    base = shipped_outputs(case)
     other = regauged(base, np.eye(4), row0_p=rng.normal(size=(1, 5)), row0_v=rng.normal(size=(1, 5)))
     assert not np.array_equal(other.H_Tp[0], base.H_Tp[0])
     c, c2 = Controller(robot, gait, base), Controller(robot, gait, other)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from biped_oc import Biped, Context, Controller, Design, DesignFile, IdentityError, Outputs, StateError
-from biped_oc.design import designs_dir, resolve, shipped_designs
+from biped_oc.design import designs_dir, load_outputs, resolve, shipped_designs, shipped_outputs
 from biped_oc.exceptions import FileFormatError, GaitError, ModelError
 from biped_oc.gait import Gait, GaitParameters
 from biped_oc.model import default_urdf
@@ -70,13 +70,13 @@ def test_shipped_designs_are_tied_to_the_shipped_gait(which, case, robot, gait):
     d.check(robot, gait)  # no error
     c = Controller.from_design(robot, gait, case, which)
     assert c.design is d or c.design == d
-    np.testing.assert_array_equal(c.outputs.H_Tp, Outputs.default(case, which).H_Tp)
+    np.testing.assert_array_equal(c.outputs.H_Tp, shipped_outputs(case, which).H_Tp)
 
 
 @pytest.mark.parametrize("robot_name", ["paper", "rabbit"])
 def test_default_is_the_robot_set_and_outputs_default_the_robust_one(robot_name):
     """The shipped default is the robot family (made for a sampled loop on drawn robots), made by
-    the reproduction's robot stage from the physical designs on this gait; Outputs.default is the
+    the reproduction's robot stage from the physical designs on this gait; shipped_outputs is the
     robust set (the IO law's, at the paper's K_p)."""
     from biped_oc.reproduce import ROBOT_ROUNDS
 
@@ -89,7 +89,7 @@ def test_default_is_the_robot_set_and_outputs_default_the_robust_one(robot_name)
         assert d.gait_digest == Gait.default(robot).digest() and d.record["settings"]["objective"] == "robot"
         assert [r["settings"]["robot_seed"] for r in d.record["rounds"]] == [r.get("robot_seed") for r in ROBOT_ROUNDS]
         if robot_name == "paper":
-            np.testing.assert_array_equal(Outputs.default(case).H_Tp, f.get("robust", case).H_Tp)
+            np.testing.assert_array_equal(shipped_outputs(case).H_Tp, f.get("robust", case).H_Tp)
 
 
 def test_unknown_design_names_what_exists(robot):
@@ -164,11 +164,11 @@ def test_design_file_round_trip(tmp_path, robot, gait):
 
 def test_legacy_outputs_file_loads(tmp_path):
     """Output files of version 0.1 (format biped_oc.outputs/1) still load, without digests."""
-    out = Outputs.default(2)
+    out = shipped_outputs(2)
     legacy = {"format": "biped_oc.outputs/1", "gait_digest": None,
               "mine": {"case2": {"name": "x", "H_Tp": out.H_Tp.tolist(), "H_Tv": out.H_Tv.tolist()}}}
     (tmp_path / "o.json").write_text(json.dumps(legacy))
-    assert Outputs.load(tmp_path / "o.json", 2, "mine").case == 2
+    assert load_outputs(tmp_path / "o.json", 2, "mine").case == 2
 
 
 @pytest.mark.parametrize("text, message", [

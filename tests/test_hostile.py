@@ -50,7 +50,7 @@ from biped_oc import (
 )
 from biped_oc.cli import main
 from biped_oc.context import Context
-from biped_oc.design import designs_dir, resolve
+from biped_oc.design import designs_dir, load_outputs, resolve, shipped_outputs
 from biped_oc.gait import default_gait_path
 from biped_oc.gait_design import GaitSpec
 from biped_oc.model import default_urdf
@@ -203,11 +203,11 @@ def sim(**kw):
 
 
 def c2(**kw):
-    return Controller(S.robot, S.gait, Outputs.default(2), **kw)
+    return Controller(S.robot, S.gait, shipped_outputs(2), **kw)
 
 
 def c1(**kw):
-    return Controller(S.robot, S.gait, Outputs.default(1), **kw)
+    return Controller(S.robot, S.gait, shipped_outputs(1), **kw)
 
 
 def spec(**kw):
@@ -301,10 +301,10 @@ API_CASES = [
      r"H_Tv is singular"),
     ("outputs_wrong_shape", lambda: Outputs(np.eye(4)), StateError, r"shape \(5, 5\)"),
     ("outputs_nan", lambda: Outputs(np.full((5, 5), np.nan)), StateError, r"non-finite"),
-    ("outputs_json_list", lambda: Outputs.load(F("list_json"), 2), FileFormatError, r"JSON list"),
-    ("outputs_corrupt_json", lambda: Outputs.load(F("corrupt_json"), 2), FileFormatError, r"not valid JSON"),
-    ("outputs_missing_file", lambda: Outputs.load(F("missing_json"), 2), FileFormatError, r"does not exist"),
-    ("outputs_case_3", lambda: Outputs.load(F("opt_designs_json"), 3, "paper"), StateError, r"case must be 1 or 2"),
+    ("outputs_json_list", lambda: load_outputs(F("list_json"), 2), FileFormatError, r"JSON list"),
+    ("outputs_corrupt_json", lambda: load_outputs(F("corrupt_json"), 2), FileFormatError, r"not valid JSON"),
+    ("outputs_missing_file", lambda: load_outputs(F("missing_json"), 2), FileFormatError, r"does not exist"),
+    ("outputs_case_3", lambda: load_outputs(F("opt_designs_json"), 3, "paper"), StateError, r"case must be 1 or 2"),
     ("design_file_is_a_gait", lambda: DesignFile.load(default_gait_path()), FileFormatError,
      r"not a biped_oc design file"),
     ("design_file_bad_shape", lambda: DesignFile.load(F("bad_shape_designs_json")), FileFormatError,

@@ -19,6 +19,7 @@ from biped_oc.optimization import (
     evaluate,
     optimize,
 )
+from biped_oc.design import shipped_outputs
 from biped_oc.outputs import Outputs
 from biped_oc.optimization.search import FINAL_INTERVALS
 from biped_oc.stability import monodromy
@@ -38,10 +39,10 @@ def test_case1_parameterization_round_trip():
 
 def test_case1_depends_only_on_the_null_direction(robot, gait):
     """Scaling the parameter vector or changing the first row of H_Tp leaves the eigenvalues unchanged."""
-    x = case1_parameters(Outputs.default(1))
+    x = case1_parameters(shipped_outputs(1))
     a = monodromy(Controller(robot, gait, case1_outputs(x)))
     b = monodromy(Controller(robot, gait, case1_outputs(-3.7 * x)))
-    out = Outputs.default(1)
+    out = shipped_outputs(1)
     H = out.H_Tp.copy()
     H[0] += np.array([0.3, -0.2, 0.1, 0.5, 0.05])
     c = monodromy(Controller(robot, gait, Outputs(H)))
@@ -50,7 +51,7 @@ def test_case1_depends_only_on_the_null_direction(robot, gait):
 
 
 def test_case2_parameterization_keeps_H_Tp_and_is_nonsingular():
-    H_Tp = Outputs.default(1).H_Tp
+    H_Tp = shipped_outputs(1).H_Tp
     x = case2_start(H_Tp, 20.0)
     out = case2_outputs(H_Tp, x)
     assert out.case == 2
@@ -73,9 +74,9 @@ def _evaluate(ctx, settings, x):
 
 def test_paper_objective_is_lambda_s_and_penalizes_instability(robot, gait, ctx):
     s = Settings(case=1, intervals=160)
-    x = case1_parameters(Outputs.default(1))
+    x = case1_parameters(shipped_outputs(1))
     r = _evaluate(ctx, s, x)
-    assert r.f == pytest.approx(monodromy(Controller(robot, gait, Outputs.default(1))).lambda_s, rel=1e-9)
+    assert r.f == pytest.approx(monodromy(Controller(robot, gait, shipped_outputs(1))).lambda_s, rel=1e-9)
     bad = _evaluate(ctx, s, case1_parameters(Outputs(np.eye(5))))  # plain relative angles: unstable
     assert bad.f > 10 and not bad.stable
 
@@ -166,7 +167,7 @@ def test_dask_executor_path(tmp_path, ctx):
 
 
 def test_case1_start_is_the_hand_picked_direction():
-    x = case1_parameters(Outputs.default(1, "hand_picked"))
+    x = case1_parameters(shipped_outputs(1, "hand_picked"))
     np.testing.assert_allclose(Settings(case=1).start(0), x, rtol=0, atol=1e-15)
 
 

@@ -30,7 +30,7 @@ import pytest
 
 from biped_oc import SingularMatrixError, StateError
 from biped_oc.numdiff import DEFAULT_STEP, jacobian
-from biped_oc.design import designs_dir
+from biped_oc.design import designs_dir, load_outputs, shipped_outputs
 from biped_oc.outputs import OutputFunction, OutputJacobian, Outputs, Reference
 
 EPS = np.finfo(float).eps
@@ -50,9 +50,9 @@ def well_conditioned(rng: np.random.Generator) -> np.ndarray:
 
 def make_outputs(variant: str, rng: np.random.Generator) -> Outputs:
     if variant == "case1-default":
-        return Outputs.default(1)
+        return shipped_outputs(1)
     if variant == "case2-default":
-        return Outputs.default(2)
+        return shipped_outputs(2)
     if variant == "case1-random":
         return Outputs(well_conditioned(rng), name="random case 1")
     return Outputs(well_conditioned(rng), well_conditioned(rng), name="random case 2")
@@ -257,23 +257,23 @@ def test_acceleration_matrix_is_the_top_jacobian(variant, gait, rng):
 # --------------------------------------------------------------------------- shipped matrices and files
 @pytest.mark.parametrize("case", [1, 2])
 def test_default_outputs_load(case):
-    out = Outputs.default(case)
+    out = shipped_outputs(case)
     assert out.case == case
     assert out.relative_degree == 3 - case
     assert np.linalg.cond(out.H_Tp) < 1e10
     if case == 2:
         assert np.linalg.cond(out.H_Tv) < 1e10
     assert out.name
-    same = Outputs.load(designs_dir() / "paper.json", case, "robust")  # Outputs.default: the robust set
+    same = load_outputs(designs_dir() / "paper.json", case, "robust")  # Outputs.default: the robust set
     np.testing.assert_array_equal(same.H_Tp, out.H_Tp)
     np.testing.assert_array_equal(same.H_Tv, out.H_Tv)
 
 
 def test_default_outputs_bad_requests():
     with pytest.raises(StateError, match="case must be 1 or 2, got 3"):
-        Outputs.default(3)
+        shipped_outputs(3)
     with pytest.raises(StateError, match=r"has no design 'no-such-set' for case 1; it has: default \(1/2\)"):
-        Outputs.default(1, which="no-such-set")
+        shipped_outputs(1, which="no-such-set")
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -294,7 +294,7 @@ def test_load_file_round_trip(tmp_path, rng):
     path = tmp_path / "outputs.json"
     path.write_text(json.dumps({"format": "biped_oc.outputs/1", "mine": {"case1": c1.to_dict(), "case2": c2.to_dict()}}))
     for case, ref in ((1, c1), (2, c2)):
-        got = Outputs.load(path, case, which="mine")
+        got = load_outputs(path, case, which="mine")
         assert got.case == case
         np.testing.assert_array_equal(got.H_Tp, ref.H_Tp)
         np.testing.assert_array_equal(got.H_Tv, ref.H_Tv)

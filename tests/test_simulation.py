@@ -37,6 +37,7 @@ import pytest
 
 from biped_oc import R, StateError
 from biped_oc.controller import Controller
+from biped_oc.design import shipped_outputs
 from biped_oc.outputs import Outputs
 from biped_oc.simulation import SimulationResult, StepRecord, World, load_result, simulate
 
@@ -51,7 +52,7 @@ FALL_REASONS = r"scuffed|hip too low|normal ground force|friction cone|A2 violat
 # --------------------------------------------------------------------------- fixtures (each simulation runs once)
 @pytest.fixture(scope="module")
 def controllers(robot, gait):
-    return {case: Controller(robot, gait, Outputs.default(case)) for case in CASES}
+    return {case: Controller(robot, gait, shipped_outputs(case)) for case in CASES}
 
 
 @pytest.fixture(scope="module")
@@ -361,7 +362,7 @@ def test_controller_failure_mid_step_is_a_fall_with_its_time(robot, gait, monkey
     import biped_oc.controller as ctl
     from biped_oc.exceptions import SingularMatrixError
 
-    c = ctl.Controller(robot, gait, Outputs.default(2))
+    c = ctl.Controller(robot, gait, shipped_outputs(2))
     solve, batch = c._solve, c.closed_loop_batch  # the simulation's entries to the law at its samples
 
     def failing(rho, q, v, corr, check):
@@ -386,7 +387,7 @@ def test_controller_failure_mid_step_is_a_fall_with_its_time(robot, gait, monkey
     monkeypatch.setattr(c, "_solve", solve)
     monkeypatch.setattr(c, "closed_loop_batch", batch)
     monkeypatch.setattr(ctl, "COND_MAX", 0.5 * max(
-        np.linalg.cond(Outputs.default(2).Yv @ np.linalg.solve(robot.mass_matrix(q), np.vstack([np.zeros((1, 4)), np.eye(4)])))
+        np.linalg.cond(shipped_outputs(2).Yv @ np.linalg.solve(robot.mass_matrix(q), np.vstack([np.zeros((1, 4)), np.eye(4)])))
         for q in gait.evaluate(np.linspace(0, gait.T, 9))[0]))
     res = simulate(c, q0, v0, steps=1)
     assert res.fell and "controller failed" in res.fall_reason and "singular" in res.fall_reason
@@ -422,7 +423,7 @@ def test_a_law_that_turns_singular_inside_the_right_hand_side_is_a_fall_at_its_p
     """A control law whose solve turns non-finite after rho = 0.3 s (the reference made NaN there,
     in the scalar and the batched right-hand side alike) is the same named fall at that phase
     with either integrator: not a step-size underflow dated at the step's start."""
-    c = Controller(robot, gait, Outputs.default(2))
+    c = Controller(robot, gait, shipped_outputs(2))
     table, tables = gait.reference_table, gait.reference_tables
 
     def nan_late(r):

@@ -54,6 +54,7 @@ from scipy.optimize import linear_sum_assignment
 from biped_oc.controller import Controller
 from biped_oc.io import write_json_atomic
 from biped_oc.model import NQ
+from biped_oc.design import shipped_outputs
 from biped_oc.outputs import OutputFunction, Outputs
 from biped_oc.stability import (
     NX,
@@ -104,20 +105,20 @@ def perturbed_case1() -> Outputs:
     (lambda_s 0.53; the criterion is this sensitive: 0.01 already makes some draws unstable.)
     """
     rng = np.random.default_rng(2)
-    H_Tp = Outputs.default(1).H_Tp.copy()
+    H_Tp = shipped_outputs(1).H_Tp.copy()
     H_Tp[1:] += 0.005 * rng.standard_normal((4, NQ))
     return Outputs(H_Tp, name="perturbed case 1")
 
 
 def case2_k10() -> Outputs:
     """Case 2 with ``H_Tp = 10 H_1``, ``H_Tv = H_1`` (H_1 the default Case 1 matrix)."""
-    H1 = Outputs.default(1).H_Tp
+    H1 = shipped_outputs(1).H_Tp
     return Outputs(10 * H1, H1, name="case 2, k = 10")
 
 
 OUTPUT_SETS = {
-    "case1": lambda: Outputs.default(1),
-    "case2": lambda: Outputs.default(2),
+    "case1": lambda: shipped_outputs(1),
+    "case2": lambda: shipped_outputs(2),
     "case1_perturbed": perturbed_case1,
     "case2_k10": case2_k10,
 }
@@ -227,7 +228,7 @@ def test_flow_monodromy_odd_interval_count():
 # --------------------------------------------------------------------------- structure of Phi, the jump and DP
 @pytest.fixture(scope="module", params=[1, 2], ids=["case1", "case2"])
 def default_controller(request, robot, gait):
-    return controller(robot, gait, Outputs.default(request.param))
+    return controller(robot, gait, shipped_outputs(request.param))
 
 
 @pytest.fixture(scope="module")
@@ -366,7 +367,7 @@ def test_step_map_matches_simulation(name, fd_results, robot, gait):
 def test_output_gauge_invariance(case, robot, gait):
     """Rows 1..4 of H_Tp (and H_Tv) replaced by S @ rows, row 0 replaced: the same closed loop."""
     rng = np.random.default_rng(7 + case)
-    out = Outputs.default(case)
+    out = shipped_outputs(case)
     S = np.eye(NQ - 1) + 0.4 * rng.standard_normal((NQ - 1, NQ - 1))
     assert np.linalg.cond(S) < 50
     first = rng.standard_normal(NQ)
@@ -379,7 +380,7 @@ def test_output_gauge_invariance(case, robot, gait):
 
 
 def test_case1_first_row_of_H_Tp_is_unused(robot, gait):
-    out = Outputs.default(1)
+    out = shipped_outputs(1)
     H_Tp = out.H_Tp.copy()
     H_Tp[0] = np.random.default_rng(5).standard_normal(NQ)
     a = monodromy(controller(robot, gait, out))
@@ -389,7 +390,7 @@ def test_case1_first_row_of_H_Tp_is_unused(robot, gait):
 
 def test_gauge_test_is_sensitive(robot, gait):
     """Control: mixing only the velocity rows of Case 2 changes the outputs and the eigenvalues."""
-    out = Outputs.default(2)
+    out = shipped_outputs(2)
     S = np.eye(NQ - 1) + 0.4 * np.random.default_rng(9).standard_normal((NQ - 1, NQ - 1))
     H_Tv = np.vstack([out.H_Tv[0], S @ out.H_Tv[1:]])
     a = monodromy(controller(robot, gait, out))
@@ -400,7 +401,7 @@ def test_gauge_test_is_sensitive(robot, gait):
 def test_orbit_grid_cache_is_per_robot(robot, gait):
     """Regression: the gait's grid cache was keyed on ``id(robot)`` alone, so a new robot
     could get a collected robot's id and silently reuse its grid (another slope)."""
-    out = Outputs.default(2)
+    out = shipped_outputs(2)
 
     def lam(slope):
         return monodromy(controller(robot.with_environment(slope=slope), gait, out), 40).lambda_s
@@ -418,7 +419,7 @@ CONVERGENCE_TOL = {1: 5e-6, 2: 5e-6}  # lambda_s error at 160 intervals (robust 
 
 @pytest.mark.parametrize("case", [1, 2])
 def test_convergence_in_intervals(case, robot, gait):
-    c = controller(robot, gait, Outputs.default(case))
+    c = controller(robot, gait, shipped_outputs(case))
     lam = {n: monodromy(c, n).lambda_s for n in (80, 160, 320, 640)}
     assert abs(lam[160] - lam[640]) < CONVERGENCE_TOL[case]
     assert abs(lam[320] - lam[640]) < 1e-6
@@ -429,7 +430,7 @@ def test_convergence_in_intervals(case, robot, gait):
 
 def test_criterion_flags(robot, gait, tmp_path):
     for case in (1, 2):
-        res = monodromy(controller(robot, gait, Outputs.default(case)))
+        res = monodromy(controller(robot, gait, shipped_outputs(case)))
         assert res.a1_ok and res.a2_ok and res.a3_ok and res.stable
         assert res.a1 < 0 and res.a2_violations == []
         assert 0 < res.lambda_s < 1
@@ -451,7 +452,7 @@ def test_criterion_flags(robot, gait, tmp_path):
 
 @pytest.mark.parametrize("case", [1, 2])
 def test_generic_output_path_matches_batched(case, robot, gait):
-    out = Outputs.default(case)
+    out = shipped_outputs(case)
     wrapped = Delegating(out)
     assert not isinstance(wrapped, Outputs)
     a = monodromy(controller(robot, gait, out))
