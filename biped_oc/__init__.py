@@ -23,6 +23,7 @@ from .library import GaitLibrary
 from .outputs import OutputFunction, Outputs
 from .design import Design, DesignFile
 from .controller import Controller
+from .clf import CLFController  # registers the CLF-QP family of Controller.from_design
 from .context import Context
 from .simulation import Loop, SimulationResult, World, simulate
 from .stability import MonodromyResult, monodromy
@@ -43,6 +44,7 @@ __all__ = [
     "Outputs",
     "OutputFunction",
     "Controller",
+    "CLFController",
     "simulate",
     "SimulationResult",
     "Loop",

@@ -90,7 +90,7 @@ def min_norm(a: float, g: np.ndarray, weight: float) -> np.ndarray:
     return -a * g / (g @ g + 1.0 / weight)
 
 
-class CLFController(ConstrainedController):
+class CLFController(ConstrainedController, family="clf"):
     """The RES-CLF-QP (see the module docstring) with the design's outputs, gains, correction and
     :class:`~biped_oc.design.ControlLimits`.
 
@@ -101,6 +101,10 @@ class CLFController(ConstrainedController):
     """
 
     QP_STATUS = "clf"
+
+    @classmethod
+    def _design_options(cls, design) -> dict:
+        return {"limits": design.limits, "clf": design.clf}
 
     def __init__(self, robot, gait, outputs, Kp=None, Kd=None, *, correction: float = 0.0, phase: str = "time",
                  regulator: float = 0.0, limits: ControlLimits | None = None, clf: CLFParameters | None = None):

@@ -175,6 +175,13 @@ class ClosedLoop:
     status: str = "io"
 
 
+FAMILIES: dict = {}
+"""The controller families by a design's ``controller`` name (``"io"``, ``"qp"``, ``"clf"``): each
+class declares its name (``class X(Controller, family="..."):``) and :meth:`Controller.from_design`
+builds the one a design names. The package imports every family's module (the CLF-QP's is
+:mod:`biped_oc.clf`), so the table is complete whatever a user imports."""
+
+
 class Controller:
     """IO-linearizing controller tracking ``gait`` with output function ``outputs``.
 
@@ -187,6 +194,17 @@ class Controller:
         Kd: derivative gain for relative degree 2 [1/s]; default ``2 sqrt(Kp)``
             (critically damped: a double pole at ``-sqrt(Kp)``, -200 1/s for Kp = 40000).
     """
+
+    def __init_subclass__(cls, family: str | None = None, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if family is not None:
+            FAMILIES[family] = cls
+
+    @classmethod
+    def _design_options(cls, design: Design) -> dict:
+        """The constructor's options of this family that a design holds beyond the gains, the
+        correction, the phase and the regulator (none for the IO law)."""
+        return {}
 
     def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None, *,
                  correction: float = 0.0, phase: str = "time", regulator: float = 0.0):
@@ -260,14 +278,11 @@ class Controller:
         gait = gait.with_extension(design.extension)
         kw = dict(Kp=design.Kp, Kd=design.Kd, correction=design.correction, phase=design.phase,
                   regulator=design.regulator)
-        if design.controller == "qp":
-            c = ConstrainedController(robot, gait, design.outputs(), limits=design.limits, **kw)
-        elif design.controller == "clf":
-            from .clf import CLFController
-
-            c = CLFController(robot, gait, design.outputs(), limits=design.limits, clf=design.clf, **kw)
-        else:
-            c = Controller(robot, gait, design.outputs(), **kw)
+        family = FAMILIES.get(design.controller)
+        if family is None:
+            raise StateError(f"design {design.name!r} names controller {design.controller!r}; the known ones are "
+                             f"{', '.join(sorted(FAMILIES))}")
+        c = family(robot, gait, design.outputs(), **kw, **family._design_options(design))
         c.design = design
         return c
 
@@ -707,7 +722,10 @@ class Controller:
         return J
 
 
-class ConstrainedController(Controller):
+FAMILIES["io"] = Controller
+
+
+class ConstrainedController(Controller, family="qp"):
     """The IO-linearizing controller made physical: torque bound, unilateral contact, friction.
 
     At each state it first computes the IO-linearizing torque ``u_io`` (the paper's law, with
@@ -739,6 +757,10 @@ class ConstrainedController(Controller):
         super().__init__(robot, gait, outputs, Kp, Kd, correction=correction, phase=phase, regulator=regulator)
         self.limits = limits or ControlLimits()
         self._ground_axes = np.vstack([robot.tangent, robot.normal])
+
+    @classmethod
+    def _design_options(cls, design: Design) -> dict:
+        return {"limits": design.limits}
 
     def __repr__(self) -> str:
         lim = self.limits

@@ -63,3 +63,12 @@ class FileFormatError(BipedOCError, ValueError):
 
 class OptimizationError(BipedOCError, RuntimeError):
     """An optimization that found no acceptable candidate (e.g. no stable output function)."""
+
+
+class _Fall(Exception):
+    """A fall inside a walk: its reason and time (a step's integration raises it at a phase of the
+    step; :func:`~biped_oc.simulation.simulate` turns it into ``fell``, never lets it out)."""
+
+    def __init__(self, reason: str, t: float):
+        super().__init__(reason)
+        self.reason, self.t = reason, t

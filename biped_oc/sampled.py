@@ -53,9 +53,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from ._validation import COND_MAX
-from .exceptions import BipedOCError
+from .exceptions import BipedOCError, _Fall
 from .model import NQ
-from .simulation import _Fall
 
 _EVENT_XTOL = 1e-13
 """Tolerance of an event's location inside a plant step [s]."""

@@ -34,7 +34,7 @@ from scipy.integrate import solve_ivp
 
 from . import _validation as val
 from .controller import Controller
-from .exceptions import BipedOCError, StateError
+from .exceptions import BipedOCError, StateError, _Fall
 from .library import estimate_environment
 from .model import NQ, Biped
 
@@ -384,14 +384,6 @@ def _schedule(s: Schedule, name: str, lo: float, hi: float) -> Callable[[int], f
 
 
 METHODS = ("Radau5", "Radau", "BDF", "LSODA", "DOP853", "RK45", "RK23")
-
-
-class _Fall(Exception):
-    """A fall: its reason and time (a step's integration raises it at a phase of the step)."""
-
-    def __init__(self, reason: str, t: float):
-        super().__init__(reason)
-        self.reason, self.t = reason, t
 
 
 class _StepIntegrator:
