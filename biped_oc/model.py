@@ -325,7 +325,13 @@ def _stamp(path) -> tuple:
 
 @functools.lru_cache(maxsize=8)
 def _load(path: str, stamp: tuple) -> pin.Model:
-    """The URDF's Pinocchio model (cached by path and ``stamp``, :func:`_stamp`)."""
+    """The URDF's Pinocchio model (cached by path and ``stamp``, :func:`_stamp`). A URDF that is
+    not one of the shipped ones is first checked with ``yourdfpy``
+    (:func:`biped_oc.description.check_urdf`: errors that name the link or joint)."""
+    if Path(path).resolve().parent != urdf_dir().resolve():
+        from .description import check_urdf
+
+        check_urdf(path)
     parser: list[str] = []
     try:
         with _captured_fd2(parser):

@@ -709,10 +709,14 @@ def _drop_inertial(root):
 BAD_URDFS = {
     "four-joints": (lambda r: _joint(r, "q4_swing_knee").set("type", "fixed"), r"expected 5 .* the URDF has 4 movable joints"),
     "six-joints": (_add_arm, r"the URDF has 6 movable joints: .*'arm_joint'"),
-    "prismatic": (lambda r: _joint(r, "q1_stance_knee").set("type", "prismatic"), r"joint 'q1_stance_knee' is JointModelP.*must be revolute about \+y"),
-    "axis-x": (lambda r: _joint(r, "q2_stance_hip").find("axis").set("xyz", "1 0 0"), r"joint 'q2_stance_hip' is JointModelRX.*must be revolute about \+y"),
-    "axis-minus-y": (lambda r: _joint(r, "q2_stance_hip").find("axis").set("xyz", "0 -1 0"), r"'q2_stance_hip' is JointModelRevoluteUnaligned"),
-    "branched": (lambda r: _joint(r, "q3_swing_hip").find("parent").set("link", "stance_thigh"), r"joint 'q3_swing_hip' hangs from joint 'q1_stance_knee': the chain must be serial"),
+    "prismatic": (lambda r: _joint(r, "q1_stance_knee").set("type", "prismatic"), r"joint 'q1_stance_knee' is prismatic.*must be revolute about \+y",
+                  r"joint 'q1_stance_knee' is JointModelP.*must be revolute about \+y"),
+    "axis-x": (lambda r: _joint(r, "q2_stance_hip").find("axis").set("xyz", "1 0 0"), r"joint 'q2_stance_hip' turns about axis \[1.0, 0.0, 0.0\].*must be revolute about \+y",
+               r"joint 'q2_stance_hip' is JointModelRX.*must be revolute about \+y"),
+    "axis-minus-y": (lambda r: _joint(r, "q2_stance_hip").find("axis").set("xyz", "0 -1 0"), r"'q2_stance_hip' turns about axis \[0.0, -1.0, 0.0\]",
+                     r"'q2_stance_hip' is JointModelRevoluteUnaligned"),
+    "branched": (lambda r: _joint(r, "q3_swing_hip").find("parent").set("link", "stance_thigh"), r"link 'stance_thigh' has 2 moving children \(joints \['q2_stance_hip', 'q3_swing_hip'\]\): the chain must be serial",
+                 r"joint 'q3_swing_hip' hangs from joint 'q1_stance_knee': the chain must be serial"),
     "no-swing-foot": (_rename_swing_foot, r"no link named 'swing_foot'"),
     "foot-on-thigh": (lambda r: _joint(r, "swing_foot_fixed").find("parent").set("link", "swing_thigh"), r"'swing_foot' frame must be attached to the swing shin"),
     "unequal-shins": (lambda r: _joint(r, "swing_foot_fixed").find("origin").set("xyz", "0 0 -0.45"), r"legs differ \(stance shin 0.4, swing shin 0.45"),
@@ -724,7 +728,8 @@ BAD_URDFS = {
     "y-offset": (lambda r: _joint(r, "q1_stance_knee").find("origin").set("xyz", "0 0.1 0.4"), r"'q1_stance_knee' origin leaves the x-z plane"),
     "x-offset": (lambda r: _joint(r, "q1_stance_knee").find("origin").set("xyz", "0.1 0 0.4"), r"'q1_stance_knee' origin has an x offset"),
     "com-off-axis": (lambda r: _link(r, "torso").find("inertial/origin").set("xyz", "0.05 0 0.2"), r"centre of mass of the link after 'q2_stance_hip' is not on the link axis"),
-    "massless-link": (_drop_inertial, r"link after joint 'q2_stance_hip' has no mass"),
+    "massless-link": (_drop_inertial, r"link 'torso' \(moved by joint 'q2_stance_hip'\) has no <inertial> element",
+                      r"link after joint 'q2_stance_hip' has no mass"),
     "ankle-offset": (lambda r: _joint(r, "q0_stance_ankle").find("origin").set("xyz", "0 0 0.1"), r"stance ankle\) must sit at the root link"),
     "split-hips": (lambda r: _joint(r, "q3_swing_hip").find("origin").set("xyz", "0 0 0.1"), r"swing hip must coincide with the stance hip"),
 }
@@ -732,13 +737,19 @@ BAD_URDFS = {
 
 @pytest.mark.parametrize("case", list(BAD_URDFS), ids=list(BAD_URDFS))
 def test_bad_urdf_topology_raises(tmp_path, case):
-    edit, match = BAD_URDFS[case]
+    """Refused with a message naming the joint or link: by the yourdfpy check of a user's URDF
+    (:mod:`biped_oc.description`) or by the topology check on Pinocchio's model; where the first
+    refuses (a third entry), the second refuses the model too (it guards the shipped files)."""
+    edit, match, *pinocchio_match = BAD_URDFS[case]
     tree = ET.parse(bm.default_urdf())
     edit(tree.getroot())
     path = tmp_path / f"{case}.urdf"
     tree.write(path)
     with pytest.raises(ModelError, match=match):
         Biped.from_urdf(path)
+    if pinocchio_match:
+        with pytest.raises(ModelError, match=pinocchio_match[0]):
+            bm._check_topology(pin.buildModelFromUrdf(str(path)))
 
 
 def test_unedited_copy_of_the_urdf_loads(tmp_path):
@@ -753,5 +764,5 @@ def test_missing_or_malformed_urdf_raises(tmp_path):
         Biped.from_urdf(tmp_path / "nothing.urdf")
     bad = tmp_path / "bad.urdf"
     bad.write_text('<robot name="x"><link name="a"></robot')
-    with pytest.raises(ModelError, match="Pinocchio cannot load"):
+    with pytest.raises(ModelError, match=r"cannot load .*bad.urdf: not well-formed XML"):
         Biped.from_urdf(bad)
