@@ -414,14 +414,7 @@ its first (section search to {results['plan']['basin_tol']:g}).</p>
 <h2>Figures</h2>{imgs}
 <p><small>versions: {html.escape(str(results['versions']))}</small></p></body></html>"""
     path = _atomic_write(outdir / "index.html", lambda fh: fh.write(page.encode()))
-    md = ["| design | world | lambda_s | s* ideal | s* physical | Fig. 2 walk | peak |u| [N m] | falls (force+ / force- N, slope+ / slope- deg) |",
-          "|---|---|---|---|---|---|---|---|"]
-    for r in all_rows + [dict(r, lambda_s=None, s_ideal=None, s_physical=None, fig2="-", peak_torque=None)
-                         for r in library_rows(results)]:
-        ramps = " / ".join(_ramp_text(r, k) for k in RAMP_KEYS)
-        md.append(f"| {r['label']} | {r['world']} | {_fmt(r['lambda_s'], 4)} | {_fmt(r['s_ideal'])} | {_fmt(r['s_physical'])} | "
-                  f"{r['fig2']} | {_fmt(r['peak_torque'])} | {ramps} |")
-    _atomic_write(outdir / "table.md", lambda fh: fh.write(("\n".join(md) + "\n").encode()))
+    _atomic_write(outdir / "table.md", lambda fh: fh.write(summary_markdown(results, all_rows).encode()))
     if overview:
         _write_overview(outdir.parent)
     log(f"report: {path}")
@@ -435,3 +428,154 @@ def _write_overview(root: Path) -> None:
     page = (f'<!doctype html><html><head><meta charset="utf-8"><title>biped_oc reproductions</title></head><body>'
             f"<h1>biped_oc: Section IV reproductions</h1><ul>{items}</ul></body></html>")
     _atomic_write(root / "index.html", lambda fh: fh.write(page.encode()))
+
+
+# --------------------------------------------------------------------------- Markdown (docs)
+def _md_table(header: list[str], rows: list[list]) -> str:
+    cell = lambda x: str(x).replace("|", "\\|")  # noqa: E731  (a bar inside a cell is text)
+    lines = ["| " + " | ".join(map(cell, header)) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(map(cell, r)) + " |" for r in rows]) + "\n"
+
+
+def _design_order(results: dict) -> tuple:
+    return tuple(results.get("design_order", FAMILY_LABELS))
+
+
+def summary_markdown(results: dict, rows: list[dict] | None = None) -> str:
+    """The report's summary table (``table.md``): every design and its gait-library ramps, with
+    lambda_s, s* in both worlds, the Fig. 2 walk, the peak torque and where each ramp fell."""
+    rows = design_rows(results, _design_order(results)) if rows is None else rows
+    lib = [dict(r, lambda_s=None, s_ideal=None, s_physical=None, fig2="-", peak_torque=None) for r in library_rows(results)]
+    return _md_table(
+        ["design", "world", "lambda_s", "s* ideal", "s* physical", "Fig. 2 walk", "peak |u| [N m]",
+         "falls (force+ / force- N, slope+ / slope- deg)"],
+        [[r["label"], r["world"], _fmt(r["lambda_s"], 4), _fmt(r["s_ideal"]), _fmt(r["s_physical"]), r["fig2"],
+          _fmt(r["peak_torque"]), " / ".join(_ramp_text(r, k) for k in RAMP_KEYS)] for r in rows + lib])
+
+
+def _ramp_md(r: dict) -> list[str]:
+    """Where each ramp fell, with the reason: ``5.5 (no landing ...)``."""
+    out = []
+    for k in RAMP_KEYS:
+        reason = r["ramps"].get(k, (None, "", 0))[1]
+        out.append(_ramp_text(r, k) + (f" ({_short(reason)})" if reason else ""))
+    return out
+
+
+def _short(reason: str) -> str:
+    """A fall's reason without its figures: ``A2 violated at landing`` (the report has them all)."""
+    return reason.split(":")[0]
+
+
+def results_markdown(results: dict) -> dict[str, str]:
+    """The measured tables of a reproduction as Markdown blocks, by name: ``source`` (the run:
+    plan, versions, stage times), ``gait``, ``table-a`` (designs beside the paper, ideal
+    world), ``table-b`` (both worlds), ``table-c`` (the ramps), ``table-d`` (time against
+    state phase), ``table-e`` (sampled loops and drawn robots). Every number is read from
+    ``results`` (a ``results.json``); every table says its world, loop and plant."""
+    plan, worlds, g = results["plan"], results["worlds"], results["gait"]["report"]
+    rows = design_rows(results, _design_order(results))
+    times = ", ".join(f"{k} {v:.0f} s" for k, v in results.get("timing_s", {}).items())
+    blocks = {"source": (
+        f"Robot `{results['robot']['name']}` (`{results['robot']['urdf']}`, digest `{results['robot']['digest'][:12]}`); "
+        f"gait: {results['gait'].get('source', '')}; walks of {plan['walk_steps']} steps, s* to {plan['basin_tol']:g}, "
+        f"ramps of {plan['ramp_steps']} steps. Stage times (`timing_s`): {times}. "
+        f"Versions: {', '.join(f'{k} {v}' for k, v in results['versions'].items() if k != 'platform')}.\n")}
+    band = "; ".join(f"{f} T: normal impulse {m['normal_impulse']:.3g} N s, lift-off {m['liftoff_speed']:.3g} m/s"
+                     for f, m in g.get("band", {}).items())
+    win = g.get("clearance_window") or (None, None)
+    blocks["gait"] = (
+        f"{_fmt(g['speed'])} m/s, step {_fmt(g['step_length'])} m, T = {_fmt(g['T'], 4)} s, peak torque "
+        f"{_fmt(g['peak_torque'])} N m, periodicity residual {_fmt(g['periodicity_residual'], 2)}, unactuated-dynamics "
+        f"residual {_fmt(g['dynamics_residual'], 2)}, least normal force {_fmt(g['min_normal_force'])} N, friction ratio "
+        f"<= {_fmt(g['max_friction_ratio'], 2)}, clearance >= {_fmt(100 * (g.get('min_window_clearance') or 0))} cm over "
+        f"{_fmt(win[0])}-{_fmt(win[1])} T. Landing margins if the ground met the foot early or late: {band or '-'}.\n")
+    paper = results["paper"]
+    blocks["table-a"] = _md_table(
+        ["design", "lambda_s (ours)", "paper", "s* (ideal)", "Fig. 2 walk (ideal)", "peak |u| [N m]"],
+        [[r["label"], _fmt(r["lambda_s"], 4), _fmt(paper[f"case{r['case']}"]["lambda_s"]), _fmt(r["s_ideal"]),
+          _short(r["fig2"].replace("fell: ", "fell, ")), _fmt(r["peak_torque"])]
+         for r in rows if r["key"] in ("paper", "robust")])
+    blocks["table-b"] = _md_table(
+        ["design", "walked in", "controller, K_p, correction [T], regulator [s]", "phase", "lambda_s", "s* ideal",
+         "s* physical", "Fig. 2 walk", "peak |u| [N m]", "least F_n [N]", "max |F_t/F_n|"],
+        [[r["label"], r["world"], f"{r['controller'].upper()}, {_fmt(r['Kp'])}, {_fmt(r['correction'], 2)}, "
+          f"{_fmt(r['regulator'])}", r["phase"], _fmt(r["lambda_s"], 4), _fmt(r["s_ideal"]), _fmt(r["s_physical"]),
+          _short(r["fig2"].replace("fell: ", "fell, ")), _fmt(r["peak_torque"]), _fmt(r["min_normal_force"]),
+          _fmt(r["max_friction_ratio"], 2)]
+         for r in rows])
+    ramp_head = ["falls at force + [N]", "force - [N]", "slope + [deg]", "slope - [deg]"]
+    blocks["table-c"] = _md_table(["design", "world"] + ramp_head,
+                                  [[r["label"], r["world"]] + _ramp_md(r)
+                                   for r in rows + library_rows(results) if r["ramps"]])
+    by = {(r["key"], r["case"]): r for r in rows}
+    blocks["table-d"] = _md_table(
+        ["design", "world", "phase", "lambda_s", "s* ideal", "s* physical"] + ramp_head,
+        [[r["label"], world, r["phase"], _fmt(r["lambda_s"], 4), _fmt(r["s_ideal"]), _fmt(r["s_physical"])] + _ramp_md(r)
+         for time_key, state_key, world in (("robust", "robust_state", "ideal"), ("physical", "physical_state", "physical"))
+         for case in (1, 2) for r in (by.get((time_key, case)), by.get((state_key, case))) if r is not None])
+    loops = results.get("loops")
+    if loops:
+        variants = list(loops["variants"])
+        cells = lambda e: "-" if e is None else f"{e['walked']}/{e['n']} settled"  # noqa: E731
+        legend = "; ".join(f"**{v}**: {d['label']}, drawn robots {_spread_label(d['spread'])}"
+                           for v, d in loops["variants"].items())
+        blocks["table-e"] = (
+            f"Every walk here: {loops['world']['label']}. Loops: {legend}. s*: on the exact model, a walk that settles "
+            f"(its last 5 step speeds within 2 %), to {plan['loop_tol']:g}. Drawn robots: {loops['robots']} robots "
+            f"(seed {loops['seed']}) from the Fig. 2 errors.\n\n" + _md_table(
+                ["design", "s* continuous"] + [h for v in variants for h in (f"s* {v}", f"drawn robots, {v}")],
+                [[r["label"], _fmt(_s_star(results, r["key"], r["case"], "physical"))]
+                 + [c for v in variants for c in (_fmt(r["s_star"].get(v)), cells(r["share"].get(v)))]
+                 for r in loop_rows(results)]))
+        sampled = {}
+        for r in loops.get("ramps", []):
+            val = r["value_at_fall"]
+            val = float(np.degrees(val)) if val is not None and r["kind"] == "slope" else val
+            sampled.setdefault((r["design"], r["case"], r["loop"]), {"ramps": {}})["ramps"][
+                f"{r['kind']} {'+' if r['rate'] > 0 else '-'}"] = (val, r["fall_reason"], r["steps"])
+        if sampled:
+            blocks["table-e"] += "\nFig. 4 ramps in the sampled loop (the exact model, physical world):\n\n" + _md_table(
+                ["design", "loop"] + ramp_head, [[label(d, c), lp] + _ramp_md(v) for (d, c, lp), v in sampled.items()])
+    else:
+        blocks["table-e"] = "(this run has no loops stage)\n"
+    return blocks
+
+
+GENERATED = "<!-- generated: {name} (biped-oc docs-results; do not edit by hand) -->"
+END_GENERATED = "<!-- end generated: {name} -->"
+
+
+def write_results_page(results_path, page, title: str | None = None) -> Path:
+    """Rewrite the generated blocks of the Markdown ``page`` from a reproduction's ``results.json``
+    (:func:`results_markdown`): the text between ``<!-- generated: NAME ... -->`` and ``<!-- end
+    generated: NAME -->`` is replaced, the hand-written text around the blocks is kept. A page
+    that does not exist is made with every block under ``title``.
+
+    Raises:
+        FileFormatError: ``results_path`` is not a reproduction's results, or the page names a block
+            that does not exist."""
+    import re
+
+    from .exceptions import FileFormatError
+    from .io import read_json
+
+    results = read_json(results_path, "reproduction results")
+    if not isinstance(results, dict) or "basins" not in results or "plan" not in results:
+        raise FileFormatError(f"{results_path} is not the results.json of a reproduction (biped-oc reproduce)")
+    blocks = results_markdown(results)
+    page = Path(page)
+    if page.exists():
+        text = page.read_text()
+    else:
+        text = f"# {title or 'Results'}\n\n" + "\n".join(
+            f"{GENERATED.format(name=n)}\n{END_GENERATED.format(name=n)}\n" for n in blocks)
+    pattern = re.compile(r"<!-- generated: ([\w-]+) [^>]*-->\n.*?<!-- end generated: \1 -->", re.S)
+
+    def fill(m):
+        name = m.group(1)
+        if name not in blocks:
+            raise FileFormatError(f"{page} has a generated block {name!r}; the known ones are {', '.join(blocks)}")
+        return f"{GENERATED.format(name=name)}\n\n{blocks[name].rstrip()}\n\n{END_GENERATED.format(name=name)}"
+
+    return _atomic_write(page, lambda fh: fh.write(pattern.sub(fill, text).encode()))

@@ -42,3 +42,18 @@ def add_parser(sub) -> None:
     p.add_argument("--fresh", action="store_true", help="recompute every stage (default: resume finished stages)")
     add_executor(p, "run walks and evaluations")
     p.set_defaults(func=run)
+    d = sub.add_parser("docs-results", help="a documentation page of a reproduction's measured tables, from its results.json",
+                       description="Write the generated blocks of a Markdown results page (gait, tables A-E, the run's "
+                                   "stage times and versions) from a reproduction's results.json; the hand-written "
+                                   "text between the blocks is kept. A page that does not exist is made.")
+    d.add_argument("results", help="results.json of a reproduction (e.g. results/reproduce/paper/results.json)")
+    d.add_argument("-o", "--out", required=True, help="the Markdown page (e.g. docs/results/paper.md)")
+    d.add_argument("--title", default=None, help="title of a new page")
+    d.set_defaults(func=run_docs_results)
+
+
+def run_docs_results(args) -> int:
+    from ..report import write_results_page
+
+    print(write_results_page(args.results, args.out, args.title))
+    return 0
