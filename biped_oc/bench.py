@@ -201,7 +201,7 @@ def integrator_methods() -> list[tuple[str, object, dict]]:
             ("BDF + jac, rtol 1e-12", "BDF", tight), ("LSODA + jac, rtol 1e-12", "LSODA", tight)]
 
 
-#: Largest step of the explicit method's second try when it diverges [s] (stability: |h lambda| < ~6).
+#: Largest step of the explicit method's second try when it diverges [s] (stability: ``|h lambda| < ~6``).
 EXPLICIT_MAX_STEP = 1e-4
 
 

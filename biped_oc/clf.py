@@ -96,8 +96,9 @@ class CLFController(ConstrainedController, family="clf"):
 
     Args:
         clf: :class:`~biped_oc.design.CLFParameters` (``c``, ``weight``, ``nominal``).
-        (the others as :class:`~biped_oc.controller.ConstrainedController`; ``phase="time"`` and
-        no regulator only)
+
+    The other arguments are those of :class:`~biped_oc.controller.ConstrainedController`
+    (``phase="time"`` and no regulator only).
     """
 
     QP_STATUS = "clf"

@@ -748,7 +748,8 @@ class ConstrainedController(Controller, family="qp"):
 
     Args:
         limits: :class:`~biped_oc.design.ControlLimits`.
-        (the others as :class:`Controller`)
+
+    The other arguments are those of :class:`Controller`.
     """
 
     def __init__(self, robot: Biped, gait: Gait, outputs: OutputFunction, Kp=DEFAULT_KP, Kd=None, *,

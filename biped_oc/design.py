@@ -104,7 +104,7 @@ class ControlLimits:
     """What the constrained controller knows of the physical world (its margins included).
 
     Attributes:
-        torque: |u_i| bound [N m] (the motors').
+        torque: ``|u_i|`` bound [N m] (the motors').
         mu: friction coefficient the controller keeps the stance foot within (below the
             ground's, a margin for the unknown push and slope).
         normal_force: least normal ground force the controller keeps [N] (> 0: a margin

@@ -45,7 +45,7 @@ PERIODICITY_TOL = 1e-8
 periodic orbit: shipped gaits are at ~1e-12, and above 1e-8 the monodromy's eigenvalues
 (which assume an exact orbit) are no longer meaningful to their printed digits."""
 Q0_BOUND = 10.0
-"""Bound on |q0| and |dq0/dt| [rad, rad/s] while integrating the zero dynamics: beyond it the
+"""Bound on ``|q0|`` and ``|dq0/dt|`` [rad, rad/s] while integrating the zero dynamics: beyond it the
 gait is diverging (the robot falls over), and the integration stops with a GaitError."""
 FORMAT = "biped_oc.gait/2"
 MAX_STEP_TIME = 10.0

@@ -4,19 +4,19 @@ Decision variables: the Bezier coefficients ``alpha`` of the four actuated joint
 the initial unactuated state ``(q0(0), dq0(0))``; the step time is pinned to
 ``T = step_length / speed``. The unactuated angle is obtained by shooting the
 one-dimensional zero dynamics (fixed-step RK4, smooth in the variables, so SLSQP's
-finite-difference gradients are clean).
+finite-difference gradients are clean). The problem::
 
-minimize   (1/T) * integral_0^T |u(rho)|^2 d rho
-subject to impact(x(T)) = x(0)                       (periodicity through eq. 1, 10 eqs)
-           swing foot on the ground at T, at the requested step length (2 eqs)
-           swing-foot height > 0 in (0, T), >= clearance over the clearance window
-           dh/dt(T) <= -v_min (transversality A1), trailing foot lifts off (A2)
-           impulse and single-support ground force in the friction cone, F_n >= F_min
-           |u| <= torque_limit, knees not hyperextended
-           impact margins over a band of landing times (the ``band`` of the spec): were the
-           ground to meet the swing foot at rho = f T (a slope through it), the landing
-           would still be admissible with margins (A1 speed, normal impulse, trailing-foot
-           lift-off, friction); beyond T the reference is the ``"hold"`` extension
+    minimize   (1/T) * integral_0^T |u(rho)|^2 d rho
+    subject to impact(x(T)) = x(0)                       (periodicity through eq. 1, 10 eqs)
+               swing foot on the ground at T, at the requested step length (2 eqs)
+               swing-foot height > 0 in (0, T), >= clearance over the clearance window
+               dh/dt(T) <= -v_min (transversality A1), trailing foot lifts off (A2)
+               impulse and single-support ground force in the friction cone, F_n >= F_min
+               |u| <= torque_limit, knees not hyperextended
+               impact margins over a band of landing times (the ``band`` of the spec): were the
+               ground to meet the swing foot at rho = f T (a slope through it), the landing
+               would still be admissible with margins (A1 speed, normal impulse, trailing-foot
+               lift-off, friction); beyond T the reference is the ``"hold"`` extension
 
 After SLSQP a Newton polish on the exact (DOP853, rtol 1e-13) shooting drives the
 periodicity residual to ~1e-11, and the final gait is checked densely (2000 phases).
@@ -77,7 +77,7 @@ class GaitSpec:
         step_length: step length along the ground [m].
         degree: Bezier degree of the actuated joints (>= 5).
         mu: friction coefficient for the constraints (a 10 % safety factor is applied).
-        torque_limit: |u_i| bound [N m].
+        torque_limit: ``|u_i|`` bound [N m].
         clearance: swing-foot height at mid-step, lower bound [m].
         min_normal_force: lower bound of the normal ground force in single support [N].
         min_foot_speed: lower bound of the swing foot's normal speed at landing and of

@@ -118,7 +118,7 @@ class ImpactResult:
     v_minus: np.ndarray
 
     def friction_ratio(self) -> float:
-        """|impulse_t / impulse_n| (``inf`` if the normal impulse is not positive)."""
+        """``|impulse_t / impulse_n|`` (``inf`` if the normal impulse is not positive)."""
         return abs(self.impulse[0] / self.impulse[1]) if self.impulse[1] > 0 else float("inf")
 
     def a2_violations(self, mu: float) -> list[str]:

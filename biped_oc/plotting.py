@@ -245,7 +245,7 @@ def figure_walk_angles(result, gait: Gait, title: str) -> Figure:
 
 
 def figure_walk_outputs(results: dict, title: str) -> Figure:
-    """Outputs y(t) of each walk (one row per walk), log of |y| to show the decay."""
+    """Outputs y(t) of each walk (one row per walk), log of ``|y|`` to show the decay."""
     fig, axes = _figure(len(results), 1, size=(9.0, 2.6 * len(results) + 0.6), sharex=True)
     for ax, (label, res) in zip(axes[:, 0], results.items()):
         for i in range(res.y.shape[1]):

@@ -13,7 +13,7 @@ interrupted run resumes; ``fresh=True`` recomputes):
    design file ``designs.json`` (usable as ``--design`` with ``--gait gait.json``) is written
    from this stage's record on every run, with the derived designs of :data:`DERIVED`
    (their output matrices with other options: cheap, so a resumed run gets the current set).
-2b. ``robot``: the ``robot`` family (:mod:`biped_oc.optimization.objectives`: the physical
+   Then ``robot``: the ``robot`` family (:mod:`biped_oc.optimization.objectives`: the physical
    objective plus walks of drawn robots in a robot's sampled loop), warm-started at the
    physical family. Its search takes ~20 min on 2 cores, so a run takes the shipped robot
    designs when they were made on this gait (``Plan.robot = "shipped"``, the default) and
@@ -44,7 +44,7 @@ stage record stores the plan fields it uses and the robot's digest, and a stage 
 other ones (or, for stages 3-5, with other design sets) is recomputed with all later stages. Walks and evaluations run through a
 ``concurrent.futures.Executor`` (local processes or a dask cluster), each given the context.
 Every number the report shows says its world: *ideal* (stance foot glued, unlimited torque,
-as in the paper) or *physical* (unilateral contact with friction 0.7, |u| <= 100 N m).
+as in the paper) or *physical* (unilateral contact with friction 0.7, ``|u| <= 100`` N m).
 """
 
 from __future__ import annotations

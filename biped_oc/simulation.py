@@ -242,11 +242,11 @@ class StepRecord:
         step_length: stance foot to swing foot along the ground at landing [m].
         speed: step_length / duration [m/s].
         impulse: impact impulse on the new stance foot (tangential, normal) [N s].
-        peak_torque: max |u| during the step [N m].
+        peak_torque: max ``|u|`` during the step [N m].
         slope, force: environment of the step [rad], [N].
         stance_foot: world (x, z) of the stance foot during this step [m].
         min_normal_force: least normal ground force on the stance foot during the step [N].
-        max_friction_ratio: largest |F_t / F_n| during the step.
+        max_friction_ratio: largest ``|F_t / F_n|`` during the step.
         constrained: fraction of the step's samples where the constrained controller's QP
             was active (0 for the IO law).
         relaxed: samples where it had to relax a contact margin (see ConstrainedController).
@@ -501,8 +501,8 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         q0, v0: initial state at phase 0, shape ``(5,)`` [rad], [rad/s].
         steps: number of steps to complete.
         world: the plant's :class:`World`: ``"ideal"`` (default, the paper's: stance foot
-            glued, unlimited torque), ``"physical"`` (unilateral contact with mu 0.7, |u| <=
-            100 N m) or a ``World(...)``.
+            glued, unlimited torque), ``"physical"`` (unilateral contact with mu 0.7, ``|u| <=
+            100`` N m) or a ``World(...)``.
         loop: how the controller drives the plant (:class:`Loop`): ``"continuous"`` (default, the
             paper's: at every instant, on the exact state), ``"sampled"`` (1 kHz, one tick of
             delay, exact state), ``"robot"`` (the same with encoders, an IMU and a velocity

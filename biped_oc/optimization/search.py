@@ -74,7 +74,7 @@ class Settings:
         lambda_floor, w_gain, w_cond: robust-objective constants.
         top_k: robust: number of best distinct candidates whose basin s* is measured.
         basin_steps, basin_max, basin_tol: s* settings (walk length, largest s tried, bisection tolerance).
-        world: where s* is measured: "ideal" (the paper's) or "physical" (contact checks, |u| <= 100 N m).
+        world: where s* is measured: "ideal" (the paper's) or "physical" (contact checks, ``|u| <= 100`` N m).
         controller, correction, extension, phase, regulator: the design's fixed options (see
             :class:`~biped_oc.design.Design`); with ``search_gains`` K_p and the correction are
             searched too (``Kp`` and ``correction`` are then the start).
