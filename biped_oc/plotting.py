@@ -285,12 +285,16 @@ def figure_walk_steps(results: dict, gait: Gait, title: str, lambdas: dict | Non
 # --------------------------------------------------------------------------- studies (basin maps, Fig. 4 ramps)
 def figure_basin_maps(a: np.ndarray, b: np.ndarray, maps: dict) -> Figure:
     """Walk success (1 green, 0 red) on the grid ``a`` (multiples of the Fig. 2 errors, columns) x
-    ``b`` (extra error of q0 [rad], rows), one panel per ``{label: (len(b), len(a)) array}``."""
-    fig, axes = _figure(1, len(maps), size=(5.2 * len(maps), 4.4))
+    ``b`` (extra error of q0 [rad], rows), one panel per ``{label: (len(b), len(a)) array}``: the
+    labels as short wrapped panel titles, what the colours mean in the figure's title."""
+    import textwrap
+
+    fig, axes = _figure(1, len(maps), size=(4.6 * len(maps), 4.6))
     for ax, (label, m) in zip(axes[0], maps.items()):
         ax.pcolormesh(a, b, m, cmap="RdYlGn", vmin=0, vmax=1, shading="nearest")
-        ax.set(xlabel="multiple a of the Fig. 2 errors", ylabel=r"extra error b of $q_0$ [rad]",
-               title=f"{label}: green walks, red falls")
+        ax.set(xlabel="multiple a of the Fig. 2 errors", ylabel=r"extra error b of $q_0$ [rad]")
+        ax.set_title("\n".join(textwrap.wrap(label, 34)), fontsize="small")
+    fig.suptitle(f"Basin maps on a {len(a)} x {len(b)} grid: green walks, red falls")
     return fig
 
 
@@ -303,27 +307,42 @@ def figure_ramps(curves: dict, units: dict, rows: tuple = ("",)) -> Figure:
             the world: one row of panels each).
         units: growth per step of each kind, as text (``{"force": "0.5 N", "slope": "1 deg"}``).
         rows: the row keys, top to bottom.
+
+    A design has one colour in every panel of its row, and each row one legend, outside the
+    axes on the right.
     """
     panels = (("force", 1), ("force", -1), ("slope", 1), ("slope", -1))
-    fig, axes = _figure(len(rows), len(panels), size=(18.0, 4.2 * len(rows)))
+    fig, axes = _figure(len(rows), len(panels), size=(22.0, 4.2 * len(rows)))
     for row, line in zip(rows, axes):
         _ramp_row(line, {(k, sg): v for (r, k, sg), v in curves.items() if r == row}, units, panels, row)
     return fig
 
 
 def _ramp_row(axes, curves, units, panels, row) -> None:
+    labels = list(dict.fromkeys(label for v in curves.values() for label, _, _ in v))
+    from matplotlib import colormaps
+
+    tab20 = colormaps["tab20"]
+    colour = {lab: (f"C{i}" if len(labels) <= 10 else tab20(i % 20)) for i, lab in enumerate(labels)}
     for ax, (kind, sign) in zip(axes, panels):
-        for k, (label, speeds, fell) in enumerate(curves.get((kind, sign), [])):
+        for label, speeds, fell in curves.get((kind, sign), []):
             if speeds:
-                ax.plot(np.arange(1, len(speeds) + 1), speeds, "o-", ms=3, color=f"C{k}",
-                        label=label + (" (fell)" if fell else ""))
+                ax.plot(np.arange(1, len(speeds) + 1), speeds, "o--" if fell else "o-", ms=3, color=colour[label],
+                        label=label)
+                if fell:
+                    ax.plot(len(speeds), speeds[-1], "x", ms=8, color=colour[label])
         pm = "+" if sign > 0 else "-"
         ax.set(xlabel=f"step (the {kind} grows by {pm}{units[kind]} per step)", ylabel="walking speed [m/s]",
                title=f"Fig. 4 analogue: {kind} ramp {pm}" + (f" ({row})" if row else ""))
         ax.ticklabel_format(axis="y", useOffset=False)
         ax.grid(True, alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize="x-small")
+    handles = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    if handles:
+        axes[-1].legend(handles.values(), handles.keys(), fontsize="x-small", loc="upper left",
+                        bbox_to_anchor=(1.02, 1.0), title="x: where it fell", title_fontsize="x-small")
 
 
 def figure_contact(result, title: str, torque_limit: float | None = None, mu: float | None = None) -> Figure:

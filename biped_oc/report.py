@@ -150,6 +150,9 @@ def _ramp_cells(r: dict) -> str:
 
 
 # --------------------------------------------------------------------------- figures
+FIG4_MAIN = {"ideal": ("paper",), "physical": ("robot",)}
+"""The designs of the report's Fig. 4 by world: the paper's and the default (every ramped design
+is in ``fig4_ramps_all_designs``)."""
 FIGURE_WALKS = {"ideal": ("paper", "robust"), "physical": ("physical", "paper_qp")}
 """The designs whose Fig. 2 walks are plotted, by the world they walk in."""
 
@@ -210,11 +213,16 @@ def _figures(outdir: Path, results: dict, gait, log, executor=None, walks=None) 
             for k, v in bas["maps"].items()}
     if maps:
         figs["basin_maps"] = figure_basin_maps(np.array(bas["a"]), np.array(bas["b"]), maps)
-    curves = {}
+    curves, main = {}, {}
     for r in results["ramps"]["runs"]:
-        curves.setdefault((r["world"], r["kind"], int(np.sign(r["rate"]))), []).append(
-            (label(r["design"], r["case"]) + (" + gait library" if r.get("library") else ""), r["speeds"], r["fell"]))
-    figs["fig4_ramps"] = figure_ramps(curves, {"force": "0.5 N", "slope": "1 deg"}, rows=("ideal", "physical"))
+        key = (r["world"], r["kind"], int(np.sign(r["rate"])))
+        curve = (label(r["design"], r["case"]) + (" + gait library" if r.get("library") else ""), r["speeds"], r["fell"])
+        curves.setdefault(key, []).append(curve)
+        if r["design"] in FIG4_MAIN.get(r["world"], ()) and not r.get("library"):
+            main.setdefault(key, []).append(curve)
+    units = {"force": "0.5 N", "slope": "1 deg"}
+    figs["fig4_ramps"] = figure_ramps(main or curves, units, rows=("ideal", "physical"))
+    figs["fig4_ramps_all_designs"] = figure_ramps(curves, units, rows=("ideal", "physical"))
     figs.update(_loop_figures(results, gait))
     mine = [p.name for p in save_figures(figs, outdir / "figures")]
     paths["report"] = [n for f in walks for n in f.result()] + mine

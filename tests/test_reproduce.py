@@ -33,7 +33,8 @@ def test_report_files(first_run, robot, gait):
     out, results, logs = first_run
     for name in ("index.html", "table.md", "results.json", "gait.json", "designs.json"):
         assert (out / name).is_file(), name
-    assert {p.name for p in (out / "figures").glob("*.png")} >= {"fig4_ramps.png", "basin_maps.png",
+    assert {p.name for p in (out / "figures").glob("*.png")} >= {"fig4_ramps.png", "fig4_ramps_all_designs.png",
+                                                                  "basin_maps.png",
                                                                   "fig2_convergence_paper.png", "gait_joint_angles.png"}
     assert results["gait"]["digest"] == gait.digest() and results["robot"]["name"] == "paper"
     families = [f for f in DESIGN_RUNS] + [f for f in DERIVED]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -9,6 +10,7 @@ from .common import add_executor, add_robot, executor
 
 
 def run(args) -> int:
+    from ..exceptions import StateError
     from ..reproduce import Plan, Reproduction
     from ..robots import load_robot
 
@@ -16,10 +18,12 @@ def run(args) -> int:
     out = Path(args.out) if args.out else Path("results/reproduce") / robot.name
     with executor(args) as ex:
         if args.quick and args.full:
-            from ..exceptions import StateError
-
             raise StateError("--quick and --full are two sizes of the run: give one")
         plan = Plan.quick() if args.quick else Plan.full() if args.full else Plan()
+        if args.basin_grid is not None:
+            if args.basin_grid < 2:
+                raise StateError(f"--basin-grid must be at least 2 points a side, got {args.basin_grid}")
+            plan = dataclasses.replace(plan, grid=args.basin_grid)
         overview = args.out is None  # the default layout results/reproduce/<robot>/ gets an index of robots
         Reproduction(out, plan, ex, robot=robot, workers=args.workers, fresh=args.fresh, overview=overview,
                      log=lambda m: print(m, file=sys.stderr, flush=True)).run()
@@ -40,6 +44,8 @@ def add_parser(sub) -> None:
                    help="the larger run: the robot family searched again, 100 drawn robots in every loop variant, "
                         "s* to 0.1 (about an hour on 2 cores)")
     p.add_argument("--fresh", action="store_true", help="recompute every stage (default: resume finished stages)")
+    p.add_argument("--basin-grid", type=int, default=None, metavar="N",
+                   help="a finer basin map: N x N initial errors (default 7; the basins stage is recomputed)")
     add_executor(p, "run walks and evaluations")
     p.set_defaults(func=run)
     d = sub.add_parser("docs-results", help="a documentation page of a reproduction's measured tables, from its results.json",
