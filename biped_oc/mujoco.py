@@ -55,9 +55,8 @@ import sys
 
 import numpy as np
 
-from .exceptions import BipedOCError, ModelError, StateError
+from .exceptions import BipedOCError, ModelError, StateError, _Fall
 from .model import NQ, NU, Biped
-from .simulation import _Fall
 
 LEAST_INERTIA = 1e-9
 """Rotational inertia [kg m^2] given to a point mass about each axis (MuJoCo needs > 1e-15)."""

@@ -34,7 +34,7 @@ from scipy.integrate import solve_ivp
 
 from . import _validation as val
 from .controller import Controller
-from .exceptions import BipedOCError, StateError
+from .exceptions import BipedOCError, StateError, _Fall
 from .library import estimate_environment
 from .model import NQ, Biped
 
@@ -244,11 +244,11 @@ class StepRecord:
         step_length: stance foot to swing foot along the ground at landing [m].
         speed: step_length / duration [m/s].
         impulse: impact impulse on the new stance foot (tangential, normal) [N s].
-        peak_torque: max |u| during the step [N m].
+        peak_torque: max ``|u|`` during the step [N m].
         slope, force: environment of the step [rad], [N].
         stance_foot: world (x, z) of the stance foot during this step [m].
         min_normal_force: least normal ground force on the stance foot during the step [N].
-        max_friction_ratio: largest |F_t / F_n| during the step.
+        max_friction_ratio: largest ``|F_t / F_n|`` during the step.
         constrained: fraction of the step's samples where the constrained controller's QP
             was active (0 for the IO law).
         relaxed: samples where it had to relax a contact margin (see ConstrainedController).
@@ -388,14 +388,6 @@ def _schedule(s: Schedule, name: str, lo: float, hi: float) -> Callable[[int], f
 METHODS = ("Radau5", "Radau", "BDF", "LSODA", "DOP853", "RK45", "RK23")
 
 
-class _Fall(Exception):
-    """A fall: its reason and time (a step's integration raises it at a phase of the step)."""
-
-    def __init__(self, reason: str, t: float):
-        super().__init__(reason)
-        self.reason, self.t = reason, t
-
-
 class _StepIntegrator:
     """Integrates one single-support phase of the closed loop on a given plant."""
 
@@ -512,7 +504,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         steps: number of steps to complete.
         world: the plant's :class:`World`: ``"ideal"`` (the default of this library's engine,
             the paper's: stance foot glued, unlimited torque), ``"physical"`` (unilateral contact
-            with mu 0.7, |u| <= 100 N m; MuJoCo's default and only kind) or a ``World(...)``.
+            with mu 0.7, ``|u| <= 100`` N m; MuJoCo's default and only kind) or a ``World(...)``.
         loop: how the controller drives the plant (:class:`Loop`): ``"continuous"`` (the default
             of this library's engine, the paper's: at every instant, on the exact state),
             ``"sampled"`` (1 kHz, one tick of delay, exact state; MuJoCo's default), ``"robot"``
