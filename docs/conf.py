@@ -60,7 +60,7 @@ def _tutorial(app, docname, source):
 CHAIN = ("biped_oc", "biped_oc.exceptions", "biped_oc.model", "biped_oc.description", "biped_oc.robots",
          "biped_oc.gait", "biped_oc.gait_design", "biped_oc.library", "biped_oc.outputs", "biped_oc.design",
          "biped_oc.controller", "biped_oc.clf", "biped_oc.qp", "biped_oc.phase", "biped_oc.context",
-         "biped_oc.simulation", "biped_oc.integrator", "biped_oc.sampled", "biped_oc.sensing", "biped_oc.plants",
+         "biped_oc.simulation", "biped_oc.integrator", "biped_oc.sampled", "biped_oc.sensing", "biped_oc.plants", "biped_oc.mujoco",
          "biped_oc.stability", "biped_oc.optimization", "biped_oc.studies", "biped_oc.reproduce",
          "biped_oc.report", "biped_oc.plotting", "biped_oc.viz")
 """The modules in the order of the chain; every other module of the package follows by name."""
