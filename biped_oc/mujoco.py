@@ -407,6 +407,10 @@ class _MujocoWalk:
             self.step_u.append(u)
             self.step_F.append(Fs)
             self.step_status.append(ticks.status)
+            if not self.passed and self.friction is None:  # no landing to look for: the tick at once
+                mj.mj_step(m, d, self.nsub)
+                n += 1
+                continue
             for j in range(self.nsub):
                 if self.friction is not None:
                     v_pkg = mb.to_package(d.qpos, d.qvel, self.stance)[1]
