@@ -354,6 +354,10 @@ def _ramp_row(axes, curves, units, panels, row) -> None:
         ax.set(xlabel=f"step (the {kind} grows by {pm}{units[kind]} per step)", ylabel="walking speed [m/s]",
                title=f"Fig. 4 analogue: {kind} ramp {pm}" + (f" ({row})" if row else ""))
         ax.ticklabel_format(axis="y", useOffset=False)
+        lo, hi = ax.get_ylim()
+        if hi - lo < 0.01:  # one or two points: a readable span around them, not 1e-11 m/s
+            mid = 0.5 * (lo + hi)
+            ax.set_ylim(mid - 0.01, mid + 0.01)
         ax.grid(True, alpha=0.3)
     handles = {}
     for ax in axes:
