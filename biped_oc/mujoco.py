@@ -46,7 +46,10 @@ limit, or a state that is not finite. A walk's first trailing foot may start und
 result is the same :class:`~biped_oc.simulation.SimulationResult`: the dense rows are the ticks
 (``F`` MuJoCo's ground force on the stance foot), a step's record has its landing's time,
 pre-landing state and step length (the feet's distance at the first contact) and, as its
-post-landing state, MuJoCo's state ``1 + IMPACT_TICKS`` ticks after the touchdown.
+post-landing state, MuJoCo's state at the ``1 + IMPACT_TICKS``-th tick after the touchdown (4-5
+ms after it); the walk's last landing ends it, its transient walked with the motors held. A
+slope that changes from one step to the next turns the robot's state about the new stance foot
+into the new ground's frame (the package's angles from the vertical are kept).
 """
 
 from __future__ import annotations
@@ -113,6 +116,9 @@ def mjcf(robot: Biped, *, torque_limit: float | None = 100.0, mu: float = 0.7, t
     I_s, I_t, I_T = links.inertia
     ls, lt, lT = robot.l_shin, robot.l_thigh, robot.l_torso
     arm = robot.armature  # q1..q4: stance knee, stance hip, swing hip, swing knee
+    if not (np.isclose(arm[0], arm[3]) and np.isclose(arm[1], arm[2])):
+        raise ModelError(f"the armature {arm.tolist()} differs between the legs' knees or hips: MuJoCo's legs are "
+                         "the physical ones, and the relabelling at impact needs them alike")
     knee_arm, hip_arm = arm[0], arm[1]
     ctrl = ("" if torque_limit is None else
             f' ctrllimited="true" ctrlrange="{-torque_limit:.17g} {torque_limit:.17g}"')
@@ -343,13 +349,34 @@ class _MujocoWalk:
         return np.concatenate((q, v))
 
     def _new_step(self, k: int, t: float) -> None:
+        mb = self.mb
         self.k = k
         self.env, self.plant = self.run.environment(k)
-        self.mb.set_environment(*self.env)
+        turn = self.env[0] - mb.slope
+        mb.set_environment(*self.env)
+        if turn:
+            self._turn(turn)
         self.t_step = t
         self.step_u, self.step_F, self.step_status = [], [], []
-        self.passed = self.lifted = False
-        self.foot_start = self.mb.foot_positions()[self.stance, 0]
+        self.passed = self.lifted = self.ticks.passed = False
+        self.foot_start = mb.foot_positions()[self.stance, 0]
+
+    def _turn(self, turn: float) -> None:
+        """A new step's ground has another slope: MuJoCo's frame is the ground's, so the robot's state
+        turns by ``turn`` [rad] about its new stance foot (the package's angles from the vertical stay
+        as they were: the ground kinks under the new stance foot). A trailing foot that the turn puts
+        under the new ground line goes through it until it has risen above it."""
+        mb, d = self.mb, self.mb.data
+        foot = mb.foot_positions()[self.stance]
+        c, s = np.cos(turn), np.sin(turn)
+        rot = np.array([[c, s], [-s, c]])  # (x, z): a direction at angle phi from +z goes to phi + turn
+        d.qpos[:2] = foot + rot @ (d.qpos[:2] - foot)
+        d.qvel[:2] = rot @ d.qvel[:2]
+        d.qpos[2] += turn
+        mb.mj.mj_forward(mb.model, d)
+        if mb.foot_positions()[1 - self.stance, 1] < 0.0:
+            self.through = True
+            self._set_contact(1 - self.stance, False)
 
     def walk(self, q, v, start_tolerance: float) -> None:
         from .sampled import _Done, _Ticks
@@ -419,19 +446,15 @@ class _MujocoWalk:
                     before = (d.qpos.copy(), d.qvel.copy())
                 mj.mj_step(m, d)
                 if self.passed and self._swing_contact():
-                    self._land(t + (j + 1) * h, before)
+                    self._land(t + j * h, before)
             n += 1
 
     def _swing_contact(self) -> bool:
         """Whether the swing foot touches the ground (after a MuJoCo step)."""
         d = self.mb.data
-        n = d.ncon
-        if n == 0:
+        if d.ncon == 0:
             return False
-        if n > 1:  # the feet and the torso are the only geoms that touch the ground
-            return True
-        return int(d.contact.geom[0, 1]) == self.mb.foot_geoms[1 - self.stance] or \
-            int(d.contact.geom[0, 0]) == self.mb.foot_geoms[1 - self.stance]
+        return bool((d.contact.geom[:d.ncon] == self.mb.foot_geoms[1 - self.stance]).any())
 
     def _check(self, t: float) -> np.ndarray:
         """At a tick: the falls, the swing foot's lift-off and passing; the feet's forces ``(2, 2)``."""
@@ -465,17 +488,26 @@ class _MujocoWalk:
         return F
 
     def _land(self, t: float, before) -> None:
-        """The swing foot's first contact ahead of the stance foot, in the MuJoCo step ending at
-        ``t`` from the state ``before``: the step's record is made at the next tick."""
+        """The swing foot's first contact ahead of the stance foot at ``t``, in the state ``before``
+        (MuJoCo's contacts after a step are those of the state it started from): the step's record
+        is made once the landing's transient is over. The walk's last landing ends it there."""
+        from .sampled import _Done
+
         mb = self.mb
         self.ticks.check_decoupling()
         qm, vm = mb.to_package(*before, self.stance)
         feet = mb.foot_positions()
         length = feet[1 - self.stance, 0] - feet[self.stance, 0]
+        if length <= 0.0:
+            raise _Fall("swing foot came down behind the stance foot", t)
         self.pending = (self.k, self.plant, self.env, self.t_step, t, qm, vm, length, self.step_u, self.step_F,
                         self.step_status, self.ticks.estimate_used)
         self.pending_left = 1 + IMPACT_TICKS
         self.stance = 1 - self.stance
+        if len(self.run.records) + 1 == self.steps:  # the last landing: its transient with the motors held
+            mb.mj.mj_step(mb.model, mb.data, self.pending_left * self.nsub)
+            self._record(self._state(), last=True)
+            raise _Done
         self.ticks.landed()
         self._new_step(self.k + 1, t)
 

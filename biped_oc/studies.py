@@ -46,6 +46,9 @@ SETTLE_SPREAD = 0.02
 """... have speeds within this fraction of their mean. Such a walk has a periodic gait of its own,
 not the designed orbit: a drawn robot's zero dynamics are not the model's, and a sampled loop
 learns of each landing up to a tick late (its step speeds then jitter by ~0.5 % at 1 kHz)."""
+MUJOCO_SETTLE_SPREAD = 0.06
+"""The settle band of MuJoCo's walks: its soft landings make the step speeds of a walk that goes on
+jitter by 0.4-4.6 % from step to step (``apps/engines.py``; this library's sampled loop: 0.2 %)."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +67,8 @@ class WalkOptions:
         engine: what integrates the walks: ``"biped_oc"`` (this library) or ``"mujoco"``
             (:mod:`biped_oc.mujoco`: a contact world and a sampled loop).
         settle_spread: a walk that is not the paper's settles when its last :data:`SETTLE_STEPS`
-            speeds lie within this fraction of their mean (:func:`settled`).
+            speeds lie within this fraction of their mean (:func:`settled`); None:
+            :data:`SETTLE_SPREAD`, or :data:`MUJOCO_SETTLE_SPREAD` in MuJoCo.
     """
 
     world: World = field(default_factory=World.ideal)
@@ -74,7 +78,7 @@ class WalkOptions:
     loop: Loop = field(default_factory=Loop.continuous)
     plant: object = None
     engine: str = "biped_oc"
-    settle_spread: float = SETTLE_SPREAD
+    settle_spread: float | None = None
 
     def __post_init__(self):
         from .simulation import ENGINES
@@ -86,6 +90,9 @@ class WalkOptions:
         if self.engine == "mujoco" and (not self.world.contact or not self.loop.is_sampled):
             raise StateError("MuJoCo walks need a contact world (world='physical') and a sampled loop "
                              f"(loop='sampled'), got the {self.world.name} world and the {self.loop.name} loop")
+        if self.settle_spread is None:
+            object.__setattr__(self, "settle_spread", MUJOCO_SETTLE_SPREAD if self.engine == "mujoco" else SETTLE_SPREAD)
+        object.__setattr__(self, "settle_spread", val.scalar(self.settle_spread, "settle spread", 0.0, 1.0))
 
     def kwargs(self) -> dict:
         return {"world": self.world, "rtol": self.rtol, "atol": self.atol, "start_tolerance": self.start_tolerance,

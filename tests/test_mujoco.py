@@ -8,8 +8,8 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from biped_oc import Controller, Gait, load_robot, simulate  # noqa: E402
-from biped_oc.exceptions import StateError  # noqa: E402
+from biped_oc import Controller, Gait, R, load_robot, simulate  # noqa: E402
+from biped_oc.exceptions import ModelError, StateError  # noqa: E402
 from biped_oc.mujoco import LEAST_INERTIA, MujocoBiped, mjcf  # noqa: E402
 from biped_oc.plants import JointFriction, Plant, draw_plants  # noqa: E402
 from biped_oc.simulation import load_result  # noqa: E402
@@ -88,7 +88,7 @@ def test_the_motors_get_the_packages_torques_with_the_same_power(stance):
 
 
 def test_the_robot_stands_on_its_feet_with_its_weight_on_the_ground():
-    """Both feet on the ground, motors holding the pose: the ground carries the weight."""
+    """Both feet on the ground, no torque, one MuJoCo step: the ground carries the weight."""
     robot = load_robot("paper")
     gait = Gait.default(robot)
     mb = MujocoBiped(robot)
@@ -112,8 +112,10 @@ def test_a_short_mujoco_walk_of_the_default_design_keeps_this_librarys_step_spee
     for a, b in zip(res.steps[-2:], ref.steps[-2:]):
         assert a.speed == pytest.approx(b.speed, rel=0.05)
         assert a.step_length == pytest.approx(b.step_length, rel=0.05)
-    # the dense rows are the ticks, the contact is MuJoCo's: a stance foot that carries the robot
-    assert np.all(np.diff(res.t) > 0) and res.F[:, 1].max() > robot.total_mass * 9.81
+    # the dense rows are the ticks of the five steps and no more; the contact is MuJoCo's: the stance
+    # foot carries the robot between the landings (the median tick), the motors stay within bounds
+    assert np.all(np.diff(res.t) > 0) and res.step.max() == 4 and res.t[-1] <= res.steps[-1].t_impact
+    assert 0.5 * robot.total_mass * 9.81 < np.median(res.F[:, 1]) < 2 * robot.total_mass * 9.81
     assert res.peak_torque <= 100.0 + 1e-9
 
 
@@ -208,3 +210,38 @@ def test_the_engines_app_measures_both_engines_and_tabulates(tmp_path, capsys):
     with pytest.raises(SystemExit):
         app.main(["--robot", "rabbit", "--design", "physical_lean"])
     assert "no designs ['physical_lean']" in capsys.readouterr().err
+
+
+def test_a_slope_ramp_in_mujoco_keeps_the_angles_from_the_vertical_across_the_kink(chains):
+    """Each step on a steeper ground: MuJoCo's state turns about the new stance foot, so the
+    package's state the controller reads is continuous across the landing (as in this library),
+    and the ramp's first steps keep this library's speeds."""
+    robot, gait, ctrls = chains["paper"]
+    q0, v0, _ = gait.evaluate(0.0)
+    deg = np.pi / 180
+    res = simulate(ctrls[2], q0, v0, steps=3, engine="mujoco", slope=lambda k: deg * (k + 1))
+    assert not res.fell, res.fall_reason
+    assert [round(np.degrees(s.slope)) for s in res.steps] == [1, 2, 3]
+    for k in (1, 2):  # the ticks around the k-th step's start, legs relabelled: the new stance shin's
+        i = np.flatnonzero(res.step == k)[0]  # angle moves by its rate over the tick, not by the kink's 1 deg
+        assert abs(res.q[i, 0] - (R @ res.q[i - 1])[0]) < 0.006
+    ref = simulate(ctrls[2], q0, v0, steps=3, world="physical", loop="sampled", slope=lambda k: deg * (k + 1))
+    # (the third step, at 3 degrees, is the last before both fall: speeds there part by 10 %)
+    np.testing.assert_allclose(res.speeds()[:2], ref.speeds()[:2], rtol=0.05)
+
+
+def test_the_last_landing_ends_the_walk_and_a_fall_keeps_the_landings_before_it(chains):
+    _, gait, ctrls = chains["paper"]
+    q0, v0, _ = gait.evaluate(0.0)
+    # a schedule defined for the walk's steps only: the walk never asks for step 2's environment
+    res = simulate(ctrls[2], q0, v0, steps=2, engine="mujoco", force=lambda k: [0.0, 0.0][k])
+    assert not res.fell and len(res.steps) == 2 and res.step.max() == 1
+    # a trailing foot that never lifts: the time-limit message says the foot never passed
+    weak = simulate(ctrls[2], q0, v0, steps=2, engine="mujoco", world=dict(contact=True, torque_limit=0.5, mu=0.7))
+    assert weak.fell
+
+
+def test_mujoco_refuses_legs_with_different_armature():
+    robot = load_robot("rabbit", armature=(0.1, 0.2, 0.3, 0.1))
+    with pytest.raises(ModelError, match="armature"):
+        mjcf(robot)
