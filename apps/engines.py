@@ -116,6 +116,11 @@ def aliases(ctx, names) -> dict:
     return out
 
 
+def _tail_mean(walk: dict, key: str) -> float:
+    """The mean of a walk's last :data:`MEAN` step speeds or lengths (0 if it made no step)."""
+    return float(np.mean(walk[key][-MEAN:])) if walk[key] else 0.0
+
+
 def _ramp_value(r: dict) -> str:
     if not r["fell"]:
         return "no fall"
@@ -138,8 +143,7 @@ def rows(results: dict) -> list[str]:
         base = m["biped_oc"]["orbit"]
         for e in ENGINES:
             o, w = m[e]["orbit"], m[e]["fig2"]
-            v, L = np.mean(o["speeds"][-MEAN:]) if o["speeds"] else 0.0, np.mean(o["lengths"][-MEAN:]) if o["lengths"] else 0.0
-            vb = np.mean(base["speeds"][-MEAN:]) if base["speeds"] else 0.0
+            v, L, vb = _tail_mean(o, "speeds"), _tail_mean(o, "lengths"), _tail_mean(base, "speeds")
             rel = "" if e == "biped_oc" or not vb else f" ({100 * (v / vb - 1):+.1f} %)"
             walk = f"walked {w['steps']}" if not w["fell"] else f"fell after {w['steps']}: {w['fall_reason']}"
             nf = "-" if w["min_normal_force"] is None else f"{w['min_normal_force']:.0f}"
@@ -157,7 +161,7 @@ def targets(results: dict) -> list[str]:
         a, b = m["biped_oc"], m["mujoco"]
         checks = []
         for what in ("speeds", "lengths"):
-            x, y = np.mean(b["orbit"][what][-MEAN:] or [0]), np.mean(a["orbit"][what][-MEAN:] or [0])
+            x, y = _tail_mean(b["orbit"], what), _tail_mean(a["orbit"], what)
             checks.append(f"orbit {what[:-1]} {100 * (x / y - 1):+.1f} %" if y else f"orbit {what}: -")
         checks.append("Fig. 2 walk " + ("ok" if not b["fig2"]["fell"] else "FELL"))
         sa, sb = a["s_star"]["s_star"], b["s_star"]["s_star"]
@@ -209,14 +213,14 @@ def main(argv=None) -> int:
                 print(f"{key}: {time.perf_counter() - t1:.0f} s", file=sys.stderr, flush=True)
                 if args.json:  # what is measured is kept
                     write_json_atomic(args.json, out)
+    print(f"{ctx.robot.name}: " + "; ".join(f"{e}: {_options(e).label()}" for e in ENGINES))
     print("\n".join(rows(out["results"])))
     if same:
         print("\n" + "; ".join(f"`{a}` is `{b}`" for a, b in same.items()) + " (measured once)")
     print()
     print("\n".join(targets(out["results"])))
-    walks = [m[e]["orbit"] for m in out["results"].values() for e in ENGINES]
-    rt = {e: sum(w["simulated_s"] for w in walks[i::2]) / sum(w["wall_s"] for w in walks[i::2])
-          for i, e in enumerate(ENGINES)}
+    orbits = {e: [m[e]["orbit"] for m in out["results"].values()] for e in ENGINES}
+    rt = {e: sum(w["simulated_s"] for w in ws) / sum(w["wall_s"] for w in ws) for e, ws in orbits.items()}
     out["real_time_factor"] = rt
     print(f"\nreal-time factor of the 15-step walks from the orbit (on a pool worker): "
           + ", ".join(f"{e} {f:.1f}x" for e, f in rt.items()) + f"; MuJoCo / this library {rt['mujoco'] / rt['biped_oc']:.2f}")

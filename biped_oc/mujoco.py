@@ -59,7 +59,7 @@ import sys
 import numpy as np
 
 from .exceptions import BipedOCError, ModelError, StateError, _Fall
-from .model import NQ, NU, Biped
+from .model import GRAVITY, NQ, NU, Biped
 
 LEAST_INERTIA = 1e-9
 """Rotational inertia [kg m^2] given to a point mass about each axis (MuJoCo needs > 1e-15)."""
@@ -204,8 +204,7 @@ class MujocoBiped:
     def set_environment(self, slope: float, force: float) -> None:
         """MuJoCo's frame is the ground's: a slope ``gamma`` [rad] (uphill positive) and a push
         ``F`` [N] on the centre of mass are the gravity field ``R_y(gamma) (F / m, 0, -g)``."""
-        g = self.robot.gravity_field()  # (F/m, -g) with this robot's push; recomputed for `force`
-        gx, gz = force / self.robot.total_mass, g[1]
+        gx, gz = force / self.robot.total_mass, -GRAVITY
         c, s = np.cos(slope), np.sin(slope)
         self.model.opt.gravity[:] = (c * gx + s * gz, 0.0, -s * gx + c * gz)
         self.slope = float(slope)
@@ -384,9 +383,9 @@ class _MujocoWalk:
         run = self.run
         self.stance = 0
         mb = self.mb
-        self.plant = run.environment(0)[1]
+        env, self.plant = run.environment(0)
         self.plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
-        mb.set_environment(*run.environment(0)[0])
+        mb.set_environment(*env)
         mb.set_state(*mb.from_package(q, v, 0))
         # a trailing foot that starts under the ground (the package's start tolerance) goes through it
         self.through = mb.foot_positions()[1, 1] < 0.0

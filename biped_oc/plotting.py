@@ -273,9 +273,14 @@ def figure_walk_steps(results: dict, gait: Gait, title: str, lambdas: dict | Non
             axes[0, 1].semilogy(n, predicted_decay(lambdas[label], d[0], d.size), "--", color=f"C{k}",
                                 label=fr"{label}: $d_1 \lambda_s^{{k-1}}$, $\lambda_s$ = {lambdas[label]:.3g}")
     axes[0, 0].axhline(gait.speed(), color="k", lw=0.8, ls="--", label="gait speed")
-    axes[0, 0].set(xlabel="step", ylabel="walking speed [m/s]")
-    axes[0, 1].set(xlabel="step", ylabel="|x+ - x_d(0+)| [rad, rad/s]")
-    for ax in axes[0]:
+    return _step_panels(fig, axes, title, ("walking speed [m/s]", "|x+ - x_d(0+)| [rad, rad/s]"))
+
+
+def _step_panels(fig: Figure, axes, title: str, ylabels: tuple) -> Figure:
+    """The two per-step panels of ``axes``' first row finished: step axis, ``ylabels``, grid,
+    legends, the figure's ``title``."""
+    for ax, ylabel in zip(axes[0], ylabels):
+        ax.set(xlabel="step", ylabel=ylabel)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
     fig.suptitle(title)
@@ -292,13 +297,7 @@ def figure_engine_steps(walks: dict, gait: Gait, title: str) -> Figure:
         axes[0, 1].plot(n, w["lengths"], "o-", color=f"C{k}", label=label)
     axes[0, 0].axhline(gait.speed(), color="k", lw=0.8, ls="--", label="gait")
     axes[0, 1].axhline(gait.step_length(), color="k", lw=0.8, ls="--", label="gait")
-    axes[0, 0].set(xlabel="step", ylabel="step speed [m/s]")
-    axes[0, 1].set(xlabel="step", ylabel="step length [m]")
-    for ax in axes[0]:
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize="small")
-    fig.suptitle(title)
-    return fig
+    return _step_panels(fig, axes, title, ("step speed [m/s]", "step length [m]"))
 
 
 # --------------------------------------------------------------------------- studies (basin maps, Fig. 4 ramps)

@@ -167,9 +167,10 @@ class _Ticks:
             self.ctrl = run.reference(k, self.estimate)
             self.estimate_used = self.estimate
             # a soft landing is not over at the contact signal: start on the model's impact map
-            v_c = self.base.robot.impact(*self.last).v if self.impact_reset and self.n > 0 else vh
+            reset = self.impact_reset and self.n > 0
+            v_c = self.base.robot.impact(*self.last).v if reset else vh
             self.T_c, self.c = t, self.ctrl.correction_coefficients(qh, v_c)
-            if v_c is not vh:
+            if reset:
                 self.v_hold, self.hold = v_c, self.impact_ticks
             self.ctrl_c, self.ctrl_terms, self.ctrl_first = self.c, [], len(self.rows)
             self.lib = ([], [], [])

@@ -136,9 +136,9 @@ def test_a_mujoco_walk_saves_and_loads_like_any_other(chains, tmp_path):
 
 def test_a_robot_without_control_falls_in_mujoco_with_a_reason(chains):
     robot, gait, _ = chains["paper"]
-    weak = Controller.from_design(robot, gait, 2)
-    q0, v0, _ = gait.evaluate(0.0)
-    res = simulate(weak, q0, v0, steps=3, engine="mujoco", world=dict(contact=True, torque_limit=1.0, mu=0.7))
+    ctrl = Controller.from_design(robot, gait, 2)
+    q0, v0, _ = gait.evaluate(0.0)  # its motors bounded at 1 N m: next to no control
+    res = simulate(ctrl, q0, v0, steps=3, engine="mujoco", world=dict(contact=True, torque_limit=1.0, mu=0.7))
     assert res.fell
     assert any(w in res.fall_reason for w in ("hip too low", "touched the ground", "slid", "no landing", "scuffed"))
 
@@ -236,7 +236,7 @@ def test_the_last_landing_ends_the_walk_and_a_fall_keeps_the_landings_before_it(
     # a schedule defined for the walk's steps only: the walk never asks for step 2's environment
     res = simulate(ctrls[2], q0, v0, steps=2, engine="mujoco", force=lambda k: [0.0, 0.0][k])
     assert not res.fell and len(res.steps) == 2 and res.step.max() == 1
-    # a trailing foot that never lifts: the time-limit message says the foot never passed
+    # motors bounded at 0.5 N m cannot walk it: a fall, not a finished walk
     weak = simulate(ctrls[2], q0, v0, steps=2, engine="mujoco", world=dict(contact=True, torque_limit=0.5, mu=0.7))
     assert weak.fell
 
