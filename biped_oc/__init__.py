@@ -26,6 +26,7 @@ from .controller import Controller
 from .clf import CLFController  # registers the CLF-QP family of Controller.from_design
 from .context import Context
 from .simulation import Loop, SimulationResult, World, simulate
+from .terrain import Terrain
 from .stability import MonodromyResult, monodromy
 
 __version__ = "0.1.0"
@@ -49,6 +50,7 @@ __all__ = [
     "SimulationResult",
     "Loop",
     "World",
+    "Terrain",
     "monodromy",
     "MonodromyResult",
     "BipedOCError",

@@ -611,6 +611,16 @@ class Biped:
         t, n = self.tangent, self.normal
         return np.array([t[0] * fx + t[1] * fz, n[0] * fx + n[1] * fz, n[0] * hx + n[1] * hz])
 
+    def event_points(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World (x, z) [m] of the swing foot and the hip, stance foot at the origin, from one
+        forward kinematics pass (no input checks): a terrain's event coordinates
+        (:meth:`biped_oc.terrain.Terrain.events`)."""
+        m, d = self.model, self._ws.data
+        pin.forwardKinematics(m, d, q)
+        foot = pin.updateFramePlacement(m, d, self._foot).translation
+        hip = d.oMi[3].translation
+        return np.array((foot[0], foot[2])), np.array((hip[0], hip[2]))
+
     def unactuated_acceleration(self, q: np.ndarray, v: np.ndarray, qdd_a: np.ndarray) -> float:
         """qdd[0] such that row 0 of eq. (1) holds, ``M[0, :] qdd + h[0] = 0`` (B has a zero
         first row), given the actuated accelerations ``qdd_a`` ``(4,)`` (no input checks).

@@ -64,8 +64,9 @@ class _PlantODE:
     """The plant between two ticks: ``x' = (v, aba(q, v, B (u + friction(v))))``, RK4 steps, and its
     event coordinates and ground reaction, on one robot in one environment."""
 
-    def __init__(self, robot, friction, method: str = "RK4"):
+    def __init__(self, robot, friction, method: str = "RK4", events=None):
         self.robot, self.friction = robot, friction
+        self._events = robot.event_coordinates if events is None else events
         self.model, self.data = robot.model, robot._ws.data
         self.tau = np.zeros(NQ)
         if method != "RK4":
@@ -94,8 +95,9 @@ class _PlantODE:
         return sol.y[:, -1]
 
     def events(self, x: np.ndarray) -> np.ndarray:
-        """(swing foot along the ground, its height, the hip's height) [m]."""
-        return self.robot.event_coordinates(x[:NQ])
+        """(swing foot along the ground, its height, the hip's height) [m] (on a terrain, the
+        clearances)."""
+        return self._events(x[:NQ])
 
     def reaction(self, x: np.ndarray, fx: np.ndarray) -> np.ndarray:
         """The ground reaction (tangential, normal) [N] at ``x`` with ``fx = f(x, u)``."""
@@ -260,7 +262,7 @@ class _Sampled:
         """The plant of step ``k`` and the per-step sample lists of its record."""
         self.k = k
         self.env, self.plant = self.run.environment(k)
-        self.ode = _PlantODE(self.plant, self.run.plant.friction, self.loop.plant_method)
+        self.ode = _PlantODE(self.plant, self.run.plant.friction, self.loop.plant_method, self.run.events(self.plant))
         self.step_u, self.step_F, self.step_status = [], [], []
         self.passed = False
         if self.ticks is not None:
@@ -338,7 +340,7 @@ class _Sampled:
         x = np.r_[q, v]
         self.ticks = _Ticks(run, self.loop, x)
         self._new_step(0)
-        self.plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
+        run.check_start(self.plant, q, start_tolerance)
         try:
             try:
                 self._walk_ticks(x, run.t)

@@ -391,9 +391,10 @@ METHODS = ("Radau5", "Radau", "BDF", "LSODA", "DOP853", "RK45", "RK23")
 class _StepIntegrator:
     """Integrates one single-support phase of the closed loop on a given plant."""
 
-    def __init__(self, controller: Controller, plant: Biped, world: World, opts: dict, c, friction=None):
+    def __init__(self, controller: Controller, plant: Biped, world: World, opts: dict, c, friction=None, events=None):
         self.ctrl, self.plant, self.world, self.o, self.c = controller, plant, world, opts, c
         self.friction = friction
+        self.events = plant.event_coordinates if events is None else events
         # the plant's dynamics are the controller's model's (the slope moves only the ground)
         self.same_force = (plant.force == controller.robot.force and friction is None
                            and plant.digest() == controller.robot.digest())
@@ -467,9 +468,9 @@ class _StepIntegrator:
     # events -------------------------------------------------------------
     def event_coordinates(self, x):
         """(foot along the ground, foot height, hip height), remembered for the last state (the
-        three event functions are evaluated at the same states)."""
+        three event functions are evaluated at the same states); on a terrain, its clearances."""
         if self._last_event_x is None or not np.array_equal(x, self._last_event_x):
-            self._last_event_x, self._last_event = np.array(x), self.plant.event_coordinates(x[:NQ])
+            self._last_event_x, self._last_event = np.array(x), self.events(x[:NQ])
         return self._last_event
 
     def run(self, x0, rho0, rho1, events):
@@ -495,7 +496,7 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
              method: str = "Radau5", rtol: float = 2e-7, atol: float = 2e-8, max_step: float = np.inf,
              hip_min: float | None = None, start_tolerance: float = 0.03,
              callback: Callable[[StepRecord], None] | None = None, t0: float = 0.0,
-             stance_foot=(0.0, 0.0)) -> SimulationResult:
+             stance_foot=(0.0, 0.0), terrain=None) -> SimulationResult:
     """Simulate the hybrid closed loop for ``steps`` steps from the post-impact state (q0, v0).
 
     Args:
@@ -517,7 +518,13 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
             :class:`~biped_oc.model.Biped` or a :class:`~biped_oc.plants.Plant` (a drawn robot,
             joint friction); None: the controller's robot (the exact model).
         force: COM push [N]: a number or a function of the step index.
-        slope: ground slope [rad]: a number or a function of the step index.
+        slope: ground slope [rad]: a number or a function of the step index (a line through
+            each step's stance foot, the paper's Fig. 4 ramps).
+        terrain: the ground as a profile of the world position instead (a
+            :class:`~biped_oc.terrain.Terrain` or its string form, ``"step:2.0:-4"``): landings
+            found on it, each stance foot's contact on its local ground, a swing foot meeting a
+            riser trips (:mod:`biped_oc.terrain`). ``slope`` must then be 0; this library's
+            engine only.
         method: continuous loop: ``"Radau5"`` (default: the project's Radau IIA,
             :mod:`biped_oc.integrator`, with events located by full steps) or a ``solve_ivp``
             method ("Radau", "BDF", "LSODA", "DOP853", "RK45"); ``biped-oc bench`` compares them.
@@ -532,7 +539,8 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
         start_tolerance: how far below the ground the trailing (lifting) foot may start [m].
             Initial errors off the post-impact set move it: the Fig. 2 errors put it
             1.2 cm under the ground in this package's coordinates.
-        t0: absolute start time [s]; stance_foot: world (x, z) of the initial stance foot [m].
+        t0: absolute start time [s]; stance_foot: world (x, z) of the initial stance foot [m]
+            (on the terrain, if one is given).
         callback: called with each completed :class:`StepRecord` (progress display).
 
     With a gait library on the controller (:meth:`Controller.adaptive`) each step tracks the
@@ -567,6 +575,16 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
 
     force_of = _schedule(force, "force [N]", -MAX_FORCE, MAX_FORCE)
     slope_of = _schedule(slope, "slope [rad]", -MAX_SLOPE, MAX_SLOPE)
+    if terrain is not None:
+        from .terrain import Terrain
+
+        terrain = Terrain.of(terrain)
+        if callable(slope) or slope != 0:
+            raise StateError("give the ground either as a slope or as a terrain, not both: a terrain's slopes are "
+                             "its segments' (Terrain.slope(angle) is the plane of a constant slope)")
+        if mujoco:
+            raise StateError("the MuJoCo engine walks on its ground plane: a terrain is walked by this library's "
+                             "engine only (engine='biped_oc')")
     hip_min = 0.55 * base.leg_length if hip_min is None else val.scalar(hip_min, "hip_min [m]", -base.leg_length,
                                                                           2 * base.leg_length)
     if method not in METHODS and not isinstance(method, type):
@@ -579,12 +597,13 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
             "max_step": max_step}
     settings = dict(opts, world=world.to_dict(), loop=loop.to_dict(), engine=engine, steps=steps, hip_min=hip_min, q0=q.tolist(),
                     v0=v.tolist(), force=None if callable(force) else force, slope=None if callable(slope) else slope,
+                    terrain=None if terrain is None else terrain.to_dict(),
                     outputs=getattr(controller.outputs, "to_dict", lambda: repr(controller.outputs))(),
                     Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest(),
                     robot=base.identity(), plant=None if plant.is_model_of(base) else plant.to_dict(),
                     library=None if controller.library is None else controller.library.summary())
     run = _Run(controller, world, plant, force_of, slope_of, hip_min, callback, float(t0),
-               np.asarray(stance_foot, dtype=float), settings)
+               val.vector(stance_foot, 2, "stance_foot (x, z) [m]"), settings, terrain)
     if mujoco:
         from .mujoco import run_mujoco
 
@@ -602,24 +621,41 @@ class _Run:
     """What both loops share while they walk: the environments' plants, the step records, the
     dense samples and the fall (the sampled loop, :mod:`biped_oc.sampled`, uses it too)."""
 
-    def __init__(self, controller, world, plant, force_of, slope_of, hip_min, callback, t0, foot_w, settings):
+    def __init__(self, controller, world, plant, force_of, slope_of, hip_min, callback, t0, foot_w, settings,
+                 terrain=None):
         self.controller, self.world, self.plant = controller, world, plant
         self.force_of, self.slope_of, self.hip_min, self.callback = force_of, slope_of, hip_min, callback
-        self.t, self.foot_w, self.settings = t0, foot_w, settings
+        self.t, self.foot_w, self.settings, self.terrain = t0, foot_w, settings, terrain
         self.records: list[StepRecord] = []
         self.dense = {k: [] for k in _DENSE + _MEASURED}
         self.fall: _Fall | None = None
         self._plants: dict = {}
 
     def environment(self, k: int):
-        """``(slope, force)`` of step ``k`` and the plant robot in it (a fall if out of range)."""
-        env = (self.slope_of(k), self.force_of(k))
+        """``(slope, force)`` of step ``k`` (on a terrain, the slope under its stance foot) and the
+        plant robot in it (a fall if out of range)."""
+        slope = self.slope_of(k) if self.terrain is None else self.terrain.slope_under(self.foot_w)
+        env = (slope, self.force_of(k))
+        return env, self._robot_in(env, k)
+
+    def _robot_in(self, env, k: int):
         if env not in self._plants:
             try:
                 self._plants[env] = self.plant.robot.with_environment(slope=env[0], force=env[1])
             except BipedOCError as exc:
                 raise _Fall(f"invalid environment at step {k}: {exc}", self.t) from exc
-        return env, self._plants[env]
+        return self._plants[env]
+
+    def events(self, plant):
+        """The event coordinates of the step on ``plant`` (None: its ground line's own)."""
+        return None if self.terrain is None else self.terrain.events(plant, self.foot_w)
+
+    def check_start(self, plant, q, tolerance: float) -> None:
+        """The initial state above the ground (a StateError)."""
+        if self.terrain is None:
+            plant.check_state(q, foot_tolerance=tolerance, what="initial state")
+        else:
+            self.terrain.check_state(plant, q, self.foot_w, foot_tolerance=tolerance, what="initial state")
 
     def reference(self, k: int, estimate):
         """The controller of step ``k``: the design's, or on the library's reference for the estimate."""
@@ -635,11 +671,34 @@ class _Run:
         """The landing of step ``k`` at ``t_imp`` from (qm, vm): A2 checked (a fall), its record,
         the next stance foot. Returns the impact."""
         imp = plant.impact(qm, vm)
+        if self.terrain is not None:
+            imp = self._terrain_impact(k, plant, env, imp, t_imp)
         bad = imp.a2_violations(self.world.mu)
         if bad:
             raise _Fall("A2 violated at landing: " + "; ".join(bad), t_imp)
         self.record(k, plant, env, t_start, t_imp, qm, vm, imp.q, imp.v, imp.impulse, samples, estimate)
         return imp
+
+    def _terrain_impact(self, k, plant, env, imp, t_imp):
+        """The landing on the terrain: a trip on a riser or too steep a ground (a fall), else the
+        impact with its impulse in the landing ground's axes (the trailing foot's lift-off stays
+        in the stance ground's)."""
+        from dataclasses import replace
+
+        from .model import MAX_SLOPE
+
+        p = self.foot_w + plant.points(imp.q_minus)["swing_foot"]
+        slope, riser, x0 = self.terrain.surface(p)
+        if riser:
+            raise _Fall(f"tripped: the swing foot struck the riser of a step at x = {x0:.3f} m "
+                        f"(foot at height {p[1]:.4g} m)", t_imp)
+        if abs(slope) >= MAX_SLOPE:
+            raise _Fall(f"the swing foot met ground steeper than 45 deg ({np.degrees(slope):.3g} deg) "
+                        f"at x = {p[0]:.3f} m", t_imp)
+        if slope == env[0]:
+            return imp
+        landing = self._robot_in((slope, env[1]), k)
+        return replace(imp, impulse=landing.impact(imp.q_minus, imp.v_minus).impulse)
 
     def record(self, k, plant, env, t_start, t_imp, qm, vm, q_plus, v_plus, impulse, samples, estimate,
                step_length=None) -> StepRecord:
@@ -706,9 +765,10 @@ def _run_continuous(run: _Run, opts: dict, q, v, steps: int, start_tolerance: fl
         try:
             env, plant = run.environment(k)
             if k == 0:
-                plant.check_state(q, foot_tolerance=start_tolerance, what="initial state")
+                run.check_start(plant, q, start_tolerance)
             ctrl = run.reference(k, estimate)
-            integ = _StepIntegrator(ctrl, plant, run.world, opts, ctrl.correction_coefficients(q, v), run.plant.friction)
+            integ = _StepIntegrator(ctrl, plant, run.world, opts, ctrl.correction_coefficients(q, v), run.plant.friction,
+                                    run.events(plant))
             try:
                 x_minus, rho_imp, samples = _one_step(integ, np.r_[q, v], run.hip_min)
             except _Fall as f:
@@ -875,16 +935,3 @@ def _check_path(integ: _StepIntegrator, s) -> None:
     f.samples = {k: v[: first + 1] for k, v in s.items()}
     raise f
 
-
-def _append(dense, s, t, k, foot_w, slope):
-    n = s["rho"].size
-    dense["t"].append(t + s["rho"])
-    dense["rho"].append(s["rho"])
-    dense["step"].append(np.full(n, k))
-    dense["q"].append(s["q"])
-    dense["v"].append(s["v"])
-    dense["u"].append(s["u"])
-    dense["y"].append(s["y"])
-    dense["stance_foot"].append(np.tile(foot_w, (n, 1)))
-    dense["slope"].append(np.full(n, slope))
-    dense["F"].append(s["F"])

@@ -255,7 +255,7 @@ def result_playback(result, robot: Biped | None = None, *, gait=None, steps: int
     Uses the result's dense ``q``, ``stance_foot`` (world position of the stance foot of
     each sample), ``step`` and ``slope``; q is interpolated linearly inside each step
     (never across a landing). The ground of step ``k`` passes through its stance foot
-    with its slope.
+    with its slope; a walk on a terrain (``settings["terrain"]``) shows that terrain.
 
     Args:
         result: a :class:`~biped_oc.simulation.SimulationResult`.
@@ -293,7 +293,14 @@ def result_playback(result, robot: Biped | None = None, *, gait=None, steps: int
     landing_t = np.array([float(s.t_impact) for s in records])
     landings = landings.reshape(-1, 2)
     last_landed = records and records[-1].index == ks[-1]
-    ground = _ground_segments(foot[first], slope[first], landings[-1] if last_landed else None, margin)
+    terrain = (getattr(result, "settings", None) or {}).get("terrain")
+    if terrain is not None:  # the walk's own ground, from its first foot to its last, and the margins
+        from .terrain import Terrain
+
+        xs = np.r_[foot[:, 0], landings[:, 0]]
+        ground = Terrain.from_dict(terrain).segments(float(xs.min()) - margin, float(xs.max()) + margin)
+    else:
+        ground = _ground_segments(foot[first], slope[first], landings[-1] if last_landed else None, margin)
     q_ghost = None
     if gait is not None:
         q_ghost = gait.evaluate(np.clip(rf, 0.0, gait.rho_max))[0]

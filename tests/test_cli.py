@@ -102,6 +102,20 @@ def test_simulate_in_a_sampled_loop_on_a_drawn_robot(capsys, tmp_path):
     assert r.settings["loop"]["delay"] == 1 and r.q_hat.shape == r.q.shape
 
 
+def test_simulate_on_a_terrain_records_it_and_refuses_a_bad_one(capsys, tmp_path):
+    code, out, _ = run(capsys, "simulate", "--case", "2", "--steps", "3", "--world", "physical", "--terrain",
+                       "step:0.5:-1", "--out", str(tmp_path))
+    assert code == 0 and "on terrain step -1 cm at 0.5 m" in out and "walked 3 steps" in out
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["terrain"]["spec"] == {"kind": "step", "x": 0.5, "height": -0.01}
+    from biped_oc.simulation import load_result
+
+    r = load_result(tmp_path / "walk_case2.npz")
+    assert r.settings["terrain"]["points"][2] == [0.5, -0.01] and abs(r.steps[-1].stance_foot[1] + 0.01) < 1e-9
+    code, _, err = run(capsys, "simulate", "--terrain", "hill:3", "--out", str(tmp_path))
+    assert code == 2 and "is not one of: flat, slope:DEG" in err
+
+
 def test_ensemble_prints_the_share_and_writes_its_record(capsys, tmp_path):
     code, out, _ = run(capsys, "ensemble", "--case", "2", "--robots", "2", "--steps", "6", "--rate", "1000", "--quiet",
                        "--workers", "1", "--out", str(tmp_path))

@@ -140,6 +140,21 @@ def add_engine(p) -> None:
                         "[mujoco]; the physical world, and a sampled loop: --rate defaults to 1000 there)")
 
 
+def add_terrain(p) -> None:
+    """``--terrain``: the ground as a profile (biped_oc.terrain)."""
+    p.add_argument("--terrain", default=None, metavar="SPEC",
+                   help="walk on a terrain instead of flat ground: flat, slope:DEG, step:X_M:HEIGHT_CM (a step up, "
+                        "or down when negative, at world position X), random:SEED[:CM[:DEG]] (rough ground, default "
+                        "+-1.5 cm steps and +-3 deg slopes); this library's engine only")
+
+
+def terrain(args):
+    """The :class:`~biped_oc.terrain.Terrain` of ``--terrain`` (None: flat ground)."""
+    from ..terrain import Terrain
+
+    return None if args.terrain is None else Terrain.of(args.terrain)
+
+
 def loop(args):
     """The :class:`~biped_oc.simulation.Loop` of ``--rate``, ``--delay`` and ``--sensors`` (MuJoCo's
     default: 1 kHz with one tick of delay)."""

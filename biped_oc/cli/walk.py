@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import (add_cases, add_context, add_engine, add_loop, add_spread, context, controller, finite_float,
-                     loop, positive_float, positive_int, spread)
+from .common import (add_cases, add_context, add_engine, add_loop, add_spread, add_terrain, context, controller,
+                     finite_float, loop, positive_float, positive_int, spread, terrain)
 
 
 def run(args) -> int:
@@ -25,6 +25,7 @@ def run(args) -> int:
         args.world = "physical"
     world = World.physical(args.torque_limit, args.mu) if args.world == "physical" else World.ideal(args.mu)
     the_loop = loop(args)
+    ground = terrain(args)
     plant = None
     if args.drawn is not None:
         from ..plants import draw_plants
@@ -34,6 +35,7 @@ def run(args) -> int:
     summary = {"settings": {k: v for k, v in vars(args).items() if k != "func"}, "world": world.to_dict(),
                "engine": args.engine,
                "loop": the_loop.to_dict(), "plant": None if plant is None else plant.to_dict(),
+               "terrain": None if ground is None else ground.to_dict(),
                "robot": ctx.robot.identity(),
                "gait_digest": ctx.gait.digest(), "versions": versions(), "walks": {}}
     for case in args.case:
@@ -44,7 +46,7 @@ def run(args) -> int:
         bar = tqdm(total=args.steps, desc=f"{label} walk (x{args.scale:g} Fig. 2 errors)", unit="step", file=sys.stderr)
         try:
             res, walk = fig2_walk(c, args.scale, args.steps, world=world, rtol=args.rtol, loop=the_loop, plant=plant,
-                                  engine=args.engine, callback=lambda rec: bar.update(1))
+                                  engine=args.engine, terrain=ground, callback=lambda rec: bar.update(1))
         finally:
             bar.close()
         res.save(out / f"walk_case{case}.npz")
@@ -53,7 +55,8 @@ def run(args) -> int:
                                    "speeds": res.speeds().tolist()}
         status = f"FELL after {walk.steps} steps: {walk.fall_reason}" if walk.fell else f"walked {walk.steps} steps"
         where = world.label() + ("" if not the_loop.is_sampled else f", {the_loop.label()}") + (
-            "" if plant is None else f", on {plant.label()}") + (", in MuJoCo" if args.engine == "mujoco" else "")
+            "" if plant is None else f", on {plant.label()}") + (", in MuJoCo" if args.engine == "mujoco" else "") + (
+            "" if ground is None else f", on terrain {ground.name}")
         print(f"{label} ({c.design.label}, {where}): lambda_s = {mono.lambda_s:.4f} (the model's, continuous loop); "
               f"{status}; peak |u| = {walk.peak_torque:.4g} N m"
               + (f"; final speed {walk.final_speed:.4f} m/s, distance to orbit {walk.final_distance:.3g}" if walk.steps else ""))
@@ -90,6 +93,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="results/simulate", help="output folder (default results/simulate)")
     add_loop(p)
     add_engine(p)
+    add_terrain(p)
     p.add_argument("--drawn", type=int, default=None, metavar="I",
                    help="walk on the I-th robot drawn around the nominal one (see the drawn-robot options) instead "
                         "of the exact model")
