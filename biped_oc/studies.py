@@ -66,6 +66,7 @@ class WalkOptions:
             :class:`~biped_oc.plants.Plant` or a :class:`~biped_oc.model.Biped`); None: the model.
         engine: what integrates the walks: ``"biped_oc"`` (this library) or ``"mujoco"``
             (:mod:`biped_oc.mujoco`: a contact world and a sampled loop).
+        terrain: the ground (a :class:`~biped_oc.terrain.Terrain` or its string form); None: flat.
         settle_spread: a walk that is not the paper's settles when its last :data:`SETTLE_STEPS`
             speeds lie within this fraction of their mean (:func:`settled`); None:
             :data:`SETTLE_SPREAD`, or :data:`MUJOCO_SETTLE_SPREAD` in MuJoCo.
@@ -79,6 +80,7 @@ class WalkOptions:
     plant: object = None
     engine: str = "biped_oc"
     settle_spread: float | None = None
+    terrain: object = None
 
     def __post_init__(self):
         from .simulation import ENGINES
@@ -90,24 +92,29 @@ class WalkOptions:
         if self.engine == "mujoco" and (not self.world.contact or not self.loop.is_sampled):
             raise StateError("MuJoCo walks need a contact world (world='physical') and a sampled loop "
                              f"(loop='sampled'), got the {self.world.name} world and the {self.loop.name} loop")
+        if self.terrain is not None:
+            from .terrain import Terrain
+
+            object.__setattr__(self, "terrain", Terrain.of(self.terrain))
         if self.settle_spread is None:
             object.__setattr__(self, "settle_spread", MUJOCO_SETTLE_SPREAD if self.engine == "mujoco" else SETTLE_SPREAD)
         object.__setattr__(self, "settle_spread", val.scalar(self.settle_spread, "settle spread", 0.0, 1.0))
 
     def kwargs(self) -> dict:
         return {"world": self.world, "rtol": self.rtol, "atol": self.atol, "start_tolerance": self.start_tolerance,
-                "loop": self.loop, "plant": self.plant, "engine": self.engine}
+                "loop": self.loop, "plant": self.plant, "engine": self.engine, "terrain": self.terrain}
 
     @property
     def exact(self) -> bool:
         """Whether the walks are the paper's: the continuous loop on the controller's own model
         (they converge to the designed orbit; otherwise they settle on a gait of their own)."""
-        return not self.loop.is_sampled and self.plant is None and self.engine == "biped_oc"
+        return not self.loop.is_sampled and self.plant is None and self.engine == "biped_oc" and self.terrain is None
 
     def label(self) -> str:
         plant = "the exact model" if self.plant is None else getattr(self.plant, "label", lambda: "another robot")()
         engine = "" if self.engine == "biped_oc" else "; in MuJoCo"
-        return f"{self.world.label()}; {self.loop.label()}; {plant}{engine}"
+        ground = "" if self.terrain is None else f"; on terrain {self.terrain.name}"
+        return f"{self.world.label()}; {self.loop.label()}; {plant}{engine}{ground}"
 
 
 def initial_state(gait, scale: float = 1.0, dq=E_Q, dv=E_V) -> tuple[np.ndarray, np.ndarray]:
@@ -520,3 +527,154 @@ def recorded_walk(job: RecordedWalkJob) -> dict:
             "min_normal_force": float(np.min(F[:, 1])) if F.size else None,
             "max_friction_ratio": float(np.max(ratio[np.isfinite(ratio)])) if np.any(np.isfinite(ratio)) else None,
             "world": job.options.world.name}
+
+
+# --------------------------------------------------------------------------- worker: a walk on a terrain
+TERRAIN_STEPS = 12
+"""Steps of a walk over a single step up or down (it is met at about the fourth)."""
+STEP_POSITIONS = 4
+"""Edge positions of a single step, spread over one step length (where the feet land matters)."""
+STEP_AFTER = 3
+"""Nominal landings before the edge."""
+
+
+@dataclass(frozen=True)
+class TerrainJob:
+    """A walk from the orbit over a terrain (:mod:`biped_oc.terrain`)."""
+
+    controller: Controller
+    terrain: object
+    steps: int
+    options: WalkOptions = field(default_factory=lambda: WalkOptions(world=World.physical(), rtol=1e-7, atol=1e-8,
+                                                                     start_tolerance=0.03))
+
+
+@dataclass(frozen=True)
+class TerrainOutcome:
+    """Where a walk over a terrain ended: ``walked`` (all its steps, no fall), the fall's reason
+    and world position ``fall_x`` [m] (the stance foot's), the distance walked [m], the step
+    speeds [m/s], the peak torque [N m] and the least normal force [N] over its walked steps."""
+
+    terrain: str
+    walked: bool
+    steps: int
+    fall_reason: str | None
+    fall_x: float | None
+    distance: float
+    speeds: list
+    peak_torque: float | None = None
+    min_normal_force: float | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def terrain_walk(job: TerrainJob) -> TerrainOutcome:
+    """Worker: walk a :class:`TerrainJob` from the gait's post-impact state, blind (the
+    controller knows only its state)."""
+    from .terrain import Terrain
+
+    c, T = job.controller, Terrain.of(job.terrain)
+    q0, v0, _ = c.gait.evaluate(0.0)
+    opts = {**job.options.kwargs(), "terrain": T}
+    res = simulate(c, q0, v0, steps=job.steps, **opts)
+    st = res.steps
+    last = st[-1].stance_foot + c.robot.points(st[-1].q_minus)["swing_foot"] if st else np.zeros(2)
+    return TerrainOutcome(T.name, not res.fell, len(st), res.fall_reason,
+                          float(last[0]) if res.fell else None, float(last[0]), res.speeds().tolist(),
+                          max((s.peak_torque for s in st), default=None),
+                          min((s.min_normal_force for s in st), default=None))
+
+
+def step_positions(gait, n: int = STEP_POSITIONS, after: int = STEP_AFTER) -> np.ndarray:
+    """World positions [m] of a single step's edge: ``n`` spread over the step length after
+    ``after`` nominal landings, never at a landing point: ``(after + (j + 1/2) / n) L``."""
+    L = float(gait.robot.points(gait.evaluate(gait.T)[0])["swing_foot"][0])
+    return (after + (np.arange(n) + 0.5) / n) * L
+
+
+@dataclass(frozen=True)
+class StepLimit:
+    """The largest single step up (``height > 0``) or down walked through [m], at every edge
+    position (``limit``: the largest height such that it and every smaller one tried walked at
+    all positions), with every walk."""
+
+    direction: str
+    limit: float
+    per_position: dict
+    walks: tuple
+
+    def to_dict(self) -> dict:
+        return {"direction": self.direction, "limit": self.limit, "per_position": self.per_position,
+                "walks": [dict(w[2].to_dict(), height=w[0], x=w[1]) for w in self.walks]}
+
+
+def step_limit(controller: Controller, heights, executor: Executor | None = None, *, positions=None,
+               steps: int = TERRAIN_STEPS, options: WalkOptions | None = None, workers: int = 2) -> StepLimit:
+    """A single unexpected step of growing height ``heights`` [m] (all > 0: up; all < 0: down), at
+    each edge position (default :func:`step_positions`): per position, the heights in order until
+    the first fall."""
+    from .terrain import Terrain
+
+    h = np.asarray(heights, dtype=float)
+    if h.ndim != 1 or not h.size or not (np.all(h > 0) or np.all(h < 0)):
+        raise StateError(f"step heights must be a list of all positive (up) or all negative (down) heights, got {heights}")
+    h = h[np.argsort(np.abs(h))]
+    xs = step_positions(controller.gait) if positions is None else np.asarray(positions, dtype=float)
+    opts = TerrainJob(controller, None, steps).options if options is None else options
+
+    with executor_or_pool(executor, workers) as ex:
+        per = [f.result() for f in [ex.submit(_step_position, controller, float(x), h.tolist(), steps, opts) for x in xs]]
+    limits = {}
+    for x, walks in zip(xs, per):  # each position's walks stop at the first fall
+        walked = [w[0] for w in walks if w[2].walked]
+        limits[f"{x:.4f}"] = walked[-1] if walked else 0.0
+    common = min((abs(v) for v in limits.values()), default=0.0)
+    return StepLimit("up" if h[0] > 0 else "down", float(np.copysign(common, h[0])), limits,
+                     tuple(w for walks in per for w in walks))
+
+
+def _step_position(controller, x, heights, steps, options):
+    """Worker: the heights at one edge position, in order until the first fall."""
+    from .terrain import Terrain
+
+    out = []
+    for hh in heights:
+        o = terrain_walk(TerrainJob(controller, Terrain.step(x=x, height=hh), steps, options))
+        out.append((hh, x, o))
+        if not o.walked:
+            break
+    return out
+
+
+@dataclass(frozen=True)
+class RoughGround:
+    """Walks on seeded random terrain: the share that walked all their steps, and every walk."""
+
+    share: float
+    seeds: tuple
+    steps: int
+    height: float
+    slope: float
+    walks: tuple
+
+    def to_dict(self) -> dict:
+        return {"share": self.share, "seeds": list(self.seeds), "steps": self.steps, "height": self.height,
+                "slope": self.slope, "walks": [w.to_dict() for w in self.walks]}
+
+
+def rough_ground(controller: Controller, seeds=range(20), executor: Executor | None = None, *, steps: int = 100,
+                 height: float = 0.015, slope: float = 3 * DEG, options: WalkOptions | None = None,
+                 workers: int = 2) -> RoughGround:
+    """Walks of ``steps`` steps from the orbit on :meth:`Terrain.random(seed, height, slope)
+    <biped_oc.terrain.Terrain.random>` for each seed."""
+    from .terrain import Terrain
+
+    seeds = tuple(int(s) for s in seeds)
+    steps = val.integer(steps, "steps", 1)
+    opts = TerrainJob(controller, None, steps).options if options is None else options
+    jobs = [TerrainJob(controller, Terrain.random(seed=s, height=height, slope=slope), steps, opts) for s in seeds]
+    with executor_or_pool(executor, workers) as ex:
+        walks = tuple(ex.map(terrain_walk, jobs))
+    share = float(np.mean([w.walked for w in walks])) if walks else 0.0
+    return RoughGround(share, seeds, steps, float(height), float(slope), walks)

@@ -1,0 +1,179 @@
+"""Study: the shipped designs on ground that is not flat (biped_oc.terrain).
+
+For one robot, the chosen design families (default: ``default`` and ``default_state``), both
+cases, without and with the shipped gait library (``Controller.adaptive()``: each step's
+reference picked for the slope and push read from the step before), in the physical world
+(unilateral contact with mu 0.7, |u| <= 100 N m), the continuous loop on the exact model, every
+walk from the orbit and blind (the controller knows only its own state):
+
+* the slope ramps of Fig. 4 (+-1 degree per step, up to 40 steps): the last slope walked through
+  (a step's ground is a line through its stance foot);
+* a single unexpected step up and a single step down of growing height (0.5-4 cm up, 1-8 cm
+  down), at four edge positions spread over one step length after three nominal steps, 12 steps:
+  the largest height walked through at every position (:func:`biped_oc.studies.step_limit`);
+* rough ground: :meth:`Terrain.random(seed, 1.5 cm, 3 deg) <biped_oc.terrain.Terrain.random>`
+  for 20 seeds, 100 steps: the share that walks them all (:func:`biped_oc.studies.rough_ground`);
+
+with where and why each fell. It prints a Markdown table and the issue's targets (>= 8 deg both
+ways, a step down of >= 4 cm and up of >= 2 cm, >= 90 % of the seeds), and writes the measurements
+as JSON (``--json``, atomically after each design, with the versions; ``--resume`` keeps what an
+earlier run measured). Every walk is a task of one process pool.
+
+Run: ``python apps/terrain.py [--robot paper] [--design default,default_state] [--case 1 2]
+[--library off on] [--seeds 20] [--rough-steps 100] [--workers 2] [--json F [--resume]]``
+(paper robot, defaults: about 10 minutes on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from biped_oc.context import Context
+from biped_oc.exceptions import StateError
+from biped_oc.io import versions, write_json_atomic
+from biped_oc.simulation import World
+from biped_oc.studies import DEG, RampJob, WalkOptions, bounded_map, ramp, rough_ground, step_limit
+
+UP = (0.005, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04)
+DOWN = (-0.01, -0.02, -0.03, -0.04, -0.05, -0.06, -0.08)
+RAMP_RATE = 1 * DEG
+RAMP_STEPS = 40
+TARGETS = {"uphill": 8.0, "downhill": -8.0, "up": 0.02, "down": -0.04, "rough": 0.9}
+
+
+def _options() -> WalkOptions:
+    return WalkOptions(world=World.physical(), rtol=1e-7, atol=1e-8, start_tolerance=0.03)
+
+
+def measure(c, ex, args) -> dict:
+    """Every measure of one controller (its walks as tasks of the pool ``ex``)."""
+    opts = _options()
+    ramps = bounded_map(ex, ramp, [RampJob(c, "slope", s * RAMP_RATE, args.ramp_steps, opts) for s in (1, -1)],
+                        args.workers)
+    up = step_limit(c, UP, ex, options=opts)
+    down = step_limit(c, DOWN, ex, options=opts)
+    rough = rough_ground(c, range(args.seeds), ex, steps=args.rough_steps, options=opts)
+    return {"ramps": [r.to_dict() for r in ramps], "step_up": up.to_dict(), "step_down": down.to_dict(),
+            "rough": rough.to_dict()}
+
+
+def _walked_slope(r: dict) -> float:
+    """The last slope [deg] a ramp walked through (its value at the step before the fall)."""
+    n = r["steps"]
+    return float(np.degrees(r["values"][n - 1])) if n else 0.0
+
+
+def _why(reason: str | None) -> str:
+    """A fall reason, short (the table)."""
+    if not reason:
+        return "-"
+    for key, short in (("A2", "A2 at landing"), ("tripped", "tripped on a riser"), ("scuffed", "scuff"),
+                       ("time limit", "no landing"), ("friction", "slip"), ("normal ground force", "lift-off"),
+                       ("hip too low", "collapse")):
+        if key in reason:
+            return short
+    return reason[:30]
+
+
+def _first_fall(limit: dict) -> str:
+    """Why the first walk beyond the limit fell (the smallest height that did not walk)."""
+    falls = sorted((w for w in limit["walks"] if not w["walked"]), key=lambda w: abs(w["height"]))
+    return f"{_why(falls[0]['fall_reason'])} at {100 * falls[0]['height']:+.1f} cm" if falls else "no fall"
+
+
+def rows(results: dict) -> list[str]:
+    head = ("| design | case | gait library | uphill ramp [deg] | downhill ramp [deg] | step up [cm] | step down [cm] "
+            "| rough ground (seeds walking) | falls on rough ground |")
+    out = [head, "|---" * 9 + "|"]
+    for key, m in results.items():
+        name, case, lib = key.split("|")
+        up, down = m["ramps"]
+        rough = m["rough"]
+        n = len(rough["walks"])
+        why = collections.Counter(_why(w["fall_reason"]) for w in rough["walks"] if not w["walked"])
+        steps = np.median([w["steps"] for w in rough["walks"]]) if n else 0
+        out.append(
+            f"| `{name}` | {case} | {lib} | {_walked_slope(up):+.0f} ({_why(up['fall_reason']) if up['fell'] else 'no fall'}) "
+            f"| {_walked_slope(down):+.0f} ({_why(down['fall_reason']) if down['fell'] else 'no fall'}) "
+            f"| {100 * m['step_up']['limit']:+.1f} ({_first_fall(m['step_up'])}) "
+            f"| {100 * m['step_down']['limit']:+.1f} ({_first_fall(m['step_down'])}) "
+            f"| {round(rough['share'] * n)}/{n} (median {steps:.0f} steps) "
+            f"| {', '.join(f'{k} {v}' for k, v in why.most_common())} |")
+    return out
+
+
+def targets(results: dict) -> list[str]:
+    lines = []
+    for key, m in results.items():
+        up, down = (_walked_slope(r) for r in m["ramps"])
+        got = {"uphill": up, "downhill": down, "up": m["step_up"]["limit"], "down": m["step_down"]["limit"],
+               "rough": m["rough"]["share"]}
+        ok = [k for k, t in TARGETS.items() if abs(got[k]) >= abs(t) - 1e-12]
+        lines.append(f"{key}: {len(ok)}/{len(TARGETS)} targets met" + (f" ({', '.join(ok)})" if ok else ""))
+    return lines
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--robot", default="paper")
+    p.add_argument("--design", default="default,default_state", help="designs separated by commas")
+    p.add_argument("--case", type=int, nargs="+", choices=(1, 2), default=[1, 2])
+    p.add_argument("--library", nargs="+", choices=("off", "on"), default=["off", "on"],
+                   help="walk without and/or with the shipped gait library (default both)")
+    p.add_argument("--seeds", type=int, default=20, help="rough ground: seeds 0..N-1 (default 20)")
+    p.add_argument("--rough-steps", type=int, default=100, help="rough ground: steps of each walk (default 100)")
+    p.add_argument("--ramp-steps", type=int, default=RAMP_STEPS, help=f"most steps of a ramp (default {RAMP_STEPS})")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--json", metavar="FILE", help="write the measurements to FILE")
+    p.add_argument("--resume", action="store_true", help="keep what an earlier run wrote to --json FILE")
+    args = p.parse_args(argv)
+    ctx = Context.load(args.robot)
+    names = [d.strip() for d in args.design.split(",")]
+    missing = [n for n in names if n not in ctx.designs.names()]
+    if missing:
+        p.error(f"{ctx.robot.name!r} has no designs {missing}; it has: {', '.join(ctx.designs.names())}")
+    out = {"robot": ctx.robot.identity(), "options": _options().label(), "versions": versions(),
+           "study": {"up": UP, "down": DOWN, "ramp_rate_deg": 1.0, "ramp_steps": args.ramp_steps,
+                     "seeds": args.seeds, "rough_steps": args.rough_steps}, "results": {}}
+    if args.resume and args.json and Path(args.json).is_file():
+        old = json.loads(Path(args.json).read_text())
+        if old.get("robot") == out["robot"] and old.get("study") == json.loads(json.dumps(out["study"])):
+            out["results"] = old["results"]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as ex:
+        for name in names:
+            for case in args.case:
+                for lib in args.library:
+                    key = f"{name}|{case}|{lib}"
+                    if key in out["results"]:
+                        continue
+                    t1 = time.perf_counter()
+                    c = ctx.controller(case, name)
+                    if lib == "on":
+                        try:
+                            c = c.adaptive()
+                        except StateError as exc:  # the state phase and the speed regulator adapt on their own
+                            print(f"{key}: skipped ({exc})", file=sys.stderr)
+                            continue
+                    out["results"][key] = measure(c, ex, args)
+                    print(f"{key}: {time.perf_counter() - t1:.0f} s", file=sys.stderr, flush=True)
+                    if args.json:
+                        write_json_atomic(args.json, out)
+    print(f"{ctx.robot.name}: {out['options']}; every walk from the orbit, blind")
+    print("\n".join(rows(out["results"])))
+    print()
+    print("\n".join(targets(out["results"])))
+    print(f"{time.perf_counter() - t0:.0f} s on {args.workers} workers")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
