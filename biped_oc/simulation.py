@@ -604,6 +604,8 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
                     library=None if controller.library is None else controller.library.summary())
     run = _Run(controller, world, plant, force_of, slope_of, hip_min, callback, float(t0),
                val.vector(stance_foot, 2, "stance_foot (x, z) [m]"), settings, terrain)
+    if terrain is not None:  # before the first step's ground is read from it
+        terrain.check_state(base, q, run.foot_w, foot_tolerance=start_tolerance, what="initial state")
     if mujoco:
         from .mujoco import run_mujoco
 
@@ -651,11 +653,9 @@ class _Run:
         return None if self.terrain is None else self.terrain.events(plant, self.foot_w)
 
     def check_start(self, plant, q, tolerance: float) -> None:
-        """The initial state above the ground (a StateError)."""
-        if self.terrain is None:
+        """The initial state above the ground line (a StateError)."""
+        if self.terrain is None:  # (a terrain checked it in simulate)
             plant.check_state(q, foot_tolerance=tolerance, what="initial state")
-        else:
-            self.terrain.check_state(plant, q, self.foot_w, foot_tolerance=tolerance, what="initial state")
 
     def reference(self, k: int, estimate):
         """The controller of step ``k``: the design's, or on the library's reference for the estimate."""

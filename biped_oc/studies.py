@@ -95,6 +95,9 @@ class WalkOptions:
         if self.terrain is not None:
             from .terrain import Terrain
 
+            if self.engine == "mujoco":
+                raise StateError("MuJoCo walks on its ground plane: a terrain is walked by this library's engine only")
+
             object.__setattr__(self, "terrain", Terrain.of(self.terrain))
         if self.settle_spread is None:
             object.__setattr__(self, "settle_spread", MUJOCO_SETTLE_SPREAD if self.engine == "mujoco" else SETTLE_SPREAD)

@@ -34,7 +34,7 @@ from .exceptions import StateError
 MAX_SLOPE = np.pi / 4
 """Steepest ground a foot stands on [rad] (the model's :data:`~biped_oc.model.MAX_SLOPE`)."""
 _REACH = 1e3
-"""How far the end segments are continued [m]."""
+"""How far the end segments are continued [m] (beyond: a clear error, not a silent ground)."""
 _TIE = 1e-9
 """Distances [m] within which two segments are equally near (a foot on a corner)."""
 
@@ -146,7 +146,7 @@ class Terrain:
     @classmethod
     def of(cls, spec) -> "Terrain":
         """A terrain from a :class:`Terrain`, a :meth:`to_dict` record, or a CLI string:
-        ``flat``, ``slope:DEG``, ``step:X:CM`` (a step at X m of CM cm, negative down),
+        ``flat[:CM]``, ``slope:DEG``, ``step:X:CM`` (a step at X m of CM cm, negative down),
         ``random:SEED[:CM[:DEG]]``."""
         if isinstance(spec, Terrain):
             return spec
@@ -177,7 +177,11 @@ class Terrain:
         dz = z - max(self._height(x, "left"), self._height(x, "right"))
         r = abs(dz) + 1e-12
         X = self._xs
-        return range(max(bisect_left(X, x - r) - 1, 0), min(bisect_right(X, x + r), len(X) - 1)), dz
+        idx = range(max(bisect_left(X, x - r) - 1, 0), min(bisect_right(X, x + r), len(X) - 1))
+        if not idx or not X[0] < x < X[-1]:
+            raise StateError(f"the point ({x:.6g}, {z:.6g}) m is beyond the terrain's reach "
+                             f"({X[0]:.6g} to {X[-1]:.6g} m)")
+        return idx, dz
 
     def _distance(self, i: int, x: float, z: float) -> float:
         x0, z0, dx, dz, L2 = self._seg[i]
@@ -199,7 +203,8 @@ class Terrain:
         x, z = float(p[0]), float(p[1])
         idx, _ = self._near(x, z)
         d = {i: self._distance(i, x, z) for i in idx}
-        near = [i for i in idx if d[i] <= min(d.values()) + _TIE]
+        least = min(d.values())
+        near = [i for i in idx if d[i] <= least + _TIE]
         walk = [i for i in near if not self._riser[i]]
         i = walk[0] if walk else near[0]
         return float(self._angle[i]), bool(self._riser[i]), float(self._P[i, 0])
@@ -237,6 +242,10 @@ class Terrain:
         if abs(c) > 1e-9:
             raise StateError(f"{what}: the stance foot at ({foot_w[0]:.4g}, {foot_w[1]:.4g}) m is not on the terrain "
                              f"({c:+.4g} m from it; the ground there is at {self.height(foot_w[0]):.4g} m)")
+        slope, riser, _ = self.surface(foot_w)
+        if riser or abs(slope) >= MAX_SLOPE:
+            raise StateError(f"{what}: the stance foot at ({foot_w[0]:.4g}, {foot_w[1]:.4g}) m stands on "
+                             + ("a riser" if riser else f"ground of {np.degrees(slope):.3g} deg") + ", not on walkable ground")
         pts = robot.points(q)
         for name in ("stance_knee", "hip", "torso_top", "swing_knee"):
             h = self.clearance(foot_w + pts[name])
@@ -280,9 +289,9 @@ def _parse(s: str) -> Terrain:
         raise StateError(f"terrain {s!r}: the numbers after {kind!r} must be numbers") from exc
     forms = {"flat": (0, 1), "slope": (1, 1), "step": (2, 2), "random": (1, 3)}
     if kind not in forms or not forms[kind][0] <= len(nums) <= forms[kind][1]:
-        raise StateError(f"terrain {s!r} is not one of: flat, slope:DEG, step:X_M:HEIGHT_CM, random:SEED[:CM[:DEG]]")
+        raise StateError(f"terrain {s!r} is not one of: flat[:CM], slope:DEG, step:X_M:HEIGHT_CM, random:SEED[:CM[:DEG]]")
     if kind == "flat":
-        return Terrain.flat(*nums)
+        return Terrain.flat(*(n / 100.0 for n in nums))
     if kind == "slope":
         return Terrain.slope(np.radians(nums[0]))
     if kind == "step":

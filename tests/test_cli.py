@@ -113,7 +113,7 @@ def test_simulate_on_a_terrain_records_it_and_refuses_a_bad_one(capsys, tmp_path
     r = load_result(tmp_path / "walk_case2.npz")
     assert r.settings["terrain"]["points"][2] == [0.5, -0.01] and abs(r.steps[-1].stance_foot[1] + 0.01) < 1e-9
     code, _, err = run(capsys, "simulate", "--terrain", "hill:3", "--out", str(tmp_path))
-    assert code == 2 and "is not one of: flat, slope:DEG" in err
+    assert code == 2 and "is not one of: flat[:CM], slope:DEG" in err
 
 
 def test_ensemble_prints_the_share_and_writes_its_record(capsys, tmp_path):

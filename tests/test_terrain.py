@@ -24,7 +24,7 @@ def _brute_clearance(T: Terrain, p, n: int = 200001, half: float = 3.0) -> float
         pts.append(a + s * (b - a))
     pts = np.vstack(pts)
     d = np.min(np.hypot(*(pts - p).T))
-    above = p[1] > T.height(p[0])
+    above = p[1] > np.interp(p[0], T.points[:, 0], T.points[:, 1])  # the draws avoid the risers' x
     return d if above else -d
 
 
@@ -178,9 +178,10 @@ def test_a_step_down_is_landed_on_the_lower_level(walker, gait):
     assert np.allclose(r.stance_foot[r.step == 2][:, 1], -0.01, atol=1e-9)
 
 
-def test_a_foot_that_meets_a_riser_trips(io1, gait):
+def test_a_foot_that_meets_a_riser_trips(walker, gait):
+    ctrl, kw, _ = walker
     q0, v0, _ = gait.evaluate(0.0)
-    r = simulate(io1, q0, v0, steps=3, world="physical", terrain=Terrain.step(x=0.3, height=0.06))
+    r = simulate(ctrl, q0, v0, steps=3, terrain=Terrain.step(x=0.3, height=0.06), **kw)
     assert r.fell and "tripped" in r.fall_reason and "x = 0.300" in r.fall_reason and len(r.steps) == 0
 
 
@@ -204,6 +205,14 @@ def test_terrain_inputs_are_checked(io1, gait):
         simulate(io1, q0, v0, steps=1, terrain=Terrain.flat(0.1))
     with pytest.raises(StateError, match="under the ground"):
         simulate(io1, q0, v0, steps=1, terrain=Terrain.step(x=-0.2, height=-0.1), stance_foot=(0.0, -0.1))
+    with pytest.raises(StateError, match="stands on a riser"):
+        simulate(io1, q0, v0, steps=1, terrain=Terrain.step(x=0.0, height=-0.1), stance_foot=(0.0, -0.05))
+    with pytest.raises(StateError, match="beyond the terrain's reach"):
+        Terrain.flat().clearance((2e3, 0.1))
+    from biped_oc.studies import WalkOptions
+
+    with pytest.raises(StateError, match="ground plane"):
+        WalkOptions(world="physical", loop="sampled", engine="mujoco", terrain="flat")
     pytest.importorskip("mujoco")
     with pytest.raises(StateError, match="MuJoCo"):
         simulate(io1, q0, v0, steps=1, terrain="flat", engine="mujoco")
@@ -219,7 +228,7 @@ def test_the_viewer_draws_the_walks_terrain(io1, gait, tmp_path):
     pb = result_playback(load_result(tmp_path / "w.npz"), io1.robot, margin=1.0)
     risers = [seg for seg in pb.ground if seg[0][0] == seg[1][0]]
     assert len(risers) == 1 and risers[0][0][0] == 0.5 and risers[0][1][1] == -0.01
-    assert pb.ground[0][0][0] == pytest.approx(-1.0 + min(0.0, pb.landings[:, 0].min()), abs=0.5)
+    assert pb.ground[0][0][0] == pytest.approx(-1.0) and pb.ground[-1][1][0] == pytest.approx(pb.landings[-1, 0] + 1.0)
 
 
 # --------------------------------------------------------------------------- the studies

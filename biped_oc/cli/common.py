@@ -143,7 +143,7 @@ def add_engine(p) -> None:
 def add_terrain(p) -> None:
     """``--terrain``: the ground as a profile (biped_oc.terrain)."""
     p.add_argument("--terrain", default=None, metavar="SPEC",
-                   help="walk on a terrain instead of flat ground: flat, slope:DEG, step:X_M:HEIGHT_CM (a step up, "
+                   help="walk on a terrain instead of flat ground: flat[:CM], slope:DEG, step:X_M:HEIGHT_CM (a step up, "
                         "or down when negative, at world position X), random:SEED[:CM[:DEG]] (rough ground, default "
                         "+-1.5 cm steps and +-3 deg slopes); this library's engine only")
 
