@@ -20,7 +20,7 @@ as JSON (``--json``, atomically after each design, with the versions; ``--resume
 earlier run measured). Every walk is a task of one process pool.
 
 Run: ``python apps/terrain.py [--robot paper] [--design default,default_state] [--case 1 2]
-[--library off on] [--seeds 20] [--rough-steps 100] [--workers 2] [--json F [--resume]]``
+[--library off on] [--set FIELD=VALUE ...] [--seeds 20] [--rough-steps 100] [--workers 2] [--json F [--resume]]``
 (paper robot, defaults: about 10 minutes on 2 cores).
 """
 
@@ -40,10 +40,12 @@ from biped_oc.context import Context
 from biped_oc.exceptions import StateError
 from biped_oc.io import versions, write_json_atomic
 from biped_oc.simulation import World
-from biped_oc.studies import DEG, RampJob, WalkOptions, bounded_map, ramp, rough_ground, step_limit
+from biped_oc.studies import (DEG, STEP_POSITIONS, TERRAIN_STEPS, RampJob, WalkOptions, bounded_map, ramp, rough_ground,
+                              step_limit, step_positions)
 
-UP = (0.005, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04)
-DOWN = (-0.01, -0.02, -0.03, -0.04, -0.05, -0.06, -0.08)
+UP = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
+DOWN = (-1.0, -2.0, -3.0, -4.0, -5.0, -6.0, -8.0)
+"""The heights of the single steps tried [cm], in order until the first fall at each position."""
 RAMP_RATE = 1 * DEG
 RAMP_STEPS = 40
 TARGETS = {"uphill": 8.0, "downhill": -8.0, "up": 0.02, "down": -0.04, "rough": 0.9}
@@ -58,8 +60,9 @@ def measure(c, ex, args) -> dict:
     opts = _options()
     ramps = bounded_map(ex, ramp, [RampJob(c, "slope", s * RAMP_RATE, args.ramp_steps, opts) for s in (1, -1)],
                         args.workers)
-    up = step_limit(c, UP, ex, options=opts)
-    down = step_limit(c, DOWN, ex, options=opts)
+    xs = step_positions(c.gait, args.positions)
+    up = step_limit(c, [h / 100 for h in args.up], ex, positions=xs, steps=args.step_steps, options=opts)
+    down = step_limit(c, [h / 100 for h in args.down], ex, positions=xs, steps=args.step_steps, options=opts)
     rough = rough_ground(c, range(args.seeds), ex, steps=args.rough_steps, options=opts)
     return {"ramps": [r.to_dict() for r in ramps], "step_up": up.to_dict(), "step_down": down.to_dict(),
             "rough": rough.to_dict()}
@@ -128,6 +131,13 @@ def main(argv=None) -> int:
     p.add_argument("--case", type=int, nargs="+", choices=(1, 2), default=[1, 2])
     p.add_argument("--library", nargs="+", choices=("off", "on"), default=["off", "on"],
                    help="walk without and/or with the shipped gait library (default both)")
+    p.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE",
+                   help="override design fields of every design walked (Kp=60, correction=0.3, extension=polynomial, "
+                        "regulator=1.0): the measured effect of one knob")
+    p.add_argument("--up", type=float, nargs="+", default=list(UP), metavar="CM", help="step-up heights tried [cm]")
+    p.add_argument("--down", type=float, nargs="+", default=list(DOWN), metavar="CM", help="step-down heights tried [cm]")
+    p.add_argument("--positions", type=int, default=STEP_POSITIONS, help="edge positions over a step length (default 4)")
+    p.add_argument("--step-steps", type=int, default=TERRAIN_STEPS, help="steps of a walk over a single step (default 12)")
     p.add_argument("--seeds", type=int, default=20, help="rough ground: seeds 0..N-1 (default 20)")
     p.add_argument("--rough-steps", type=int, default=100, help="rough ground: steps of each walk (default 100)")
     p.add_argument("--ramp-steps", type=int, default=RAMP_STEPS, help=f"most steps of a ramp (default {RAMP_STEPS})")
@@ -137,12 +147,23 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     ctx = Context.load(args.robot)
     names = [d.strip() for d in args.design.split(",")]
+    overrides = {}
+    for item in args.set:
+        field, sep, value = item.partition("=")
+        if not sep:
+            p.error(f"--set takes FIELD=VALUE, got {item!r}")
+        try:
+            overrides[field] = float(value)
+        except ValueError:
+            overrides[field] = value
+    tag = "".join(f" {k}={v}" for k, v in overrides.items())
     missing = [n for n in names if n not in ctx.designs.names()]
     if missing:
         p.error(f"{ctx.robot.name!r} has no designs {missing}; it has: {', '.join(ctx.designs.names())}")
     out = {"robot": ctx.robot.identity(), "options": _options().label(), "versions": versions(),
-           "study": {"up": UP, "down": DOWN, "ramp_rate_deg": 1.0, "ramp_steps": args.ramp_steps,
-                     "seeds": args.seeds, "rough_steps": args.rough_steps}, "results": {}}
+           "study": {"up_cm": args.up, "down_cm": args.down, "positions": args.positions, "step_steps": args.step_steps,
+                     "ramp_rate_deg": 1.0, "ramp_steps": args.ramp_steps, "seeds": args.seeds,
+                     "rough_steps": args.rough_steps}, "results": {}}
     if args.resume and args.json and Path(args.json).is_file():
         old = json.loads(Path(args.json).read_text())
         if old.get("robot") == out["robot"] and old.get("study") == json.loads(json.dumps(out["study"])):
@@ -152,11 +173,11 @@ def main(argv=None) -> int:
         for name in names:
             for case in args.case:
                 for lib in args.library:
-                    key = f"{name}|{case}|{lib}"
+                    key = f"{name}{tag}|{case}|{lib}"
                     if key in out["results"]:
                         continue
                     t1 = time.perf_counter()
-                    c = ctx.controller(case, name)
+                    c = ctx.controller(case, name, **overrides)
                     if lib == "on":
                         try:
                             c = c.adaptive()

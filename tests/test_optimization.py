@@ -221,6 +221,25 @@ def test_the_robot_objective_adds_its_walks(ctx):
     assert st.walk_options().loop.rate == 1000.0 and phys.walk_options().loop.rate is None
 
 
+def test_the_robot_objective_walks_its_terrains_too(ctx):
+    """Each terrain of the trial is one more walk from the orbit (1 if it walked them all, half
+    its fraction of steps if it fell): a flat one walks, a riser in front of the first landing trips."""
+    from biped_oc.optimization.objectives import RobotTrial, robot_score
+    from biped_oc.studies import TerrainOutcome
+
+    c = ctx.controller(2)
+    trial = RobotTrial(n=1, steps=2, rates=(1000.0,), sensors=False, terrains=("flat", "step:0.3:6"), terrain_steps=3)
+    score, outcomes = robot_score(c, trial)
+    assert len(outcomes) == 3 and all(isinstance(o, TerrainOutcome) for o in outcomes[1:])
+    flat, trip = outcomes[1:]
+    assert flat.walked and flat.steps == 3 and not trip.walked and "tripped" in trip.fall_reason and trip.steps == 0
+    drawn = 1.0 if outcomes[0].ok else 0.5 * outcomes[0].steps / 2
+    assert score == pytest.approx(np.mean([drawn, 1.0, 0.0]))
+    st = Settings.of("robot", case=2, robot_terrains=["random:3"], robot_terrain_steps=7,
+                     H_Tp=ctx.design(1).H_Tp.tolist())
+    assert st.objective_spec().robot.terrains == ("random:3",) and st.objective_spec().robot.terrain_steps == 7
+
+
 def test_the_clf_parameters_are_searched_with_the_outputs(ctx):
     """search_clf adds the CLF-QP's c and log10 weight to the parameters (clipped to their ranges),
     keeps the template's nominal, and needs controller='clf'."""

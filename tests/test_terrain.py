@@ -257,3 +257,25 @@ def test_rough_ground_counts_the_seeds_that_walk(robot, gait):
     rough = rough_ground(c, [0], SerialExecutor(), steps=30, height=0.03, slope=6 * DEG)
     assert rough.share == 0.0 and rough.walks[0].fall_reason and rough.walks[0].fall_x > 0.3
     assert rough.to_dict()["walks"][0]["terrain"].startswith("random #0")
+
+
+def test_the_terrain_app_measures_tabulates_and_resumes(tmp_path, capsys):
+    import json
+
+    from test_controller import load_app
+
+    app = load_app("terrain")
+    out = tmp_path / "t.json"
+    argv = ["--design", "default", "--case", "2", "--library", "off", "--up", "0.5", "--down", "-1", "--positions", "1",
+            "--step-steps", "5", "--seeds", "2", "--rough-steps", "3", "--ramp-steps", "2", "--json", str(out)]
+    assert app.main(argv + ["--set", "correction=0.5"]) == 0
+    got = json.loads(out.read_text())
+    (key, m), = got["results"].items()
+    assert key == "default correction=0.5|2|off" and got["versions"] and len(m["ramps"]) == 2
+    assert len(m["rough"]["walks"]) == 2 and m["step_up"]["walks"] and m["step_down"]["walks"]
+    text = capsys.readouterr().out
+    assert "| `default correction=0.5` | 2 | off |" in text and "targets met" in text
+    assert app.main(argv + ["--set", "correction=0.5", "--resume"]) == 0  # nothing measured again
+    assert json.loads(out.read_text())["results"] == got["results"]
+    with pytest.raises(SystemExit):
+        app.main(["--set", "Kp"])

@@ -29,7 +29,8 @@ def run(args) -> int:
             budget = args.budget[case - 1] if len(args.budget) > 1 else args.budget[0]
             robot = {}
             if args.objective == "robot":
-                robot = dict(robot_n=args.robots, robot_steps=args.robot_steps, sigma0=0.1, restarts=1)
+                robot = dict(robot_n=args.robots, robot_steps=args.robot_steps, sigma0=0.1, restarts=1,
+                             robot_terrains=list(args.terrains), robot_terrain_steps=args.terrain_steps)
             st = Settings.of(args.objective, case=case, budget=budget, seed=args.seed, H_Tp=H_Tp if case == 2 else None,
                              **fixed, **robot)
             if args.start:  # a warm start: that design's parameters
@@ -72,6 +73,10 @@ def add_parser(sub) -> None:
                    help="start the search at this design's parameters (robot: e.g. physical)")
     p.add_argument("--robots", type=positive_int, default=8, help="robot objective: drawn robots walked (default 8)")
     p.add_argument("--robot-steps", type=positive_int, default=10, help="robot objective: steps of each walk (default 10)")
+    p.add_argument("--terrains", nargs="+", default=[], metavar="SPEC",
+                   help="robot objective: terrains walked from the orbit too (step:X_M:CM, random:SEED, ...), each "
+                        "counted as one robot")
+    p.add_argument("--terrain-steps", type=positive_int, default=15, help="robot objective: steps on each terrain (default 15)")
     p.add_argument("--phase", choices=["time", "state"], default="time",
                    help="phase of the reference: the paper's time rho, or the state phase tau(q) (default time)")
     p.add_argument("--kp", type=positive_float, default=None,

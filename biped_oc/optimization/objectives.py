@@ -152,6 +152,9 @@ class RobotTrial:
         scales: the model itself is walked too, from these multiples of the Fig. 2 errors, at
             ``rates[0]`` with one tick of delay on the exact state (the basin the drawn robots do
             not measure: s* in the sampled loop); each such walk counts as one robot.
+        terrains: terrains (:class:`~biped_oc.terrain.Terrain` string forms or records) the model
+            walks ``terrain_steps`` steps on from the orbit, blind, in the physical world's
+            continuous loop; each counts as one robot (1 if it walked them all).
     """
 
     n: int = 8
@@ -163,6 +166,8 @@ class RobotTrial:
     sensors: bool = True
     weight: float = 1.0
     scales: tuple = ()
+    terrains: tuple = ()
+    terrain_steps: int = 15
 
     def loops(self):
         from ..sensing import Sensors
@@ -203,8 +208,15 @@ def robot_score(controller, trial: RobotTrial) -> tuple[float, list]:
     model = WalkOptions(world=World.physical(), loop=Loop.sampled(trial.rates[0], trial.delay))
     for s in trial.scales:
         outcomes.append(walk(WalkJob(controller, s * E_Q, s * E_V, trial.steps, model, scale=s)))
-    score = np.mean([1.0 if o.ok else 0.5 * o.steps / trial.steps for o in outcomes])
-    return float(score), outcomes
+    scores = [1.0 if o.ok else 0.5 * o.steps / trial.steps for o in outcomes]
+    if trial.terrains:
+        from ..studies import TerrainJob, terrain_walk
+
+        for spec in trial.terrains:
+            o = terrain_walk(TerrainJob(controller, spec, trial.terrain_steps))
+            outcomes.append(o)
+            scores.append(1.0 if o.walked else 0.5 * o.steps / trial.terrain_steps)
+    return float(np.mean(scores)), outcomes
 
 
 @dataclass(frozen=True)

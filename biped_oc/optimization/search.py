@@ -81,8 +81,9 @@ class Settings:
         clf_c, clf_weight, clf_nominal: the CLF-QP's parameters (``controller="clf"``,
             :class:`~biped_oc.design.CLFParameters`); with ``search_clf`` ``c`` and ``log10`` of
             the weight are searched too (from these).
-        robot_n, robot_steps, robot_seed, robot_spread, robot_rates, robot_sensors, w_robot, robot_scales: the
-            ``robot`` objective's walks (:class:`~biped_oc.optimization.objectives.RobotTrial`);
+        robot_n, robot_steps, robot_seed, robot_spread, robot_rates, robot_sensors, w_robot, robot_scales,
+            robot_terrains, robot_terrain_steps: the ``robot`` objective's walks
+            (:class:`~biped_oc.optimization.objectives.RobotTrial`; the terrains as strings, ``"random:3"``);
             its s* is measured in the sampled loop at ``robot_rates[0]`` with one tick of delay.
         w_flip: the weight of a negative step-map eigenvalue (robust, physical and robot objectives;
             :data:`~biped_oc.optimization.objectives.FLIP_FLOOR`).
@@ -125,6 +126,8 @@ class Settings:
     robot_sensors: bool = True
     w_robot: float = 1.0
     robot_scales: list = field(default_factory=list)
+    robot_terrains: list = field(default_factory=list)
+    robot_terrain_steps: int = 15
     w_flip: float = 0.0
 
     def validate(self) -> None:
@@ -170,7 +173,8 @@ class Settings:
         if self.objective == "robot":
             trial = RobotTrial(self.robot_n, self.robot_steps, self.robot_seed, self.robot_spread,
                                tuple(float(r) for r in self.robot_rates), 1, self.robot_sensors, self.w_robot,
-                               tuple(float(x) for x in self.robot_scales))
+                               tuple(float(x) for x in self.robot_scales), tuple(self.robot_terrains),
+                               int(self.robot_terrain_steps))
         return Objective(self.objective, self.intervals, self.lambda_floor, self.w_gain, self.w_cond, trial, self.w_flip)
 
     def walk_world(self):
