@@ -127,7 +127,8 @@ def targets(results: dict) -> list[str]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--robot", default="paper")
-    p.add_argument("--design", default="default,default_state", help="designs separated by commas")
+    p.add_argument("--design", default="default,default_state",
+                   help="designs separated by commas: shipped names or design files (FILE.json[:NAME])")
     p.add_argument("--case", type=int, nargs="+", choices=(1, 2), default=[1, 2])
     p.add_argument("--library", nargs="+", choices=("off", "on"), default=["off", "on"],
                    help="walk without and/or with the shipped gait library (default both)")
@@ -157,7 +158,7 @@ def main(argv=None) -> int:
         except ValueError:
             overrides[field] = value
     tag = "".join(f" {k}={v}" for k, v in overrides.items())
-    missing = [n for n in names if n not in ctx.designs.names()]
+    missing = [n for n in names if n not in ctx.designs.names() and not n.split(":")[0].endswith(".json")]
     if missing:
         p.error(f"{ctx.robot.name!r} has no designs {missing}; it has: {', '.join(ctx.designs.names())}")
     out = {"robot": ctx.robot.identity(), "options": _options().label(), "versions": versions(),
