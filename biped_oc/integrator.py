@@ -160,7 +160,10 @@ class Radau5:
     # ------------------------------------------------------------------ the integration
     def solve(self, t0: float, x0, t_end: float, events=(), stop=None) -> Solution:
         """Integrate from (t0, x0) to t_end or the first terminal event (``events``: functions
-        ``g(t, x)`` with a ``direction`` attribute, as solve_ivp's). ``stop(t, x, f)``, if given,
+        ``g(t, x)`` with a ``direction`` attribute, as solve_ivp's; an event with a ``samples``
+        attribute ``k > 0`` is also looked at on ``k`` interior points of each step's collocation
+        polynomial, and a step inside which it dips through zero and back is retried shorter, so
+        that the dip is found: a swing foot clipping a terrain's corner). ``stop(t, x, f)``, if given,
         is asked after every accepted step whether to end there (status 2: a condition the caller
         checks on its own, e.g. the robot leaving the ground)."""
         x = np.asarray(x0, dtype=float).copy()
@@ -203,6 +206,10 @@ class Radau5:
             # terminal events in this step: the earliest crossing in the right direction
             hit = None
             g_new = [float(ev(t_new, x_new)) for ev in events]
+            cut = self._dip(events, t, h, x, Z, g_old, g_new)
+            if cut is not None:  # an event dips through zero inside the step: end the step in the dip
+                h *= cut
+                continue
             for j, ev in enumerate(events):
                 d = getattr(ev, "direction", 0.0)
                 if (g_old[j] < 0 <= g_new[j] and d >= 0) or (g_old[j] > 0 >= g_new[j] and d <= 0):
@@ -251,6 +258,30 @@ class Radau5:
                 break
         return Solution(np.array(ts), np.array(xs).T, t_events, y_events, status, message, self.nfev, self.njev,
                         nsteps, nrej, f=np.array(fs).T)
+
+    @staticmethod
+    def _dip(events, t, h, x, Z, g_old, g_new) -> float | None:
+        """The first interior fraction of the step at which an event with ``samples`` has crossed
+        zero in its direction while both ends are on the same side (None: no such dip)."""
+        Q = None
+        first = None
+        for j, ev in enumerate(events):
+            k = getattr(ev, "samples", 0)
+            if not k or (g_old[j] > 0) != (g_new[j] > 0) or g_old[j] == 0:
+                continue
+            d = getattr(ev, "direction", 0.0)
+            if (d < 0 and not g_old[j] > 0) or (d > 0 and not g_old[j] < 0):
+                continue
+            Q = Z.T @ P if Q is None else Q
+            for i in range(1, k + 1):
+                s = i / (k + 1)
+                if first is not None and s >= first:
+                    break
+                g = float(ev(t + s * h, x + Q @ np.array([s, s * s, s ** 3])))
+                if (g_old[j] > 0) != (g > 0):
+                    first = s
+                    break
+        return first
 
     def _event_guess(self, ev, t, h, x, Z, g0, g1) -> float:
         """The event's fraction of the step on the collocation polynomial (secant iterations)."""

@@ -385,6 +385,10 @@ def _schedule(s: Schedule, name: str, lo: float, hi: float) -> Callable[[int], f
     return lambda k: v
 
 
+TERRAIN_EVENT_SAMPLES = 3
+"""Interior points of each integrator step at which a terrain's clearances are looked at: a
+foot that clips a step's corner dips below the ground for less than a step of several
+milliseconds (the project's Radau5; scipy's methods see the step ends only, use max_step)."""
 METHODS = ("Radau5", "Radau", "BDF", "LSODA", "DOP853", "RK45", "RK23")
 
 
@@ -806,6 +810,8 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
         return integ.event_coordinates(x)[2] - hip_min
 
     hip.terminal, hip.direction = True, -1.0
+    if integ.events != integ.plant.event_coordinates:  # a terrain: look inside each step for a corner clipped
+        scuff.samples = hip.samples = TERRAIN_EVENT_SAMPLES
 
     chunks = []
     try:

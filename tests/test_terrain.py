@@ -279,3 +279,25 @@ def test_the_terrain_app_measures_tabulates_and_resumes(tmp_path, capsys):
     assert json.loads(out.read_text())["results"] == got["results"]
     with pytest.raises(SystemExit):
         app.main(["--set", "Kp"])
+
+
+def test_a_foot_that_clips_a_bump_inside_one_integrator_step_is_found(robot, gait, monkeypatch):
+    """A 2 cm wide bump whose top is 3 mm above the swing foot's path: the foot is inside it for
+    less than one Radau step (both ends of the step above ground). Looking at interior points of
+    each step (TERRAIN_EVENT_SAMPLES) finds it; the step ends alone do not."""
+    import biped_oc.simulation as sim
+
+    c = Controller.from_design(robot, gait, 2)
+    q0, v0, _ = gait.evaluate(0.0)
+    rho = np.linspace(0.0, gait.T, 4001)
+    foot = np.array([robot.points(q)["swing_foot"] for q in gait.evaluate(rho)[0]])
+    i = np.argmin(np.abs(foot[:, 0] - 0.2))
+    top = foot[i, 1] + 0.003
+    bump = Terrain([(-1.0, 0.0), (0.19, 0.0), (0.2, top), (0.21, 0.0), (2.0, 0.0)])
+    kw = dict(steps=1, world="physical", terrain=bump, rtol=1e-7, atol=1e-8)
+    assert sim.TERRAIN_EVENT_SAMPLES > 0
+    hit = simulate(c, q0, v0, **kw)
+    assert hit.fell and "steeper than 45 deg" in hit.fall_reason and hit.fall_time < gait.T
+    monkeypatch.setattr(sim, "TERRAIN_EVENT_SAMPLES", 0)
+    missed = simulate(c, q0, v0, **kw)
+    assert not missed.fell  # the step ends alone would have walked through it
