@@ -112,6 +112,10 @@ def test_simulate_on_a_terrain_records_it_and_refuses_a_bad_one(capsys, tmp_path
 
     r = load_result(tmp_path / "walk_case2.npz")
     assert r.settings["terrain"]["points"][2] == [0.5, -0.01] and abs(r.steps[-1].stance_foot[1] + 0.01) < 1e-9
+    code, out, _ = run(capsys, "ensemble", "--case", "2", "--robots", "1", "--steps", "4", "--terrain", "step:0.5:-1",
+                       "--quiet", "--workers", "1", "--out", str(tmp_path / "e"))
+    rec = json.loads((tmp_path / "e" / "ensemble.json").read_text())
+    assert code == 0 and rec["terrain"]["spec"]["kind"] == "step" and rec["cases"]["case2"]["ensemble"]["n"] == 1
     code, _, err = run(capsys, "simulate", "--terrain", "hill:3", "--out", str(tmp_path))
     assert code == 2 and "is not one of: flat[:CM], slope:DEG" in err
 

@@ -6,8 +6,8 @@ import sys
 import time
 from pathlib import Path
 
-from .common import (add_cases, add_context, add_engine, add_executor, add_loop, add_spread, context, controller,
-                     executor, loop, positive_float, positive_int, spread)
+from .common import (add_cases, add_context, add_engine, add_executor, add_loop, add_spread, add_terrain, context,
+                     controller, executor, loop, positive_float, positive_int, spread, terrain)
 
 
 def run(args) -> int:
@@ -23,11 +23,13 @@ def run(args) -> int:
     ctx = context(args)
     world = World.physical(args.torque_limit, args.mu) if args.world == "physical" else World.ideal(args.mu)
     the_loop, the_spread = loop(args), spread(args)
-    options = WalkOptions(world=world, loop=the_loop, engine=args.engine)
+    ground = terrain(args)
+    options = WalkOptions(world=world, loop=the_loop, engine=args.engine, terrain=ground)
     plants = draw_plants(ctx.robot, args.robots, args.draw_seed, the_spread, ctx.gait)
     record = {"settings": {k: v for k, v in vars(args).items() if k != "func"}, "robot": ctx.robot.identity(),
               "gait_digest": ctx.gait.digest(), "world": world.to_dict(), "loop": the_loop.to_dict(),
-              "engine": args.engine, "spread": the_spread.to_dict(), "versions": versions(), "cases": {}}
+              "engine": args.engine, "spread": the_spread.to_dict(), "versions": versions(),
+              "terrain": None if ground is None else ground.to_dict(), "cases": {}}
     speeds = {}
     print(f"{args.robots} robots drawn around {ctx.robot.name!r} ({the_spread.label()}, seed {args.draw_seed}); "
           f"{options.label()}", file=sys.stderr)
@@ -80,6 +82,7 @@ def add_parser(sub) -> None:
     p.add_argument("--mu", type=positive_float, default=0.7, help="the ground's friction coefficient (default 0.7)")
     add_loop(p)
     add_engine(p)
+    add_terrain(p)
     p.add_argument("--s-star", action="store_true", help="also measure s* on the model in this world and loop")
     p.add_argument("--s-max", type=positive_float, default=6.0, help="s*: the largest multiple tried (default 6)")
     p.add_argument("--tol", type=positive_float, default=0.1, help="s*: the bracket's width (default 0.1)")
