@@ -20,7 +20,8 @@ as JSON (``--json``, atomically after each design, with the versions; ``--resume
 earlier run measured). Every walk is a task of one process pool.
 
 Run: ``python apps/terrain.py [--robot paper] [--design default,default_state] [--case 1 2]
-[--library off on] [--set FIELD=VALUE ...] [--seeds 20] [--rough-steps 100] [--workers 2] [--json F [--resume]]``
+[--library off on] [--set FIELD=VALUE ...] [--seeds 20] [--rough-steps 100] [--workers 2] [--json F [--resume]]
+[--figure PNG]``
 (paper robot, defaults: about 10 minutes on 2 cores).
 """
 
@@ -144,6 +145,8 @@ def main(argv=None) -> int:
     p.add_argument("--ramp-steps", type=int, default=RAMP_STEPS, help=f"most steps of a ramp (default {RAMP_STEPS})")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", metavar="FILE", help="write the measurements to FILE")
+    p.add_argument("--figure", metavar="PNG", help="the first design's last case on a step down of 1 and 3 cm, a step up "
+                                                   "of 1.5 cm and rough ground (seed 2): terrain, swing foot, footholds")
     p.add_argument("--resume", action="store_true", help="keep what an earlier run wrote to --json FILE")
     args = p.parse_args(argv)
     ctx = Context.load(args.robot)
@@ -194,7 +197,29 @@ def main(argv=None) -> int:
     print()
     print("\n".join(targets(out["results"])))
     print(f"{time.perf_counter() - t0:.0f} s on {args.workers} workers")
+    if args.figure:
+        figure(ctx, names[0], args.case[-1], overrides, args.figure)
     return 0
+
+
+FIGURE_WALKS = {"step down 1 cm": "step:1.2:-1", "step down 3 cm": "step:1.2:-3", "step up 1.5 cm": "step:1.2:1.5",
+                "rough ground, seed 2": "random:2"}
+
+
+def figure(ctx, name: str, case: int, overrides: dict, path: str) -> None:
+    """The walks of :data:`FIGURE_WALKS` (12 steps from the orbit) on one figure."""
+    from biped_oc.plotting import figure_terrain_walks, save_figures
+    from biped_oc.simulation import simulate
+    from biped_oc.terrain import Terrain
+
+    c = ctx.controller(case, name, **overrides)
+    q0, v0, _ = c.gait.evaluate(0.0)
+    opts = _options().kwargs()
+    walks = {k: simulate(c, q0, v0, steps=TERRAIN_STEPS, **{**opts, "terrain": Terrain.of(v)}) for k, v in FIGURE_WALKS.items()}
+    fig = figure_terrain_walks(walks, ctx.robot, f"{ctx.robot.name}, {name} Case {case}, from the orbit, blind "
+                                                 f"(physical world, continuous loop)")
+    out = Path(path)
+    save_figures({out.stem: fig}, out.parent)
 
 
 if __name__ == "__main__":

@@ -442,3 +442,42 @@ def figure_ensemble_speeds(groups: dict, nominal: float, title: str) -> Figure:
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize="x-small")
     return fig
+
+
+def figure_terrain_walks(walks: dict, robot, title: str) -> Figure:
+    """Walks on terrains, one panel each: the terrain profile, the swing foot's path and each
+    landing's foothold in the world's (x, z) plane, and where and why the walk fell.
+
+    Args:
+        walks: ``{label: SimulationResult}`` of walks with a terrain (``settings["terrain"]``).
+        robot: the walks' robot (its geometry gives the swing foot and the footholds).
+    """
+    from .terrain import Terrain
+
+    fig, axes = _figure(len(walks), 1, size=(9.0, 2.3 * len(walks) + 0.6))
+    for ax, (label, res) in zip(axes[:, 0], walks.items()):
+        T = Terrain.from_dict(res.settings["terrain"])
+        foot = (np.array([f + robot.points(q)["swing_foot"] for f, q in zip(res.stance_foot, res.q)])
+                if res.q.size else np.zeros((0, 2)))
+        holds = np.array([s.stance_foot + robot.points(s.q_minus)["swing_foot"] for s in res.steps]).reshape(-1, 2)
+        xs = np.r_[0.0, holds[:, 0], foot[:, 0]]
+        segs = T.segments(float(xs.min()) - 0.3, float(xs.max()) + 0.3)
+        px, pz = np.r_[segs[:, 0, 0], segs[-1, 1, 0]], np.r_[segs[:, 0, 1], segs[-1, 1, 1]]
+        ax.fill_between(px, pz, pz.min() - 0.03, color="0.85")
+        ax.plot(px, pz, color="0.3", lw=1.5, label=f"terrain: {T.name}")
+        for k in np.unique(res.step):  # one path per step (the swing leg changes at each landing)
+            sel = res.step == k
+            ax.plot(foot[sel, 0], foot[sel, 1], color="tab:blue", lw=0.9, label="swing foot" if k == res.step[0] else None)
+        if holds.size:
+            ax.plot(holds[:, 0], holds[:, 1], "v", color="tab:green", ms=5, label="footholds (landings)")
+        end = "walked all its steps" if not res.fell else f"fell: {res.fall_reason[:70]}"
+        if res.fell and foot.size:
+            ax.plot(foot[-1, 0], foot[-1, 1], "x", color="tab:red", ms=9, mew=2, label="fall")
+        ax.set(ylabel="z [m]", title=f"{label}: {len(res.steps)} steps, {end}")
+        ax.title.set_fontsize("small")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="x-small", loc="upper right", ncols=4)
+        ax.set_ylim(pz.min() - 0.03, max(pz.max(), foot[:, 1].max() if foot.size else 0.0) + 0.06)
+    axes[-1, 0].set_xlabel("world x [m]")
+    fig.suptitle(title, fontsize="medium")
+    return fig

@@ -268,7 +268,9 @@ def test_the_terrain_app_measures_tabulates_and_resumes(tmp_path, capsys):
     out = tmp_path / "t.json"
     argv = ["--design", "default", "--case", "2", "--library", "off", "--up", "0.5", "--down", "-1", "--positions", "1",
             "--step-steps", "5", "--seeds", "2", "--rough-steps", "3", "--ramp-steps", "2", "--json", str(out)]
-    assert app.main(argv + ["--set", "correction=0.5"]) == 0
+    fig = tmp_path / "walks.png"
+    assert app.main(argv + ["--set", "correction=0.5", "--figure", str(fig)]) == 0
+    assert fig.stat().st_size > 20_000
     got = json.loads(out.read_text())
     (key, m), = got["results"].items()
     assert key == "default correction=0.5|2|off" and got["versions"] and len(m["ramps"]) == 2
