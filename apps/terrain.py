@@ -3,8 +3,9 @@
 For one robot, the chosen design families (default: ``default`` and ``default_state``), both
 cases, without and with the shipped gait library (``Controller.adaptive()``: each step's
 reference picked for the slope and push read from the step before), in the physical world
-(unilateral contact with mu 0.7, |u| <= 100 N m), the continuous loop on the exact model, every
-walk from the orbit and blind (the controller knows only its own state):
+(unilateral contact with mu 0.7, |u| <= 100 N m), the continuous loop (``--rate HZ``: a sampled
+one) on the exact model, every walk from the orbit and blind (the controller knows only its
+own state):
 
 * the slope ramps of Fig. 4 (+-1 degree per step, up to 40 steps): the last slope walked through
   (a step's ground is a line through its stance foot);
@@ -40,7 +41,7 @@ import numpy as np
 from biped_oc.context import Context
 from biped_oc.exceptions import StateError
 from biped_oc.io import versions, write_json_atomic
-from biped_oc.simulation import World
+from biped_oc.simulation import Loop, World
 from biped_oc.studies import (DEG, STEP_POSITIONS, TERRAIN_STEPS, RampJob, WalkOptions, bounded_map, ramp, rough_ground,
                               step_limit, step_positions)
 
@@ -52,13 +53,15 @@ RAMP_STEPS = 40
 TARGETS = {"uphill": 8.0, "downhill": -8.0, "up": 0.02, "down": -0.04, "rough": 0.9}
 
 
-def _options() -> WalkOptions:
-    return WalkOptions(world=World.physical(), rtol=1e-7, atol=1e-8, start_tolerance=0.03)
+def _options(rate: float | None = None, delay: int = 1) -> WalkOptions:
+    """The physical world; the continuous loop, or a sampled one at ``rate`` [Hz] with ``delay`` ticks."""
+    loop = Loop.continuous() if rate is None else Loop.sampled(rate, delay)
+    return WalkOptions(world=World.physical(), rtol=1e-7, atol=1e-8, start_tolerance=0.03, loop=loop)
 
 
 def measure(c, ex, args) -> dict:
     """Every measure of one controller (its walks as tasks of the pool ``ex``)."""
-    opts = _options()
+    opts = _options(args.rate, args.delay)
     ramps = bounded_map(ex, ramp, [RampJob(c, "slope", s * RAMP_RATE, args.ramp_steps, opts) for s in (1, -1)],
                         args.workers)
     xs = step_positions(c.gait, args.positions)
@@ -140,6 +143,9 @@ def main(argv=None) -> int:
     p.add_argument("--down", type=float, nargs="+", default=list(DOWN), metavar="CM", help="step-down heights tried [cm]")
     p.add_argument("--positions", type=int, default=STEP_POSITIONS, help="edge positions over a step length (default 4)")
     p.add_argument("--step-steps", type=int, default=TERRAIN_STEPS, help="steps of a walk over a single step (default 12)")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="walk in a sampled loop at this control rate (default: the continuous loop)")
+    p.add_argument("--delay", type=int, default=1, help="with --rate: ticks of delay (default 1)")
     p.add_argument("--seeds", type=int, default=20, help="rough ground: seeds 0..N-1 (default 20)")
     p.add_argument("--rough-steps", type=int, default=100, help="rough ground: steps of each walk (default 100)")
     p.add_argument("--ramp-steps", type=int, default=RAMP_STEPS, help=f"most steps of a ramp (default {RAMP_STEPS})")
@@ -164,8 +170,8 @@ def main(argv=None) -> int:
     missing = [n for n in names if n not in ctx.designs.names() and not n.split(":")[0].endswith(".json")]
     if missing:
         p.error(f"{ctx.robot.name!r} has no designs {missing}; it has: {', '.join(ctx.designs.names())}")
-    out = {"robot": ctx.robot.identity(), "options": _options().label(), "versions": versions(),
-           "study": {"up_cm": args.up, "down_cm": args.down, "positions": args.positions, "step_steps": args.step_steps,
+    out = {"robot": ctx.robot.identity(), "options": _options(args.rate, args.delay).label(), "versions": versions(),
+           "study": {"rate": args.rate, "delay": args.delay, "up_cm": args.up, "down_cm": args.down, "positions": args.positions, "step_steps": args.step_steps,
                      "ramp_rate_deg": 1.0, "ramp_steps": args.ramp_steps, "seeds": args.seeds,
                      "rough_steps": args.rough_steps}, "results": {}}
     if args.resume and args.json and Path(args.json).is_file():

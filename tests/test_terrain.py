@@ -279,6 +279,10 @@ def test_the_terrain_app_measures_tabulates_and_resumes(tmp_path, capsys):
     assert "| `default correction=0.5` | 2 | off |" in text and "targets met" in text
     assert app.main(argv + ["--set", "correction=0.5", "--resume"]) == 0  # nothing measured again
     assert json.loads(out.read_text())["results"] == got["results"]
+    sampled = tmp_path / "s.json"
+    assert app.main(argv[:-1] + [str(sampled), "--rate", "500"]) == 0
+    rec = json.loads(sampled.read_text())
+    assert "sampled loop at 500 Hz" in rec["options"] and rec["study"]["rate"] == 500
     with pytest.raises(SystemExit):
         app.main(["--set", "Kp"])
 
