@@ -118,7 +118,7 @@ class Terrain:
         ``segment`` [m], each with a slope drawn from U(-slope, slope) [rad] and starting with a
         step drawn from U(-height, height) [m], for ``length`` [m]; level after.
 
-        The same seed gives the same terrain on every machine (numpy's PCG64)."""
+        A seed is a terrain: numpy's PCG64 draws (its :meth:`digest` is in every result's record)."""
         seed = val.integer(seed, "terrain seed", 0)
         height, slope = val.scalar(height, "terrain height spread [m]"), val.scalar(slope, "terrain slope spread [rad]")
         if not (0.0 <= height < 1.0 and 0.0 <= slope < MAX_SLOPE):
