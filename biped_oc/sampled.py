@@ -294,9 +294,11 @@ class _Sampled:
             if ev1[0] >= 0.0 > ev[0]:
                 s_pass, xp = ode.locate(x, u, h, 0, ev[0], ev1[0])
             if ev1[1] < 0.0 <= ev[1] and (ev1[0] < 0.0 or s_pass is not None):
-                s_scuff, _ = ode.locate(x, u, h, 1, ev[1], ev1[1])
+                s_scuff, x_scuff = ode.locate(x, u, h, 1, ev[1], ev1[1])
             if s_scuff is not None and (s_pass is None or s_scuff < s_pass):
-                raise _Fall("swing foot scuffed the ground behind the stance foot", t + s_scuff)
+                from .terrain import scuff_reason
+
+                raise _Fall(scuff_reason(ode._events, x_scuff[:NQ]), t + s_scuff)
             if s_pass is not None:
                 evp = ode.events(xp)
                 if evp[1] < 0:

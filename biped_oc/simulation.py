@@ -820,7 +820,9 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
         chunks.append(solA)
         _contact_stop(integ, solA, chunks)
         if solA.t_events[0].size:
-            raise _Fall("swing foot scuffed the ground behind the stance foot", float(solA.t_events[0][0]))
+            from .terrain import scuff_reason
+
+            raise _Fall(scuff_reason(integ.events, solA.y_events[0][0][:NQ]), float(solA.t_events[0][0]))
         if solA.t_events[2].size:
             raise _Fall("hip too low (the robot collapses)", float(solA.t_events[2][0]))
         if not solA.t_events[1].size:

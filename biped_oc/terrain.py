@@ -35,6 +35,9 @@ MAX_SLOPE = np.pi / 4
 """Steepest ground a foot stands on [rad] (the model's :data:`~biped_oc.model.MAX_SLOPE`)."""
 _REACH = 1e3
 """How far the end segments are continued [m] (beyond: a clear error, not a silent ground)."""
+SCUFF = "swing foot scuffed the ground behind the stance foot"
+"""The fall of a swing foot that meets the ground behind the stance foot (on a terrain: unless
+it is a riser, a trip)."""
 _TIE = 1e-9
 """Distances [m] within which two segments are equally near (a foot on a corner)."""
 
@@ -232,6 +235,15 @@ class Terrain:
             foot, hip = robot.event_points(q)
             return np.array([t @ foot, self.clearance(foot_w + foot), self.clearance(foot_w + hip)])
 
+        def scuff(q: np.ndarray) -> str:
+            """What the swing foot met behind the stance foot at ``q`` (a fall's reason)."""
+            p = foot_w + robot.event_points(q)[0]
+            _, riser, x = self.surface(p)
+            if riser:
+                return f"tripped: the swing foot struck the riser of a step at x = {x:.3f} m behind the stance foot"
+            return SCUFF
+
+        coordinates.scuff = scuff
         return coordinates
 
     def check_state(self, robot, q, stance_foot, *, foot_tolerance: float, what: str = "state") -> None:
@@ -279,6 +291,12 @@ class Terrain:
 
     def __repr__(self) -> str:
         return f"Terrain({self.name!r}, {self.points.shape[0]} vertices)"
+
+
+def scuff_reason(events, q) -> str:
+    """Why a swing foot met the ground behind the stance foot at ``q`` (``events``: a step's event
+    coordinates): a scuff, or on a terrain (:meth:`Terrain.events`) the riser it tripped on."""
+    return events.scuff(q) if hasattr(events, "scuff") else SCUFF
 
 
 def _parse(s: str) -> Terrain:

@@ -307,3 +307,14 @@ def test_a_foot_that_clips_a_bump_inside_one_integrator_step_is_found(robot, gai
     monkeypatch.setattr(sim, "TERRAIN_EVENT_SAMPLES", 0)
     missed = simulate(c, q0, v0, **kw)
     assert not missed.fell  # the step ends alone would have walked through it
+
+
+def test_a_riser_behind_the_stance_foot_is_a_trip_not_a_scuff(walker, gait, robot):
+    from biped_oc.terrain import SCUFF, scuff_reason
+
+    ctrl, kw, _ = walker
+    q0, v0, _ = gait.evaluate(0.0)
+    block = Terrain([(-1.0, 0.0), (-0.15, 0.0), (-0.15, 0.2), (-0.05, 0.2), (-0.05, 0.0), (2.0, 0.0)])
+    r = simulate(ctrl, q0, v0, steps=2, terrain=block, **kw)
+    assert r.fell and r.fall_reason.startswith("tripped") and "x = -0.150 m behind the stance foot" in r.fall_reason
+    assert scuff_reason(robot.event_coordinates, q0) == SCUFF  # on a ground line, a scuff stays a scuff
