@@ -600,13 +600,17 @@ class Biped:
         """The uniform field the masses feel, (x, z) [m/s^2]: gravity and the COM push per unit mass."""
         return self._field.copy()
 
+    def _foot_and_hip(self, q: np.ndarray):
+        """The swing foot's and the hip's 3-D translations (Pinocchio's buffers) from one forward
+        kinematics pass."""
+        m, d = self.model, self._ws.data
+        pin.forwardKinematics(m, d, q)
+        return pin.updateFramePlacement(m, d, self._foot).translation, d.oMi[3].translation
+
     def event_coordinates(self, q: np.ndarray) -> np.ndarray:
         """``(foot along the ground, foot height, hip height)`` [m] in ground axes, from one forward
         kinematics pass (no input checks): what the simulation's event functions watch."""
-        m, d = self.model, self._ws.data
-        pin.forwardKinematics(m, d, q)
-        foot = pin.updateFramePlacement(m, d, self._foot).translation
-        hip = d.oMi[3].translation
+        foot, hip = self._foot_and_hip(q)
         fx, fz, hx, hz = foot[0], foot[2], hip[0], hip[2]
         t, n = self.tangent, self.normal
         return np.array([t[0] * fx + t[1] * fz, n[0] * fx + n[1] * fz, n[0] * hx + n[1] * hz])
@@ -614,11 +618,8 @@ class Biped:
     def event_points(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World (x, z) [m] of the swing foot and the hip, stance foot at the origin, from one
         forward kinematics pass (no input checks): a terrain's event coordinates
-        (:meth:`biped_oc.terrain.Terrain.events`)."""
-        m, d = self.model, self._ws.data
-        pin.forwardKinematics(m, d, q)
-        foot = pin.updateFramePlacement(m, d, self._foot).translation
-        hip = d.oMi[3].translation
+        (:class:`biped_oc.terrain.TerrainEvents`)."""
+        foot, hip = self._foot_and_hip(q)
         return np.array((foot[0], foot[2])), np.array((hip[0], hip[2]))
 
     def unactuated_acceleration(self, q: np.ndarray, v: np.ndarray, qdd_a: np.ndarray) -> float:

@@ -398,6 +398,7 @@ class _StepIntegrator:
     def __init__(self, controller: Controller, plant: Biped, world: World, opts: dict, c, friction=None, events=None):
         self.ctrl, self.plant, self.world, self.o, self.c = controller, plant, world, opts, c
         self.friction = friction
+        self.on_terrain = events is not None
         self.events = plant.event_coordinates if events is None else events
         # the plant's dynamics are the controller's model's (the slope moves only the ground)
         self.same_force = (plant.force == controller.robot.force and friction is None
@@ -689,16 +690,9 @@ class _Run:
         in the stance ground's)."""
         from dataclasses import replace
 
-        from .model import MAX_SLOPE
-
-        p = self.foot_w + plant.points(imp.q_minus)["swing_foot"]
-        slope, riser, x0 = self.terrain.surface(p)
-        if riser:
-            raise _Fall(f"tripped: the swing foot struck the riser of a step at x = {x0:.3f} m "
-                        f"(foot at height {p[1]:.4g} m)", t_imp)
-        if abs(slope) >= MAX_SLOPE:
-            raise _Fall(f"the swing foot met ground steeper than 45 deg ({np.degrees(slope):.3g} deg) "
-                        f"at x = {p[0]:.3f} m", t_imp)
+        slope, why = self.terrain.landing(self.foot_w + plant.points(imp.q_minus)["swing_foot"])
+        if why:
+            raise _Fall(why, t_imp)
         if slope == env[0]:
             return imp
         landing = self._robot_in((slope, env[1]), k)
@@ -810,7 +804,7 @@ def _one_step(integ: _StepIntegrator, x0, hip_min):
         return integ.event_coordinates(x)[2] - hip_min
 
     hip.terminal, hip.direction = True, -1.0
-    if integ.events != integ.plant.event_coordinates:  # a terrain: look inside each step for a corner clipped
+    if integ.on_terrain:  # look inside each step for a corner clipped
         scuff.samples = hip.samples = TERRAIN_EVENT_SAMPLES
 
     chunks = []

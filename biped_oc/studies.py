@@ -479,6 +479,16 @@ class RampOutcome:
         return asdict(self)
 
 
+def _extremes(steps) -> dict:
+    """Over walked step records: the peak torque [N m], the least normal force [N], the largest
+    friction ratio and the largest fraction of a step's samples where the QP acted ({}: no step)."""
+    if not steps:
+        return {}
+    return {"peak_torque": max(s.peak_torque for s in steps), "min_normal_force": min(s.min_normal_force for s in steps),
+            "max_friction_ratio": max(s.max_friction_ratio for s in steps),
+            "constrained": max(s.constrained for s in steps)}
+
+
 def ramp(job: RampJob) -> RampOutcome:
     """Worker: run a :class:`RampJob` until a fall or ``steps`` steps."""
     if job.kind not in ("force", "slope"):
@@ -492,10 +502,7 @@ def ramp(job: RampJob) -> RampOutcome:
     res = simulate(c, q0, v0, steps=job.steps, **{job.kind: schedule}, **job.options.kwargs())
     st = res.steps
     n = len(st)
-    stats = {}
-    if st:
-        stats = {"peak_torque": max(s.peak_torque for s in st), "min_normal_force": min(s.min_normal_force for s in st),
-                 "max_friction_ratio": max(s.max_friction_ratio for s in st), "constrained": max(s.constrained for s in st)}
+    stats = _extremes(st)
     if c.library is not None and n > 1:
         which = 0 if job.kind == "force" else 1
         stats["estimate_error"] = max(abs(s.estimate[which] - schedule(s.index - 1)) for s in st[1:])
@@ -583,10 +590,10 @@ def terrain_walk(job: TerrainJob) -> TerrainOutcome:
     res = simulate(c, q0, v0, steps=job.steps, **opts)
     st = res.steps
     last = st[-1].stance_foot + c.robot.points(st[-1].q_minus)["swing_foot"] if st else np.zeros(2)
+    ext = _extremes(st)
     return TerrainOutcome(T.name, not res.fell, len(st), res.fall_reason,
                           float(last[0]) if res.fell else None, float(last[0]), res.speeds().tolist(),
-                          max((s.peak_torque for s in st), default=None),
-                          min((s.min_normal_force for s in st), default=None))
+                          ext.get("peak_torque"), ext.get("min_normal_force"))
 
 
 def step_positions(gait, n: int = STEP_POSITIONS, after: int = STEP_AFTER) -> np.ndarray:

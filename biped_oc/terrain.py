@@ -30,9 +30,8 @@ import numpy as np
 
 from . import _validation as val
 from .exceptions import StateError
+from .model import MAX_SLOPE
 
-MAX_SLOPE = np.pi / 4
-"""Steepest ground a foot stands on [rad] (the model's :data:`~biped_oc.model.MAX_SLOPE`)."""
 _REACH = 1e3
 """How far the end segments are continued [m] (beyond: a clear error, not a silent ground)."""
 SCUFF = "swing foot scuffed the ground behind the stance foot"
@@ -224,27 +223,20 @@ class Terrain:
         return np.stack([pts[:-1], pts[1:]], axis=1)
 
     # ------------------------------------------------------------------ the simulation's view
-    def events(self, robot, stance_foot: np.ndarray):
-        """The event coordinates of a step on this terrain: a function of ``q`` returning (swing
-        foot along the stance foot's ground, swing foot's clearance, hip's clearance) [m], what
-        :meth:`biped_oc.model.Biped.event_coordinates` returns on a ground line."""
-        foot_w = np.array(stance_foot, dtype=float)
-        t = robot.tangent
+    def events(self, robot, stance_foot: np.ndarray) -> "TerrainEvents":
+        """The event coordinates of a step of ``robot`` whose stance foot is at the world point
+        ``stance_foot`` on this terrain (:class:`TerrainEvents`)."""
+        return TerrainEvents(self, robot, stance_foot)
 
-        def coordinates(q: np.ndarray) -> np.ndarray:
-            foot, hip = robot.event_points(q)
-            return np.array([t @ foot, self.clearance(foot_w + foot), self.clearance(foot_w + hip)])
-
-        def scuff(q: np.ndarray) -> str:
-            """What the swing foot met behind the stance foot at ``q`` (a fall's reason)."""
-            p = foot_w + robot.event_points(q)[0]
-            _, riser, x = self.surface(p)
-            if riser:
-                return f"tripped: the swing foot struck the riser of a step at x = {x:.3f} m behind the stance foot"
-            return SCUFF
-
-        coordinates.scuff = scuff
-        return coordinates
+    def landing(self, p) -> tuple[float, str | None]:
+        """A swing foot touching the terrain at the world point ``p``: the slope [rad] of the
+        ground it lands on, and why it cannot (a riser: a trip; ground steeper than 45 deg), or None."""
+        slope, riser, x0 = self.surface(p)
+        if riser:
+            return slope, f"tripped: the swing foot struck the riser of a step at x = {x0:.3f} m (foot at height {p[1]:.4g} m)"
+        if abs(slope) >= MAX_SLOPE:
+            return slope, f"the swing foot met ground steeper than 45 deg ({np.degrees(slope):.3g} deg) at x = {p[0]:.3f} m"
+        return slope, None
 
     def check_state(self, robot, q, stance_foot, *, foot_tolerance: float, what: str = "state") -> None:
         """:meth:`biped_oc.model.Biped.check_state` on this terrain: the stance foot on the ground,
@@ -291,6 +283,28 @@ class Terrain:
 
     def __repr__(self) -> str:
         return f"Terrain({self.name!r}, {self.points.shape[0]} vertices)"
+
+
+class TerrainEvents:
+    """One step's event coordinates on a terrain, called as
+    :meth:`biped_oc.model.Biped.event_coordinates` is on a ground line: ``events(q)`` is (swing
+    foot along the stance foot's ground, the swing foot's clearance, the hip's clearance) [m]."""
+
+    def __init__(self, terrain: Terrain, robot, stance_foot):
+        self.terrain, self.robot = terrain, robot
+        self.stance_foot = np.array(stance_foot, dtype=float)
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        foot, hip = self.robot.event_points(q)
+        T, f = self.terrain, self.stance_foot
+        return np.array([self.robot.tangent @ foot, T.clearance(f + foot), T.clearance(f + hip)])
+
+    def scuff(self, q: np.ndarray) -> str:
+        """What the swing foot met behind the stance foot at ``q`` (a fall's reason)."""
+        _, riser, x = self.terrain.surface(self.stance_foot + self.robot.event_points(q)[0])
+        if riser:
+            return f"tripped: the swing foot struck the riser of a step at x = {x:.3f} m behind the stance foot"
+        return SCUFF
 
 
 def scuff_reason(events, q) -> str:

@@ -208,15 +208,20 @@ def robot_score(controller, trial: RobotTrial) -> tuple[float, list]:
     model = WalkOptions(world=World.physical(), loop=Loop.sampled(trial.rates[0], trial.delay))
     for s in trial.scales:
         outcomes.append(walk(WalkJob(controller, s * E_Q, s * E_V, trial.steps, model, scale=s)))
-    scores = [1.0 if o.ok else 0.5 * o.steps / trial.steps for o in outcomes]
+    scores = [_credit(o.ok, o.steps, trial.steps) for o in outcomes]
     if trial.terrains:
         from ..studies import TerrainJob, terrain_walk
 
         for spec in trial.terrains:
             o = terrain_walk(TerrainJob(controller, spec, trial.terrain_steps))
             outcomes.append(o)
-            scores.append(1.0 if o.walked else 0.5 * o.steps / trial.terrain_steps)
+            scores.append(_credit(o.walked, o.steps, trial.terrain_steps))
     return float(np.mean(scores)), outcomes
+
+
+def _credit(ok: bool, steps: int, total: int) -> float:
+    """One walk's share of the robot score: 1 if it succeeded, else half its fraction of steps."""
+    return 1.0 if ok else 0.5 * steps / total
 
 
 @dataclass(frozen=True)
