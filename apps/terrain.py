@@ -41,9 +41,9 @@ import numpy as np
 from biped_oc.context import Context
 from biped_oc.exceptions import StateError
 from biped_oc.io import versions, write_json_atomic
-from biped_oc.simulation import Loop, World
+from biped_oc.simulation import Loop
 from biped_oc.studies import (DEG, STEP_POSITIONS, TERRAIN_STEPS, RampJob, WalkOptions, bounded_map, ramp, rough_ground,
-                              step_limit, step_positions)
+                              step_limit, step_positions, terrain_options)
 
 UP = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0)
 DOWN = (-1.0, -2.0, -3.0, -4.0, -5.0, -6.0, -8.0)
@@ -54,9 +54,8 @@ TARGETS = {"uphill": 8.0, "downhill": -8.0, "up": 0.02, "down": -0.04, "rough": 
 
 
 def _options(rate: float | None = None, delay: int = 1) -> WalkOptions:
-    """The physical world; the continuous loop, or a sampled one at ``rate`` [Hz] with ``delay`` ticks."""
-    loop = Loop.continuous() if rate is None else Loop.sampled(rate, delay)
-    return WalkOptions(world=World.physical(), rtol=1e-7, atol=1e-8, start_tolerance=0.03, loop=loop)
+    """The terrain studies' options; the continuous loop, or a sampled one at ``rate`` [Hz] with ``delay`` ticks."""
+    return terrain_options(None if rate is None else Loop.sampled(rate, delay))
 
 
 def measure(c, ex, args) -> dict:
@@ -204,7 +203,7 @@ def main(argv=None) -> int:
     print("\n".join(targets(out["results"])))
     print(f"{time.perf_counter() - t0:.0f} s on {args.workers} workers")
     if args.figure:
-        figure(ctx, names[0], args.case[-1], overrides, args.figure)
+        figure(ctx, names[0], args.case[-1], overrides, args.figure, _options(args.rate, args.delay))
     return 0
 
 
@@ -212,18 +211,20 @@ FIGURE_WALKS = {"step down 1 cm": "step:1.2:-1", "step down 3 cm": "step:1.2:-3"
                 "rough ground, seed 2": "random:2"}
 
 
-def figure(ctx, name: str, case: int, overrides: dict, path: str) -> None:
-    """The walks of :data:`FIGURE_WALKS` (12 steps from the orbit) on one figure."""
+def figure(ctx, name: str, case: int, overrides: dict, path: str, options: WalkOptions | None = None) -> None:
+    """The walks of :data:`FIGURE_WALKS` (12 steps from the orbit) on one figure, walked with
+    ``options`` (default: the study's, :func:`~biped_oc.studies.terrain_options`)."""
     from biped_oc.plotting import figure_terrain_walks, save_figures
     from biped_oc.simulation import simulate
     from biped_oc.terrain import Terrain
 
     c = ctx.controller(case, name, **overrides)
     q0, v0, _ = c.gait.evaluate(0.0)
-    opts = _options().kwargs()
+    options = _options() if options is None else options
+    opts = options.kwargs()
     walks = {k: simulate(c, q0, v0, steps=TERRAIN_STEPS, **{**opts, "terrain": Terrain.of(v)}) for k, v in FIGURE_WALKS.items()}
-    fig = figure_terrain_walks(walks, ctx.robot, f"{ctx.robot.name}, {name} Case {case}, from the orbit, blind "
-                                                 f"(physical world, continuous loop)")
+    fig = figure_terrain_walks(walks, ctx.robot, f"{ctx.robot.name}, {name} Case {case}, from the orbit, blind\n"
+                                                 f"{options.label()}")
     out = Path(path)
     save_figures({out.stem: fig}, out.parent)
 

@@ -548,6 +548,13 @@ STEP_AFTER = 3
 """Nominal landings before the edge."""
 
 
+def terrain_options(loop: Loop | None = None) -> WalkOptions:
+    """How the terrain studies walk: the physical world, the exact model, the continuous loop (or
+    ``loop``), the ramps' tolerances."""
+    return WalkOptions(world=World.physical(), rtol=1e-7, atol=1e-8, start_tolerance=0.03,
+                       loop=Loop.continuous() if loop is None else loop)
+
+
 @dataclass(frozen=True)
 class TerrainJob:
     """A walk from the orbit over a terrain (:mod:`biped_oc.terrain`)."""
@@ -555,8 +562,7 @@ class TerrainJob:
     controller: Controller
     terrain: object
     steps: int
-    options: WalkOptions = field(default_factory=lambda: WalkOptions(world=World.physical(), rtol=1e-7, atol=1e-8,
-                                                                     start_tolerance=0.03))
+    options: WalkOptions = field(default_factory=terrain_options)
 
 
 @dataclass(frozen=True)
@@ -631,7 +637,7 @@ def step_limit(controller: Controller, heights, executor: Executor | None = None
         raise StateError(f"step heights must be a list of all positive (up) or all negative (down) heights, got {heights}")
     h = h[np.argsort(np.abs(h))]
     xs = step_positions(controller.gait) if positions is None else np.asarray(positions, dtype=float)
-    opts = TerrainJob(controller, None, steps).options if options is None else options
+    opts = terrain_options() if options is None else options
 
     with executor_or_pool(executor, workers) as ex:
         per = [f.result() for f in [ex.submit(_step_position, controller, float(x), h.tolist(), steps, opts) for x in xs]]
@@ -682,7 +688,7 @@ def rough_ground(controller: Controller, seeds=range(20), executor: Executor | N
 
     seeds = tuple(int(s) for s in seeds)
     steps = val.integer(steps, "steps", 1)
-    opts = TerrainJob(controller, None, steps).options if options is None else options
+    opts = terrain_options() if options is None else options
     jobs = [TerrainJob(controller, Terrain.random(seed=s, height=height, slope=slope), steps, opts) for s in seeds]
     with executor_or_pool(executor, workers) as ex:
         walks = tuple(ex.map(terrain_walk, jobs))
