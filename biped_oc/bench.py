@@ -41,6 +41,10 @@ Four measurements, each on one core, each against a baseline measured in the sam
 6. **One QP** (:func:`bench_qp`): the constrained controller's QP and the CLF-QP's
    (:mod:`biped_oc.clf`) on the same outputs and limits, at the states where both act: the whole
    law and DAQP's solve alone.
+7. **The terrain** (:func:`bench_terrain`): one evaluation of a rough terrain's event
+   coordinates against the ground line's, and walks of the shipped Case 2 on flat ground (the
+   baseline), on ``Terrain.flat()`` and on rough ground with and without the interior look of
+   the integrator's steps, per simulated second.
 
 Timings are medians over ``repeats`` (:func:`time.perf_counter`; the integrators and the
 walks use at most 3, alternating the default and the baseline; s* runs once, as do the
@@ -605,6 +609,75 @@ def format_qp(rows: list[dict]) -> list[str]:
     return lines
 
 
+TERRAIN_SEED = 2
+"""The rough ground of the terrain part (:meth:`Terrain.random(2) <biped_oc.terrain.Terrain.random>`:
+the shipped Case 2 walks its first 12 steps)."""
+
+
+def bench_terrain(ctx, repeats: int, steps: int = 10, log=None) -> dict:
+    """The terrain's cost (part 7): one evaluation of a terrain's event coordinates
+    (:class:`~biped_oc.terrain.TerrainEvents`, rough ground) against the ground line's
+    (:meth:`~biped_oc.model.Biped.event_coordinates`, the baseline) at a mid-step state; and
+    ``steps``-step walks of the shipped Case 2 from the orbit (physical world, continuous loop,
+    the exact model) on flat ground (the baseline), on ``Terrain.flat()`` (the same ground through
+    the clearance) and on rough ground with and without looking inside the integrator's steps
+    (``TERRAIN_EVENT_SAMPLES``); medians of ``repeats``."""
+    from . import simulation as sim
+    from .simulation import World, simulate
+    from .terrain import Terrain
+
+    log = log or (lambda m: None)
+    rough = Terrain.random(seed=TERRAIN_SEED)
+    q = ctx.gait.evaluate(0.5 * ctx.gait.T)[0]
+    foot = np.array([3.0, rough.height(3.0)])
+    events = rough.events(ctx.robot, foot)
+    line_us = 1e6 * _median_time(lambda: ctx.robot.event_coordinates(q), repeats, 2000)
+    terrain_us = 1e6 * _median_time(lambda: events(q), repeats, 2000)
+    c = ctx.controller(2)
+    q0, v0, _ = ctx.gait.evaluate(0.0)
+    walks = {"flat ground (baseline)": (None, sim.TERRAIN_EVENT_SAMPLES), "Terrain.flat()": ("flat", sim.TERRAIN_EVENT_SAMPLES),
+             f"rough ground #{TERRAIN_SEED}": (rough, sim.TERRAIN_EVENT_SAMPLES),
+             f"rough ground #{TERRAIN_SEED}, step ends only": (rough, 0)}
+    log(f"  terrain: event coordinates, then {len(walks)} walks of {steps} steps, {repeats} rounds")
+    times = {k: [] for k in walks}
+    first = {}
+    samples = sim.TERRAIN_EVENT_SAMPLES
+    try:
+        for _ in range(repeats):
+            for k, (T, n) in walks.items():
+                sim.TERRAIN_EVENT_SAMPLES = n
+                t = time.perf_counter()
+                res = simulate(c, q0, v0, steps, world=World.physical(), terrain=T, rtol=1e-7, atol=1e-8)
+                times[k].append(time.perf_counter() - t)
+                first.setdefault(k, res)
+    finally:
+        sim.TERRAIN_EVENT_SAMPLES = samples
+    base = float(np.median(times["flat ground (baseline)"]))
+    rows = []
+    for k in walks:
+        res, med = first[k], float(np.median(times[k]))
+        rows.append({"walk": k, "s": med, "simulated_s": simulated_time(res), "rtf": simulated_time(res) / med,
+                     "per_simulated_s_vs_flat": (med / simulated_time(res)) / (base / simulated_time(first[
+                         "flat ground (baseline)"])), "steps": len(res.steps), "fell": res.fell,
+                     "fall_reason": res.fall_reason})
+    return {"design": c.design.label, "world": World.physical().label(), "repeats": repeats, "steps": steps,
+            "line_us": line_us, "terrain_us": terrain_us, "segments": int(rough.points.shape[0] - 1), "walks": rows}
+
+
+def format_terrain(r: dict) -> list[str]:
+    if not r:
+        return []
+    lines = [f"terrain (Case 2 {r['design']}, {r['world']}, continuous loop, the exact model, from the orbit; medians "
+             f"of {r['repeats']})",
+             f"  event coordinates at one state: ground line {r['line_us']:.1f} us, rough terrain ({r['segments']} "
+             f"segments) {r['terrain_us']:.1f} us: x {r['terrain_us'] / r['line_us']:.2f}",
+             f"  {'walk of ' + _steps(r['steps']):<44s} {'time':>9s} {'RT factor':>10s} {'per simulated s vs flat':>24s}"]
+    for w in r["walks"]:
+        end = "" if not w["fell"] else f"  fell after {_steps(w['steps'])}: {w['fall_reason'][:50]}"
+        lines.append(f"  {w['walk']:<44s} {w['s']:7.2f} s {w['rtf']:10.2f} {w['per_simulated_s_vs_flat']:23.2f}x{end}")
+    return lines
+
+
 def _pin_one_core() -> str:
     if not hasattr(os, "sched_setaffinity"):
         return "not pinned (no sched_setaffinity on this platform)"
@@ -631,7 +704,7 @@ def run(controller, repeats: int = 5, quick: bool = False, log=None, ctx=None) -
     case = getattr(controller.outputs, "case", 0)
     t0 = time.perf_counter()
     few = 1 if quick else max(1, min(repeats, 3))
-    parts = 6 if ctx is not None else 2
+    parts = 7 if ctx is not None else 2
     out = {"case": case, "design": controller.design.label if controller.design else repr(controller.outputs),
            "robot": controller.robot.name, "repeats": repeats, "quick": quick, "cpu": pinned,
            "threads": {k: os.environ.get(k) for k in THREAD_VARIABLES},
@@ -652,6 +725,8 @@ def run(controller, repeats: int = 5, quick: bool = False, log=None, ctx=None) -
         out["sampled"] = bench_sampled(ctx, few, steps, log=log)
         log(f"[6/{parts}] one QP: the constrained controller's and the CLF-QP's ...")
         out["qp"] = bench_qp(ctx, 3 if quick else 21, 20 if quick else QP_STATES, log=log)
+        log(f"[7/{parts}] the terrain: its event coordinates and walks on it ...")
+        out["terrain"] = bench_terrain(ctx, few, 2 if quick else 10, log=log)
     out["total_s"] = time.perf_counter() - t0
     return out
 
@@ -694,6 +769,8 @@ def format_table(r: dict) -> str:
         lines += ["", *format_sampled(r["sampled"])]
     if "qp" in r:
         lines += ["", *format_qp(r["qp"])]
+    if "terrain" in r:
+        lines += ["", *format_terrain(r["terrain"])]
     lines.append(f"\ntotal {r['total_s']:.0f} s")
     return "\n".join(lines)
 

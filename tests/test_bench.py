@@ -123,3 +123,19 @@ def test_qp_structure(ctx):
     for e in (row["qp"], row["clf"]):
         assert positive(e["law_us"]) and 0 < e["solve_us"] <= e["solve_us_max"] and e["solve_us"] < e["law_us"]
     assert "CLF-QP" in "\n".join(bench.format_qp(rows))
+
+
+def test_bench_terrain_times_the_clearance_and_the_walks_on_it(ctx):
+    """Part 7 on tiny settings: both event evaluations timed, four walks with their ratios per
+    simulated second (the flat baseline's is 1), the table; the sample count restored after."""
+    from biped_oc import simulation
+
+    before = simulation.TERRAIN_EVENT_SAMPLES
+    r = bench.bench_terrain(ctx, repeats=1, steps=1)
+    assert simulation.TERRAIN_EVENT_SAMPLES == before
+    assert r["line_us"] > 0 and r["terrain_us"] > 0 and r["segments"] > 100
+    assert [w["walk"] for w in r["walks"]][0] == "flat ground (baseline)" and len(r["walks"]) == 4
+    assert r["walks"][0]["per_simulated_s_vs_flat"] == pytest.approx(1.0)
+    assert all(w["steps"] == 1 and not w["fell"] for w in r["walks"])
+    text = "\n".join(bench.format_terrain(r))
+    assert "event coordinates at one state" in text and "step ends only" in text
