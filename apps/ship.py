@@ -11,6 +11,12 @@ refuses any mismatch), and writes them to ``biped_oc/data/gaits/<robot>.json`` a
 unchanged, re-recorded for the new gait (their note says so); the report's own sets replace
 everything else. Nothing is written unless every check passes. ``--data DIR`` writes to
 ``DIR/gaits`` and ``DIR/designs`` instead of the package (a dry run, or a test).
+
+    python apps/ship.py REPORT --only clf
+
+ships only the named design sets of the report's ``designs.json`` into the shipped design file,
+everything else there unchanged; the report's gait must be the shipped one (a family searched
+alone, e.g. by the reproduction's ``clf`` stage on the shipped gait and designs).
 """
 
 from __future__ import annotations
@@ -33,10 +39,14 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("report", help="a biped-oc reproduce report folder (with results.json, gait.json, designs.json)")
     p.add_argument("--keep", nargs="*", default=["hand_picked"], help="design sets of the shipped file to carry over")
+    p.add_argument("--only", nargs="+", metavar="NAME", help="ship only these design sets of the report into the "
+                   "shipped file (the report's gait must be the shipped one)")
     p.add_argument("--data", metavar="DIR", help="write DIR/gaits/<robot>.json and DIR/designs/<robot>.json "
                    "instead of the package's data folder")
     args = p.parse_args(argv)
     report = Path(args.report)
+    if args.only:
+        return ship_only(report, args.only, args.data)
     results = json.loads((report / "results.json").read_text())
     robot = load_robot(results["robot"]["name"])
     ctx = Context.load(robot, report / "gait.json", report / "designs.json")  # identity checked here
@@ -68,6 +78,29 @@ def main(argv=None) -> int:
     files.save(design_out)
     Context.load(robot, Gait.load(gait_out, robot), design_out)  # the shipped pair loads back
     print(f"wrote {gait_out} (digest {ctx.gait.digest()[:12]}) and {design_out} ({', '.join(files.names())})")
+    return 0
+
+
+def ship_only(report: Path, names: list, data: str | None) -> int:
+    """Put the report's sets ``names`` into the shipped design file of its robot (see the module docstring)."""
+    files = DesignFile.load(report / "designs.json")
+    robot = load_robot(files.robot["name"])
+    ctx = Context.load(robot, report / "gait.json", report / "designs.json")
+    shipped_gait = Gait.default(robot)
+    if ctx.gait.digest() != shipped_gait.digest():
+        raise StateError(f"--only ships design sets made on the shipped gait; {report / 'gait.json'} is another "
+                         f"(digest {ctx.gait.digest()[:12]}, shipped {shipped_gait.digest()[:12]})")
+    out = (Path(data) / "designs" if data else designs_dir()) / f"{robot.name}.json"
+    target = DesignFile.load(out) if out.is_file() else shipped_designs(robot)
+    for name in names:
+        if name not in files.sets:
+            raise StateError(f"the report has no design set {name!r} (it has {', '.join(sorted(files.sets))})")
+        for case in (1, 2):
+            target.put(files.get(name, case), note=files.sets[name].get("note", name))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    target.save(out)
+    Context.load(robot, shipped_gait, out)  # the shipped pair loads back
+    print(f"wrote {out} ({', '.join(names)} from {report})")
     return 0
 
 

@@ -40,7 +40,8 @@ Four measurements, each on one core, each against a baseline measured in the sam
    (:mod:`biped_oc.mujoco`, when the extra is installed).
 6. **One QP** (:func:`bench_qp`): the constrained controller's QP and the CLF-QP's
    (:mod:`biped_oc.clf`) on the same outputs and limits, at the states where both act: the whole
-   law and DAQP's solve alone.
+   law and DAQP's solve alone; and the shipped ``robot`` and ``clf`` families' QPs, each at the
+   states of its own Fig. 2 walk where it decides by its QP.
 7. **The terrain** (:func:`bench_terrain`): one evaluation of a rough terrain's event
    coordinates against the ground line's, and walks of the shipped Case 2 on flat ground (the
    baseline), on ``Terrain.flat()`` and on rough ground with and without the interior look of
@@ -67,6 +68,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
+from .exceptions import StateError
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 REFERENCE_INTERVALS = 640
@@ -545,6 +548,52 @@ QP_DESIGN = "paper_qp"
 """The design whose QPs are timed: the paper's outputs at K_p = 40000 under the physical limits,
 whose QP acts through the first steps of the Fig. 2 walk (the torque bound, then the contact)."""
 QP_STATES = 200
+SHIPPED_QPS = ("robot", "clf")
+"""The shipped families timed too, each at the states of its own Fig. 2 walk where it decides by
+its QP: the default's constrained QP and the CLF-QP family's (the report's table F)."""
+
+
+def fig2_states(ctrl, steps: int = 2) -> tuple[list, np.ndarray | None]:
+    """The states ``(rho, q, v)`` of a controller's Fig. 2 walk (physical world, ``steps`` steps)
+    and the post-impact correction's coefficients of its first step (None without one)."""
+    from .simulation import World, simulate
+    from .studies import E_Q, E_V
+
+    q0, v0, _ = ctrl.gait.evaluate(0.0)
+    res = simulate(ctrl, q0 + E_Q, v0 + E_V, steps=steps, world=World.physical())
+    cc = ctrl.correction_coefficients(res.q[0], res.v[0]) if ctrl.n_c else None
+    return [(float(r), q, v) for r, q, v in zip(res.rho, res.q, res.v)], cc
+
+
+def qp_times(ctrl, states: list, cc, repeats: int) -> dict:
+    """Wall times of a constrained controller's law and of DAQP's solve alone at ``states``
+    (see :func:`bench_qp`): medians [us] over the states (problems) of ``repeats`` calls each."""
+    from . import controller as ctrl_module
+
+    problems, solve_qp = [], ctrl_module.solve_qp
+
+    def capture(*args, **kw):
+        problems.append((args, kw))
+        return solve_qp(*args, **kw)
+
+    ctrl_module.solve_qp = capture  # one pass collects the QPs (each relaxation tried is one)
+    try:
+        for s in states:
+            ctrl.solve(*s, c=cc, check=False)
+    finally:
+        ctrl_module.solve_qp = solve_qp
+    if not problems:
+        raise StateError(f"{ctrl.design.label if ctrl.design else ctrl!r} solved no QP at these {len(states)} states")
+    law = [_median_time(lambda s=s: ctrl.solve(*s, c=cc, check=False), repeats) for s in states]
+    solve = [_median_time(lambda p=p: solve_qp(*p[0], **p[1]), repeats) for p in problems]
+    return {"law_us": 1e6 * float(np.median(law)), "solve_us": 1e6 * float(np.median(solve)),
+            "solve_us_max": 1e6 * float(np.max(solve)), "variables": int(problems[0][0][0].shape[0]),
+            "rows": int(problems[0][0][4].shape[0]), "states": len(states), "problems": len(problems)}
+
+
+def qp_states(ctrl, states: list, cc, n: int) -> list:
+    """The first ``n`` of ``states`` where the controller decides by its QP (not the IO law)."""
+    return [s for s in states if ctrl.solve(*s, c=cc).status != "io"][:n]
 
 
 def bench_qp(ctx, repeats: int, n: int = QP_STATES, cases=(1, 2), log=None) -> list[dict]:
@@ -554,42 +603,26 @@ def bench_qp(ctx, repeats: int, n: int = QP_STATES, cases=(1, 2), log=None) -> l
     dynamics, outputs, the QP's matrices and the solve) and DAQP's solve alone on the same
     problems (collected in a pass of their own, so that the timed laws call the solver itself);
     medians over the states (and problems) of the median of ``repeats`` calls each."""
-    from . import controller as ctrl_module
     from .controller import Controller
     from .design import CLFParameters
-    from .simulation import World, simulate
-    from .studies import E_Q, E_V
 
     log = log or (lambda m: None)
     rows = []
     for case in cases:
         qp = ctx.controller(case, QP_DESIGN)
         clf = Controller.from_design(ctx.robot, ctx.gait, qp.design.with_(controller="clf", clf=CLFParameters()))
-        q0, v0, _ = ctx.gait.evaluate(0.0)
-        res = simulate(qp, q0 + E_Q, v0 + E_V, steps=2, world=World.physical())
-        cc = qp.correction_coefficients(res.q[0], res.v[0]) if qp.n_c else None
-        states = [(float(r), q, v) for r, q, v in zip(res.rho, res.q, res.v)]
-        states = [s for s in states if qp.solve(*s, c=cc).status != "io" and clf.solve(*s, c=cc).status != "io"][:n]
+        states, cc = fig2_states(qp)
+        states = qp_states(clf, qp_states(qp, states, cc, len(states)), cc, n)
         log(f"  QPs of Case {case} ({qp.design.label}): {len(states)} states where both QPs decide, {repeats} calls each")
         entry = {"case": case, "design": qp.design.label, "states": len(states)}
         for name, c in (("qp", qp), ("clf", clf)):
-            problems, solve_qp = [], ctrl_module.solve_qp
-
-            def capture(*args, **kw):
-                problems.append((args, kw))
-                return solve_qp(*args, **kw)
-
-            ctrl_module.solve_qp = capture  # one pass collects the QPs (each relaxation tried is one)
-            try:
-                for s in states:
-                    c.solve(*s, c=cc, check=False)
-            finally:
-                ctrl_module.solve_qp = solve_qp
-            law = [_median_time(lambda s=s: c.solve(*s, c=cc, check=False), repeats) for s in states]
-            solve = [_median_time(lambda p=p: solve_qp(*p[0], **p[1]), repeats) for p in problems]
-            entry[name] = {"law_us": 1e6 * float(np.median(law)), "solve_us": 1e6 * float(np.median(solve)),
-                           "solve_us_max": 1e6 * float(np.max(solve)), "variables": int(problems[0][0][0].shape[0]),
-                           "rows": int(problems[0][0][4].shape[0])}
+            entry[name] = {k: v for k, v in qp_times(c, states, cc, repeats).items() if k not in ("states", "problems")}
+        entry["shipped"] = {}
+        for name in SHIPPED_QPS:  # the shipped families, each where its own QP decides in its own Fig. 2 walk
+            if name in ctx.designs.names():
+                c = ctx.controller(case, name)
+                walk, wcc = fig2_states(c)
+                entry["shipped"][name] = qp_times(c, qp_states(c, walk, wcc, n), wcc, repeats)
         rows.append(entry)
     return rows
 
@@ -606,6 +639,10 @@ def format_qp(rows: list[dict]) -> list[str]:
             lines.append(f"  Case {row['case']} {label:<27s} {e['variables']:9d} {e['rows']:5d} {e['law_us']:8.1f} us "
                          f"{e['solve_us']:8.1f} us {e['solve_us_max']:6.1f} us")
         lines.append(f"    ({row['states']} states)")
+        for name, e in row.get("shipped", {}).items():
+            what = f"shipped {name!r}"
+            lines.append(f"  Case {row['case']} {what:<27s} {e['variables']:9d} {e['rows']:5d} {e['law_us']:8.1f} us "
+                         f"{e['solve_us']:8.1f} us {e['solve_us_max']:6.1f} us  ({e['states']} states of its own walk)")
     return lines
 
 

@@ -26,13 +26,18 @@ outputs, gait, post-impact correction and limits as :class:`~biped_oc.controller
   slowest output's; the contact rows relax as the constrained controller's do.
 * **Its limits, exact.** Nominal ``"io"`` with ``c <= c_max``: wherever the IO law's torque is
   within the limits, it satisfies the decay with ``delta = 0`` and is the QP's minimizer
-  (``Phi = 0``), so the CLF-QP *is* the IO law there (status ``"io"``): near the orbit the law
-  is smooth and its monodromy is the IO law's. Nominal ``"zero"`` without active limits: the
+  (``Phi = 0``), so the CLF-QP *is* the IO law there (status ``"io"``). With ``c > c_max`` the
+  relaxed QP moves ``Phi`` by ``O(|eta|^3)`` near the orbit: its Jacobian there, and so its
+  monodromy, is still the IO law's. Nominal ``"zero"`` without active limits: the
   relaxed pointwise min-norm law ``mu = -max(0, a) g / (|g|^2 + 1/p)`` (Freeman and Kokotovic),
   :func:`min_norm` (``a`` the decay's violation at ``mu = 0``, ``g`` its gradient in
-  ``mu = e^(r)``): not differentiable where ``a`` changes sign, nor on the orbit itself
-  (homogeneous of degree 1 in ``eta``); its step map is measured by finite differences of
-  the simulation (:func:`biped_oc.stability.step_map_jacobian_fd`).
+  ``mu = e^(r)``): homogeneous of degree 1 in ``eta`` far from the orbit (``|g|^2 >> 1/p``) and
+  not differentiable where ``a`` changes sign there; near the orbit ``O(|eta|^3)``, so its
+  Jacobian on the orbit is the feedforward's (``e^(r) = 0``). With the post-impact correction
+  the model's outputs stay on their blend (``eta = 0``) and the step map is the IO law's; without
+  it the monodromy does not describe the law (:attr:`CLFController.monodromy_caveat`) and its
+  step map is measured by finite differences of the simulation
+  (:func:`biped_oc.stability.step_map_jacobian_fd`).
 
 Time phase only, no speed regulator (the outputs are then ``y`` of the gait at ``rho``).
 """
@@ -125,6 +130,20 @@ class CLFController(ConstrainedController, family="clf"):
     def __repr__(self) -> str:
         k = self.clf
         return super().__repr__()[:-1] + f", CLF c {k.c:g} (max {self.c_max:.3g}), weight {k.weight:g}, nominal {k.nominal})"
+
+    @property
+    def monodromy_caveat(self) -> str | None:
+        """Why the monodromy of the IO law does not describe this law, or None. Near the orbit
+        (``|g|^2 << 1/weight``, no limit active) the relaxed QP moves its nominal by
+        ``O(|eta|^3)``: its Jacobian there is its nominal's. Nominal ``"io"``: the IO law's, whatever
+        ``c`` (the monodromy is exact). Nominal ``"zero"``: ``e^(r) = 0``, no output feedback at
+        first order; with the post-impact correction the outputs start each step on their blend
+        (``eta = 0`` on the model) and the step map is still the IO law's, without it it is not
+        (tests/test_clf.py, against the finite-difference step map)."""
+        if self.clf.nominal == "zero" and self.correction == 0.0:
+            return ("nominal 'zero' without the post-impact correction: near the orbit the law is the "
+                    "feedforward's (e^(r) = 0, no output feedback at first order), not the IO law")
+        return None
 
     # ------------------------------------------------------------------ the CLF
     def eta(self, rho: float, q, v, c=None) -> np.ndarray:

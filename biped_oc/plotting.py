@@ -300,6 +300,31 @@ def figure_engine_steps(walks: dict, gait: Gait, title: str) -> Figure:
     return _step_panels(fig, axes, title, ("step speed [m/s]", "step length [m]"))
 
 
+def figure_controllers(walks: dict, gait: Gait, title: str, torque_limit: float | None = None) -> Figure:
+    """Several controllers' walks side by side, one row per case: ``walks`` maps ``"Case c"`` to
+    ``{controller label: result}``. Left: the post-impact distance to the orbit per step; right:
+    the largest joint torque ``max_i |u_i|`` [N m] against time (the motor bound when given)."""
+    from .studies import step_distances
+
+    fig, axes = _figure(len(walks), 2, size=(11.0, 3.6 * len(walks)))
+    for row, (case, by) in enumerate(walks.items()):
+        for k, (label, res) in enumerate(by.items()):
+            d = step_distances(gait, res)
+            axes[row, 0].semilogy(np.arange(1, d.size + 1), d, "o-", ms=3, color=f"C{k}", label=label)
+            if res.t.size:
+                axes[row, 1].plot(res.t, np.abs(res.u).max(axis=1), lw=0.9, color=f"C{k}", label=label)
+        if torque_limit is not None:
+            axes[row, 1].axhline(torque_limit, color="tab:red", ls="--", lw=1.0, label=f"motor bound {torque_limit:g} N m")
+        axes[row, 0].set(xlabel="step", ylabel="|x+ - x_d(0+)| [rad, rad/s]", title=f"{case}: distance to the orbit")
+        axes[row, 1].set(xlabel="time t [s]", ylabel="max_i |u_i| [N m]", title=f"{case}: largest joint torque")
+        axes[row, 1].set_yscale("log")
+        for ax in axes[row]:
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize="small")
+    fig.suptitle(title)
+    return fig
+
+
 # --------------------------------------------------------------------------- studies (basin maps, Fig. 4 ramps)
 def figure_basin_maps(a: np.ndarray, b: np.ndarray, maps: dict) -> Figure:
     """Walk success (1 green, 0 red) on the grid ``a`` (multiples of the Fig. 2 errors, columns) x

@@ -8,6 +8,7 @@ NOTES-ecosystem: 5 us per solve, error 4e-12, against 64 us for proxsuite at 1e-
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,16 +40,15 @@ def solve_qp(H: np.ndarray, f: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray, A
     ``soft``; infinite bounds are none)."""
     import daqp
 
-    n, m = H.shape[0], A.shape[0]
-    bu, bl = np.empty(n + m), np.empty(n + m)
-    np.minimum(x_hi, _INF, out=bu[:n])
-    np.maximum(x_lo, -_INF, out=bl[:n])
-    np.minimum(hi, _INF, out=bu[n:])
-    np.maximum(lo, -_INF, out=bl[n:])
-    sense = np.zeros(n + m, dtype=np.int32)
+    bu = np.concatenate((x_hi, hi))
+    bl = np.concatenate((x_lo, lo))
+    np.minimum(bu, _INF, out=bu)
+    np.maximum(bl, -_INF, out=bl)
+    sense = np.zeros(bu.size, dtype=np.int32)
     if soft:
-        sense[n:] = _SOFT
+        sense[H.shape[0]:] = _SOFT
     x, _, flag, _ = daqp.solve(np.ascontiguousarray(H), np.ascontiguousarray(f), np.ascontiguousarray(A), bu, bl, sense)
-    x = np.clip(np.asarray(x, dtype=float), x_lo, x_hi)  # DAQP may overshoot a bound by its tolerance (~1e-7)
-    ok = (flag == 1 or (soft and flag == 2)) and bool(np.all(np.isfinite(x)))
+    # DAQP may overshoot a bound by its tolerance (~1e-7); minimum/maximum is np.clip without its overhead
+    x = np.minimum(np.maximum(x, x_lo), x_hi)
+    ok = (flag == 1 or (soft and flag == 2)) and math.isfinite(x.sum())  # a NaN or inf makes the sum so
     return QPSolution(x, ok, int(flag))

@@ -24,6 +24,8 @@ FAMILY_LABELS = {
     "robust_state": "robust design, state phase",
     "physical_lean": "physical design with the speed regulator (torso lean)",
     "robot": "robot objective (QP, time phase; drawn robots in a sampled loop)",
+    "robot_io": "robot design under the paper's IO law",
+    "clf": "CLF-QP on the robot outputs (robot objective)",
 }
 RAMP_KEYS = ("force +", "force -", "slope +", "slope -")
 
@@ -124,6 +126,44 @@ def loop_rows(results: dict) -> list[dict]:
     return list(rows.values())
 
 
+CONTROLLER_NAMES = {"robot_io": "IO law", "robot": "QP", "clf": "CLF-QP"}
+"""The three controllers compared on the robot family's outputs (:data:`biped_oc.reproduce.COMPARED`)."""
+CONTROLLER_HEAD = ["case", "controller", "lambda_s", "s* ideal", "s* physical", "Fig. 2 peak |u| [N m]",
+                   "drawn robots", "force + / - [N]", "slope + / - [deg]", "with the library: force + / - [N]",
+                   "slope + / - [deg]", "QP solve [us]"]
+
+
+def controller_rows(results: dict) -> list[list[str]]:
+    """The controllers side by side (:data:`CONTROLLER_NAMES`), one row per case and controller:
+    ``lambda_s``, s* in both worlds, the Fig. 2 walk's peak torque (physical world), the first loop
+    variant's drawn robots that walked and settled, every ramp without and with the gait library
+    (physical world) and the median DAQP solve of one QP (the ``clf`` stage's timing); cells as
+    text (:data:`CONTROLLER_HEAD`)."""
+    rows = {(r["key"], r["case"]): r for r in design_rows(results, tuple(CONTROLLER_NAMES))}
+    lib = {(r["key"], r["case"]): r for r in library_rows(results)}
+    loops = results.get("loops") or {}
+    first = next(iter(loops.get("variants", {})), None)
+    solve = (results.get("clf_family") or {}).get("solve", {})
+
+    def pair(r, a, b):
+        return " / ".join(_ramp_text(r, k) for k in (a, b)) if r else "-"
+
+    out = []
+    for case in (1, 2):
+        for name, what in CONTROLLER_NAMES.items():
+            r = rows.get((name, case))
+            if r is None:
+                continue
+            e = loops.get("ensembles", {}).get(f"{name}_case{case}|{first}")
+            t = solve.get(f"case{case}", {}).get(name)
+            out.append([str(case), what, _fmt(r["lambda_s"], 4), _fmt(r["s_ideal"]), _fmt(r["s_physical"]),
+                        _fmt(r["peak_torque"]), "-" if e is None else f"{e['walked']}/{e['n']} ({first})",
+                        pair(r, "force +", "force -"), pair(r, "slope +", "slope -"),
+                        pair(lib.get((name, case)), "force +", "force -"), pair(lib.get((name, case)), "slope +", "slope -"),
+                        "-" if t is None else f"{t['solve_us']:.1f}"])
+    return out
+
+
 def _share_text(e: dict | None) -> str:
     if e is None:
         return "-"
@@ -190,11 +230,32 @@ def _walk_figures(outdir: Path, results: dict, gait, world: str, name: str) -> l
     return [p.name for p in save_figures(figs, outdir / "figures")]
 
 
+def _controller_figure(outdir: Path, results: dict, gait) -> list[str]:
+    """``fig2_controllers``: the Fig. 2 walks of the controllers of :data:`CONTROLLER_NAMES`
+    (physical world), both cases (:func:`~biped_oc.plotting.figure_controllers`; a worker of the report)."""
+    from .plotting import figure_controllers, save_figures
+    from .simulation import load_result
+
+    walks = {}
+    for case in (1, 2):
+        for name, what in CONTROLLER_NAMES.items():
+            w = _walk(results, name, case)
+            if w and Path(w["npz"]).exists():
+                walks.setdefault(f"Case {case}", {})[what] = load_result(w["npz"])
+    if not walks:
+        return []
+    wd = results["worlds"]["physical"]
+    fig = figure_controllers(walks, gait, "The Fig. 2 walk under three controllers on the robot outputs\n"
+                             f"{wd['label']}; continuous loop, the exact model", wd["torque_limit"])
+    return [p.name for p in save_figures({"fig2_controllers": fig}, outdir / "figures")]
+
+
 def submit_walk_figures(executor, outdir: Path, results: dict, gait) -> list:
     """Futures of every design's walk figures (:func:`_walk_figures`), drawn on ``executor``:
     ``results`` needs only its ``convergence`` and ``worlds`` parts."""
     return [executor.submit(_walk_figures, Path(outdir), results, gait, world, name)
-            for world, names in FIGURE_WALKS.items() for name in names]
+            for world, names in FIGURE_WALKS.items() for name in names] + [
+        executor.submit(_controller_figure, Path(outdir), results, gait)]
 
 
 def _figures(outdir: Path, results: dict, gait, log, executor=None, walks=None) -> dict:
@@ -389,6 +450,9 @@ def write_report(outdir, results: dict, context, log=print, overview: bool = Fal
             loop_text += "<p>Fig. 4 ramps in the sampled loop (the exact model):</p>" + _table(
                 ["design", "loop", "falls at force + [N]", "force - [N]", "slope + [deg]", "slope - [deg]"], rows_r)
 
+    f_rows = ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in controller_rows(results)]
+    table_f = _table(CONTROLLER_HEAD, f_rows) if f_rows else "<p>(no controllers compared)</p>"
+
     imgs = "\n".join(f'<figure><img src="figures/{n}" style="max-width:100%"><figcaption>{n}</figcaption></figure>'
                      for n in figs["report"] + figs["gait"])
     anim_links = "".join(f'<li><a href="{n}">{n}</a> (self-contained meshcat animation)</li>' for n in anims) or "<li>none</li>"
@@ -417,6 +481,10 @@ its first (section search to {results['plan']['basin_tol']:g}).</p>
 {table_c}
 <h2>Time phase against state phase</h2>{table_d}
 <h2>The controller as a robot runs it: sampled loops, sensors, drawn robots</h2>{table_e}{loop_text}
+<h2>Three controllers on the same outputs, gait and limits: the IO law, the QP, the CLF-QP</h2>{table_f}
+<p>The robot family's output function and gait under the paper's IO law, this library's constrained QP and the
+CLF-QP (its own eps, correction, decay c and relaxation weight searched by the robot objective); walks and ramps in
+the physical world; the IO law has no limits of its own (the motors saturate it).</p>
 <h2>Animations</h2><ul>{anim_links}</ul>
 {f"<h2>Other robots</h2><ul>{others}</ul>" if others else ""}
 <h2>Figures</h2>{imgs}
@@ -479,7 +547,8 @@ def results_markdown(results: dict) -> dict[str, str]:
     """The measured tables of a reproduction as Markdown blocks, by name: ``source`` (the run:
     plan, versions, stage times), ``gait``, ``table-a`` (designs beside the paper, ideal
     world), ``table-b`` (both worlds), ``table-c`` (the ramps), ``table-d`` (time against
-    state phase), ``table-e`` (sampled loops and drawn robots). Every number is read from
+    state phase), ``table-e`` (sampled loops and drawn robots), ``table-f`` (the IO law, the QP and
+    the CLF-QP on the same outputs). Every number is read from
     ``results`` (a ``results.json``); every table says its world, loop and plant."""
     plan, worlds, g = results["plan"], results["worlds"], results["gait"]["report"]
     rows = design_rows(results, _design_order(results))
@@ -547,6 +616,13 @@ def results_markdown(results: dict) -> dict[str, str]:
                 ["design", "loop"] + ramp_head, [[label(d, c), lp] + _ramp_md(v) for (d, c, lp), v in sampled.items()])
     else:
         blocks["table-e"] = "(this run has no loops stage)\n"
+    f_rows = controller_rows(results)
+    blocks["table-f"] = (
+        f"The robot family's outputs and gait under three controllers; walks, ramps and drawn robots in the "
+        f"{worlds['physical']['label']} (s* ideal: {worlds['ideal']['label']}); continuous loop, the exact model, "
+        f"but for the drawn robots (the loops stage's first loop). QP solve: DAQP's median at the states of the "
+        f"design's own Fig. 2 walk where it decides by its QP.\n\n" + _md_table(CONTROLLER_HEAD, f_rows)
+    ) if f_rows else "(this run compares no controllers)\n"
     return blocks
 
 
@@ -554,11 +630,12 @@ GENERATED = "<!-- generated: {name} (biped-oc docs-results; do not edit by hand)
 END_GENERATED = "<!-- end generated: {name} -->"
 
 
-def write_results_page(results_path, page, title: str | None = None) -> Path:
+def write_results_page(results_path, page, title: str | None = None, only=None) -> Path:
     """Rewrite the generated blocks of the Markdown ``page`` from a reproduction's ``results.json``
     (:func:`results_markdown`): the text between ``<!-- generated: NAME ... -->`` and ``<!-- end
     generated: NAME -->`` is replaced, the hand-written text around the blocks is kept. A page
-    that does not exist is made with every block under ``title``.
+    that does not exist is made with every block under ``title``. ``only``: the names of the
+    blocks to rewrite (the others are kept as they are, e.g. a larger run's tables).
 
     Raises:
         FileFormatError: ``results_path`` is not a reproduction's results, or the page names a block
@@ -580,10 +657,16 @@ def write_results_page(results_path, page, title: str | None = None) -> Path:
             f"{GENERATED.format(name=n)}\n{END_GENERATED.format(name=n)}\n" for n in blocks)
     pattern = re.compile(r"<!-- generated: ([\w-]+) [^>]*-->\n.*?<!-- end generated: \1 -->", re.S)
 
+    unknown = set(only or ()) - set(blocks)
+    if unknown:
+        raise FileFormatError(f"no generated blocks {sorted(unknown)}; the known ones are {', '.join(blocks)}")
+
     def fill(m):
         name = m.group(1)
         if name not in blocks:
             raise FileFormatError(f"{page} has a generated block {name!r}; the known ones are {', '.join(blocks)}")
+        if only is not None and name not in only:
+            return m.group(0)
         return f"{GENERATED.format(name=name)}\n\n{blocks[name].rstrip()}\n\n{END_GENERATED.format(name=name)}"
 
     return _atomic_write(page, lambda fh: fh.write(pattern.sub(fill, text).encode()))

@@ -3,8 +3,11 @@
 Stages (each writes its result into the report folder and is skipped on a rerun, so an
 interrupted run resumes; ``fresh=True`` recomputes):
 
-1. ``gait``: design the gait from scratch (:func:`biped_oc.gait_design.design_gait`, the
-   shipped request :meth:`~biped_oc.gait_design.GaitSpec.robust`), or take the shipped one.
+1. ``gait``: take the shipped gait (the default), or design it from scratch
+   (:func:`biped_oc.gait_design.design_gait`, the shipped request
+   :meth:`~biped_oc.gait_design.GaitSpec.robust`; ``--full``). The same request designed on
+   another host lands ~1e-6 from the shipped gait (SLSQP's last digits): another digest, on
+   which the shipped robot and CLF-QP designs are carried over (:data:`GAIT_CARRY_TOL`).
 2. ``designs``: the two-step optimization (Case 1 H_Tp, then Case 2 H_Tv with H_Tp fixed)
    for each design family of :data:`DESIGN_RUNS`: the paper's objective and the robust one
    (ideal world, the paper's controller), the physical objective (physical world, the
@@ -18,7 +21,9 @@ interrupted run resumes; ``fresh=True`` recomputes):
    physical family. Its search takes ~20 min on 2 cores, so a run takes the shipped robot
    designs when they were made on this gait (``Plan.robot = "shipped"``, the default) and
    searches only with ``Plan.robot = "search"`` (``biped-oc reproduce --full``, or a gait of
-   its own without shipped designs).
+   its own without shipped designs). Then ``clf``: the CLF-QP family on the robot family's
+   outputs (its gains, decay and weight searched by the robot objective, :data:`CLF_ROUNDS`;
+   shipped or searched like the robot family), and one QP's solve time of each constrained law.
 3. ``basins``: s* of every design in the ideal and the physical world (those the designs
    stage measured are taken from its record), and basin maps.
 4. ``convergence``: the Fig. 2 walk of every design in its world (the distance to the orbit
@@ -35,7 +40,9 @@ interrupted run resumes; ``fresh=True`` recomputes):
    control rate; the Fig. 4 ramps in the sampled loop; all in the physical world.
 7. the report: PNG figures, ``results.json``, ``index.html`` (with the walk animations).
 
-Stages 3-6 depend on the designs only and run side by side, every s* search and basin map
+Stages 3-6 walk the designs of ``Plan.walked`` (every design with ``--full``) and
+compare the IO law, the QP and the CLF-QP on the robot outputs (:data:`COMPARED`: s* in both
+worlds, every ramp with and without the library, the drawn robots). They depend on the designs only and run side by side, every s* search and basin map
 of them too (:func:`~biped_oc.studies.run_concurrently`): a search waiting for its round
 leaves the workers to the others.
 
@@ -104,24 +111,50 @@ ROBOT_ROUNDS = (
 itself from 3x the Fig. 2 errors, the drawn robots' score weighed twice. The shipped result, on
 100 robots of another seed (``apps/robot_loop.py``, physical world, 1 kHz with a tick of delay):
 79 % / 99 % walk 15 steps and settle for Cases 1 / 2 (97 % / 100 % walk them)."""
+CLF_FAMILY = "clf"
+"""The CLF-QP family (stage ``clf``), on the ``robot`` family's outputs."""
+CLF_START = {"c": 1.0, "weight": 1000.0, "nominal": "zero"}
+"""Where the ``clf`` search starts (:class:`~biped_oc.design.CLFParameters`): nominal ``"zero"``,
+the field's CLF-QP (the relaxed min-norm law where no limit acts: it spends no torque on outputs
+that already decay fast enough), which is not searched."""
+CLF_START_CORRECTION = 0.3
+"""The ``clf`` search's start correction [T] where the robot family has none."""
+CLF_ROUNDS = (
+    {"budget": (48, 48), "robot_n": 8, "robot_steps": 10, "robot_seed": 1000, "robot_scales": [3.0], "w_robot": 1.0,
+     "sigma0": 0.2},
+)
+"""The ``clf`` family's search (Settings fields, ``budget`` per case): the ``robot`` objective's
+first round's drawn robots and the model from 3x the Fig. 2 errors, over ``log10 K_p``, the
+correction, ``c`` and ``log10`` of the relaxation weight (the outputs fixed)."""
+GAIT_CARRY_TOL = 1e-5
+"""How far (:func:`gait_distance`) a run's designed gait may be from the shipped one for the
+shipped robot and clf designs to be carried over to it instead of searched again (the shipped
+request designed on another host lands ~1e-7 away)."""
 DERIVED = {
     "paper_qp": ("paper", {"controller": "qp", "extension": "hold"}),
     "paper_state": ("paper", {"phase": "state", "extension": "hold"}),
     "robust_state": ("robust", {"phase": "state", "extension": "hold"}),
     "physical_lean": ("physical", {"regulator": "LEAN_GAINS"}),
+    "robot_io": ("robot", {"controller": "io", "limits": None}),
 }
 """Designs made of another's outputs and gains with other options: the paper's design made
 physical by the constrained controller (K_p = 40000 kept), the state-phase versions, and the
 physical design with the event-based speed regulator (:class:`~biped_oc.controller.SpeedRegulator`,
-its gain chosen by :func:`lean_gain`)."""
+its gain chosen by :func:`lean_gain`), and the robot family's outputs and gains under the paper's
+IO law (``robot_io``: beside the QP and the CLF-QP on the same outputs, :data:`COMPARED`)."""
 WORLD = {"paper": "ideal", "robust": "ideal", "paper_state": "ideal", "robust_state": "ideal",
          "physical": "physical", "physical_state": "physical", "paper_qp": "physical", "physical_lean": "physical",
-         "robot": "physical"}
+         "robot": "physical", "robot_io": "physical", "clf": "physical"}
 """The world each design is walked in (for the Fig. 2 walk and the ramps)."""
+COMPARED = ("robot_io", "robot", "clf")
+"""The three controllers side by side on the robot family's outputs, gait and limits (the
+paper's IO law, this library's QP, the CLF-QP): s* in both worlds, every ramp with and
+without the gait library, the drawn robots, one QP's solve time (``controllers`` in the results)."""
 ALIASES = {"default": "robot", "default_state": "physical_state"}
 """The shipped names: ``default`` is the ``robot`` family (the physical one when a run has none)."""
-RAMP_DESIGNS = ("paper", "robust", "robust_state", "physical", "physical_state", "paper_qp", "physical_lean", "robot")
-LIBRARY_DESIGNS = ("robust", "physical", "robot")
+RAMP_DESIGNS = ("paper", "robust", "robust_state", "physical", "physical_state", "paper_qp", "physical_lean", "robot",
+                "robot_io", "clf")
+LIBRARY_DESIGNS = ("robust", "physical", "robot", "robot_io", "clf")
 """Designs ramped with the gait library too (:meth:`~biped_oc.controller.Controller.adaptive`),
 each in its world: the robust design's IO law in the ideal one, the physical and robot designs'
 QP in the physical one."""
@@ -141,11 +174,22 @@ A plan walks the first ``Plan.loop_variants`` of them."""
 LOOP_DESIGNS = ("robot",)
 """Designs walked in every loop variant of the plan, with s* in each sampled loop on the exact
 state and against the control rate."""
-LOOP_BRIEF = ("physical", "physical_state", "physical_lean", "paper_qp", "robust", "paper")
+LOOP_BRIEF = ("clf", "robot_io", "physical", "physical_state", "physical_lean", "paper_qp", "robust", "paper")
 """Designs walked in the first loop variant only, drawn robots without s* (all of it in ``--full``)."""
 RAMPS = (("force", 0.5), ("force", -0.5), ("slope", DEG), ("slope", -DEG))
 """The Fig. 4 experiments: (kind, growth per step) in [N] and [rad]."""
+WALKED_BRIEF = ("paper", "robust", "physical", "robot", "robot_io", "clf")
+"""The designs the default plan walks (s*, Fig. 2, ramps, loops): the paper's, the robust and
+physical families, the default and the three controllers on its outputs; ``--full`` walks every
+design (``Plan.walked = None``)."""
+LIBRARY_BRIEF = ("robot", "clf")
+"""The designs the default plan ramps with the gait library too (``--full``: :data:`LIBRARY_DESIGNS`)."""
 OBJECTIVE_LABEL = {"paper": "paper objective", "robust": "robust objective", "physical": "physical objective"}
+
+
+FULL_BUDGETS = ((1000, 6000), (1500, 6000), (1000, 3000))
+"""The design searches' budgets (Case 1, Case 2) of ``--full`` for the paper, robust and physical
+objectives (the shipped designs' runs); the default plan halves them for its 6 minutes."""
 
 
 @dataclass
@@ -158,19 +202,23 @@ class Plan:
     family, :data:`ROBOT_ROUNDS`). The loops stage walks the first ``loop_variants`` loops of
     :data:`LOOP_VARIANTS` on ``loop_robots`` robots drawn with ``loop_seed``, s* to ``loop_tol`` and
     at the extra ``loop_rates`` [Hz]; ``loop_all``: every family in every loop, with s*.
+    ``clf``: ``"shipped"`` or ``"search"`` (the CLF-QP family, :data:`CLF_ROUNDS`). ``walked``: the
+    designs the walking studies walk (:data:`WALKED_BRIEF`; None: every design). The default
+    plan starts from the shipped gait and walks the brief set, sized for 6 minutes on 2 cores;
+    :meth:`full` designs the gait, searches the robot and CLF-QP families and walks everything.
     """
 
-    gait: str = "design"
+    gait: str = "shipped"
     gait_nodes: int = 200
-    budget_paper: tuple = (1000, 6000)
-    budget_robust: tuple = (1500, 6000)
-    budget_physical: tuple = (1000, 3000)
+    budget_paper: tuple = (500, 3000)
+    budget_robust: tuple = (750, 3000)
+    budget_physical: tuple = (500, 1500)
     restarts: int = 3
     top_k: int = 2
     basin_max: float = 6.0
     basin_tol: float = 0.1
     walk_steps: int = 15
-    grid: int = 7
+    grid: int = 3
     grid_steps: int = 10
     grid_a: float = 3.5
     grid_b: float = 0.06
@@ -178,25 +226,30 @@ class Plan:
     seed: int = 1
     robot: str = "shipped"
     robot_rounds: tuple = ROBOT_ROUNDS
-    loop_variants: int = 3
+    clf: str = "shipped"
+    clf_rounds: tuple = CLF_ROUNDS
+    loop_variants: int = 2
     loop_robots: int = 4
     loop_seed: int = 1
     loop_tol: float = 0.5
-    loop_rates: tuple = (2000.0,)
+    loop_rates: tuple = ()
     loop_all: bool = False
+    walked: tuple | None = WALKED_BRIEF
 
     @classmethod
     def quick(cls) -> "Plan":
         return cls(gait="shipped", budget_paper=(40, 40), budget_robust=(40, 40), budget_physical=(16, 16), restarts=1,
                    top_k=1, basin_max=2.0, basin_tol=0.5, walk_steps=12, grid=3, grid_steps=3, ramp_steps=4,
                    loop_variants=2, loop_robots=2, loop_rates=(),
-                   robot_rounds=({"budget": (8, 8), "robot_n": 2, "robot_steps": 6, "sigma0": 0.1},))
+                   robot_rounds=({"budget": (8, 8), "robot_n": 2, "robot_steps": 6, "sigma0": 0.1},),
+                   clf_rounds=({"budget": (8, 8), "robot_n": 2, "robot_steps": 6, "sigma0": 0.1},))
 
     @classmethod
     def full(cls) -> "Plan":
         """The larger run (``biped-oc reproduce --full``): the robot family searched, every loop
         variant for every design, 100 drawn robots, s* to 0.1 and more control rates."""
-        return cls(robot="search", loop_variants=len(LOOP_VARIANTS), loop_robots=100, loop_tol=0.1,
+        return cls(gait="design", budget_paper=FULL_BUDGETS[0], budget_robust=FULL_BUDGETS[1],
+                   budget_physical=FULL_BUDGETS[2], robot="search", clf="search", walked=None, grid=7, loop_variants=len(LOOP_VARIANTS), loop_robots=100, loop_tol=0.1,
                    loop_rates=(250.0, 2000.0, 4000.0), loop_all=True)
 
 
@@ -206,12 +259,13 @@ STAGE_FIELDS = {
     "gait": ("gait", "gait_nodes"),
     "designs": ("budget_paper", "budget_robust", "budget_physical", "restarts", "top_k", "basin_max", "basin_tol",
                 "walk_steps", "seed"),
-    "basins": ("basin_max", "basin_tol", "walk_steps", "grid", "grid_steps", "grid_a", "grid_b"),
+    "basins": ("basin_max", "basin_tol", "walk_steps", "grid", "grid_steps", "grid_a", "grid_b", "walked"),
     "robot": ("robot", "robot_rounds", "seed", "top_k", "walk_steps"),
-    "convergence": ("walk_steps",),
-    "ramps": ("ramp_steps",),
+    "clf": ("clf", "clf_rounds", "seed", "top_k", "walk_steps"),
+    "convergence": ("walk_steps", "walked"),
+    "ramps": ("ramp_steps", "walked"),
     "loops": ("loop_variants", "loop_robots", "loop_seed", "loop_tol", "loop_rates", "loop_all", "basin_max",
-              "walk_steps", "ramp_steps"),
+              "walk_steps", "ramp_steps", "walked"),
 }
 
 
@@ -277,7 +331,8 @@ class Reproduction:
             key["designs"] = {"walked": json.loads(json.dumps({"worlds": WORLD, "ramped": RAMP_DESIGNS})),
                               "digest": self._designs_digest()}
         if name == "ramps":
-            key["library"] = {"designs": list(LIBRARY_DESIGNS), "digest": _library_digest(self.robot)}
+            key["library"] = {"designs": list(LIBRARY_DESIGNS), "brief": list(LIBRARY_BRIEF),
+                              "digest": _library_digest(self.robot)}
         if name == "loops":
             key["loops"] = json.loads(json.dumps({"variants": LOOP_VARIANTS, "designs": LOOP_DESIGNS, "brief": LOOP_BRIEF}))
         return key
@@ -336,6 +391,8 @@ class Reproduction:
             self._write_designs(designs)
             (robot,) = self._stages({"robot": functools.partial(self.robot_designs, designs)})
             self._write_designs(designs, robot)
+            (clf,) = self._stages({"clf": functools.partial(self.clf_stage, robot)})
+            self._write_designs(designs, robot, clf)
             from .report import submit_walk_figures, write_report
 
             worlds = {"ideal": World.ideal().to_dict(), "physical": World.physical().to_dict()}
@@ -351,7 +408,7 @@ class Reproduction:
                                                        "convergence": convergence, "ramps": self.ramps,
                                                        "loops": self.loops})
             results = {"plan": asdict(self.plan), "robot": self.robot.identity(), "gait": gait, "designs": designs,
-                       "robot_family": robot, "basins": basins, "convergence": conv, "ramps": ramps, "loops": loops,
+                       "robot_family": robot, "clf_family": clf, "basins": basins, "convergence": conv, "ramps": ramps, "loops": loops,
                        "paper": PAPER, "worlds": worlds,
                        "timing_s": {k: self.timing[k] for k in STAGE_FIELDS if k in self.timing}, "versions": versions()}
             write_json_atomic(self.out / "results.json", results)
@@ -418,11 +475,11 @@ class Reproduction:
                 out[f"{family}_case{case}"] = d
         return out
 
-    def _write_designs(self, designs: dict, robot: dict | None = None) -> None:
+    def _write_designs(self, designs: dict, robot: dict | None = None, clf: dict | None = None) -> None:
         """The run's design file ``designs.json``: the optimized families (from the designs stage's
-        record), the ``robot`` family (from the robot stage's, once made; ``default`` names it) and
-        the :data:`DERIVED` ones (cheap, so made on every run: a resumed run with other derived
-        designs gets them)."""
+        record), the ``robot`` and ``clf`` families (from their stages' records, once made;
+        ``default`` names the robot family) and the :data:`DERIVED` ones whose base is made
+        (cheap, so made on every run: a resumed run with other derived designs gets them)."""
         aliases = dict(ALIASES) if robot else {**ALIASES, "default": ROBOT_BASE}
         files = DesignFile(robot=self.robot.identity(), gait_digest=self.context.gait.digest(), aliases=aliases,
                            source=f"design file {self.designs_path}")
@@ -432,15 +489,17 @@ class Reproduction:
                 st = r.settings
                 files.put(r.design(family), note=f"biped-oc reproduce: {OBJECTIVE_LABEL[st['objective']]}, "
                                                  f"{st['world']} world, {st['phase']} phase, two-step")
-        for case in (1, 2) if robot else ():
-            entry = robot[f"case{case}"]
-            if robot["source"] == "search":
-                files.put(OptimizationResult.from_dict(entry).design(ROBOT_FAMILY),
-                          note=f"biped-oc reproduce: robot objective (walks of drawn robots in a sampled loop), "
-                               f"physical world, warm-started at the {ROBOT_BASE} design, two-step")
-            else:
-                files.put(Design.from_dict(entry, name=ROBOT_FAMILY), note=robot["note"])
+        searched = {ROBOT_FAMILY: f"warm-started at the {ROBOT_BASE} design, two-step",
+                    CLF_FAMILY: f"the CLF-QP on the {ROBOT_FAMILY} outputs, its gains, c and weight searched"}
+        for family, stage in ((ROBOT_FAMILY, robot), (CLF_FAMILY, clf)):
+            for case in (1, 2) if stage else ():
+                note = stage["note"] if stage["source"] == "shipped" else (
+                    f"biped-oc reproduce: robot objective (walks of drawn robots in a sampled loop), physical world, "
+                    f"{searched[family]}")
+                files.put(_stage_design(stage, case, family), note=note)
         for name, (base, over) in DERIVED.items():
+            if base not in files.sets:
+                continue
             if over.get("regulator") == "LEAN_GAINS":
                 k, measured = lean_gain(self.robot, self.context.gait, files.get(base, 1), files.get(base, 2))
                 if robot is None:
@@ -456,55 +515,135 @@ class Reproduction:
         self._context = None
 
     # -- 2b
-    def robot_designs(self, designs: dict) -> dict:
-        """The ``robot`` family: the shipped one when it was made on this gait (``Plan.robot ==
-        "shipped"``), else the two-step searches of the ``robot`` objective of ``Plan.robot_rounds``
-        (:data:`ROBOT_ROUNDS`), the first warm-started at the :data:`ROBOT_BASE` designs of this run,
-        each next at the last one's (Case 2's ``H_Tp`` always the round's Case 1's)."""
+    def _shipped_family(self, family: str, base: str | None = None) -> dict | None:
+        """The shipped designs of ``family`` as a stage record when they were made on this run's
+        gait, or on a gait within :data:`GAIT_CARRY_TOL` of it (the same request designed on
+        another machine: SLSQP's last digits differ between hosts; the designs are then carried
+        over unchanged, and the record says from which gait and how far); with ``base``, only
+        if they are on the outputs of the run's ``base`` designs. Else None."""
         from .design import shipped_designs
         from .exceptions import StateError
+        from .gait import Gait
 
         ctx = self.context
-        if self.plan.robot == "shipped":
-            try:
-                shipped = shipped_designs(self.robot)
-                got = [shipped.get(ROBOT_FAMILY, case) for case in (1, 2)]
-            except StateError:
-                got = None
-            if got and all(d.gait_digest == ctx.gait.digest() for d in got):
-                self.log(f"  {ROBOT_FAMILY}: the shipped designs (made on this gait; --full searches them again)")
-                return {"source": "shipped", "note": shipped.sets[ROBOT_FAMILY].get("note", ""),
-                        **{f"case{case}": d.to_dict() for case, d in zip((1, 2), got)}}
-            self.log(f"  {ROBOT_FAMILY}: no shipped designs for this gait: searching them")
-        elif self.plan.robot != "search":
-            raise StateError(f"plan.robot must be 'shipped' or 'search', got {self.plan.robot!r}")
-        out, start = {"source": "search", "rounds": []}, {case: ctx.designs.get(ROBOT_BASE, case) for case in (1, 2)}
-        for i, rnd in enumerate(self.plan.robot_rounds):
+        try:
+            shipped = shipped_designs(self.robot)
+            got = [shipped.get(family, case) for case in (1, 2)]
+        except StateError:
+            return None
+        if base is not None and not all(_same_outputs(d, ctx.designs.get(base, d.case)) for d in got):
+            return None
+        record = {"source": "shipped", "note": shipped.sets[family].get("note", "")}
+        if not all(d.gait_digest == ctx.gait.digest() for d in got):
+            made_on = Gait.default(self.robot)
+            gap = gait_distance(made_on, ctx.gait)
+            if not all(d.gait_digest == made_on.digest() for d in got) or gap > GAIT_CARRY_TOL:
+                return None
+            got = [d.with_(gait_digest=ctx.gait.digest()) for d in got]
+            record.update(carried_from=made_on.digest(), gait_distance=gap)
+            self.log(f"  {family}: the shipped designs, made on the shipped gait ({gap:.2g} from this one), carried over")
+        else:
+            self.log(f"  {family}: the shipped designs (made on this gait; --full searches them again)")
+        return {**record, **{f"case{case}": d.to_dict() for case, d in zip((1, 2), got)}}
+
+    def _warm_rounds(self, family: str, rounds, start: dict, fields) -> dict:
+        """Searches of the ``robot`` objective in ``rounds`` (Settings fields, ``budget`` per
+        case), each warm-started at the last one's designs (``start``: the first's), Case 2's
+        ``H_Tp`` the round's Case 1's; ``fields(case, start design)``: the family's own Settings."""
+        ctx = self.context
+        out = {"source": "search", "rounds": []}
+        for i, rnd in enumerate(rounds):
             H_Tp, results = None, {}
             for case in (1, 2):
-                fields = {k: v for k, v in rnd.items() if k != "budget"}
+                own = {k: v for k, v in rnd.items() if k != "budget"}
                 st = Settings.of("robot", case=case, budget=int(rnd["budget"][case - 1]), seed=self.plan.seed, restarts=1,
-                                 top_k=self.plan.top_k, basin_max=6.0, basin_steps=self.plan.walk_steps, H_Tp=H_Tp,
-                                 **{"basin_tol": 0.25, **fields})
+                                 top_k=self.plan.top_k, basin_max=6.0, basin_steps=self.plan.walk_steps,
+                                 **{"basin_tol": 0.25, "H_Tp": H_Tp, **own, **fields(case, start[case])})
                 st.x0 = st.parameterization().parameters(start[case]).tolist()
                 key = hashlib.sha256(json.dumps([ctx.gait.digest(), asdict(st)], sort_keys=True, default=list).encode())
-                ckpt = self.out / "checkpoints" / f"{ROBOT_FAMILY}{i + 1}_case{case}_{key.hexdigest()[:12]}.json"
+                ckpt = self.out / "checkpoints" / f"{family}{i + 1}_case{case}_{key.hexdigest()[:12]}.json"
                 r = optimize(st, ctx, self.ex, checkpoint=ckpt, progress=True, workers=self.workers)
                 if case == 1:
                     H_Tp = r.outputs.H_Tp.tolist()
                 d = r.to_dict()
                 d.pop("history")
-                self.log(f"  {ROBOT_FAMILY} round {i + 1} case {case}: lambda_s = {d['best']['lambda_s']:.4g}, score of "
+                self.log(f"  {family} round {i + 1} case {case}: lambda_s = {d['best']['lambda_s']:.4g}, score of "
                          f"the drawn robots {d['best'].get('robot_score')}, s* (sampled) = {d['best'].get('s_star')}")
                 results[f"case{case}"] = d
-                start[case] = r.design(ROBOT_FAMILY)
+                start[case] = r.design(family)
             out["rounds"].append(results)
             out.update(results)  # the last round's are the family's
         return out
 
+    def _plan_choice(self, field: str, family: str) -> bool:
+        """Whether the plan's ``field`` asks to search ``family`` (``"search"``) or take the shipped one."""
+        choice = getattr(self.plan, field)
+        if choice not in ("shipped", "search"):
+            from .exceptions import StateError
+
+            raise StateError(f"plan.{field} must be 'shipped' or 'search', got {choice!r}")
+        return choice == "search"
+
+    def robot_designs(self, designs: dict) -> dict:
+        """The ``robot`` family: the shipped one when it was made on this gait (``Plan.robot ==
+        "shipped"``), else the two-step searches of the ``robot`` objective of ``Plan.robot_rounds``
+        (:data:`ROBOT_ROUNDS`), the first warm-started at the :data:`ROBOT_BASE` designs of this run,
+        each next at the last one's (Case 2's ``H_Tp`` always the round's Case 1's)."""
+        if not self._plan_choice("robot", ROBOT_FAMILY):
+            if (got := self._shipped_family(ROBOT_FAMILY)) is not None:
+                return got
+            self.log(f"  {ROBOT_FAMILY}: no shipped designs for this gait: searching them")
+        start = {case: self.context.designs.get(ROBOT_BASE, case) for case in (1, 2)}
+        return self._warm_rounds(ROBOT_FAMILY, self.plan.robot_rounds, start, lambda case, d: {})
+
+    def clf_designs(self, robot: dict) -> dict:
+        """The ``clf`` family: the CLF-QP (:mod:`biped_oc.clf`, nominal :data:`CLF_NOMINAL`) on the
+        run's ``robot`` outputs, its ``eps`` (``K_p``), post-impact correction, decay ``c`` and
+        relaxation weight searched by the ``robot`` objective in ``Plan.clf_rounds``
+        (:data:`CLF_ROUNDS`), from the robot family's gains (a correction of 0 starts at
+        :data:`CLF_START_CORRECTION`: without one the min-norm law has no monodromy) and
+        :data:`CLF_START`. The shipped designs when they were made on this gait and outputs
+        (``Plan.clf == "shipped"``)."""
+        if not self._plan_choice("clf", CLF_FAMILY):
+            if (got := self._shipped_family(CLF_FAMILY, base=ROBOT_FAMILY)) is not None:
+                return got
+            self.log(f"  {CLF_FAMILY}: no shipped designs for this gait and these robot outputs: searching them")
+        base = {case: self.context.designs.get(ROBOT_FAMILY, case) for case in (1, 2)}
+        start = {case: d.with_(controller="clf", clf=dict(CLF_START),
+                               correction=d.correction or CLF_START_CORRECTION) for case, d in base.items()}
+
+        def fields(case, d):
+            return {"controller": "clf", "search_outputs": False, "search_gains": True, "search_clf": True,
+                    "H_Tp": d.H_Tp.tolist(), "H_Tv": None if case == 1 else d.H_Tv.tolist(), "Kp": float(d.Kp[0]),
+                    "correction": d.correction, "clf_c": d.clf.c, "clf_weight": d.clf.weight, "clf_nominal": d.clf.nominal}
+
+        return self._warm_rounds(CLF_FAMILY, self.plan.clf_rounds, start, fields)
+
+    def clf_stage(self, robot: dict, repeats: int = 5, states: int = 50) -> dict:
+        """The ``clf`` stage: :meth:`clf_designs` and, beside it, one QP's solve time of the robot
+        family's constrained controller and of the CLF-QP, each at the first ``states`` states of
+        its own Fig. 2 walk (physical world) where it decides by its QP (:func:`biped_oc.bench.qp_times`:
+        medians of ``repeats`` calls; measured while no other stage runs)."""
+        from .bench import fig2_states, qp_states, qp_times
+        from .controller import Controller
+
+        family = self.clf_designs(robot)
+        ctx, solve = self.context, {}
+        for case in (1, 2):
+            solve[f"case{case}"] = {}
+            for name, d in ((ROBOT_FAMILY, ctx.designs.get(ROBOT_FAMILY, case)), (CLF_FAMILY, _stage_design(family, case, CLF_FAMILY))):
+                c = Controller.from_design(ctx.robot, ctx.gait, d)
+                walk, cc = fig2_states(c)
+                solve[f"case{case}"][name] = qp_times(c, qp_states(c, walk, cc, states), cc, repeats)
+        return {**family, "solve": solve}
+
     def _made(self, name: str) -> bool:
         """Whether the run's design file has the design (a derived one may not be made)."""
         return name in self.context.designs.sets
+
+    def _walked(self, name: str) -> bool:
+        """Whether the walking studies walk the design: made, and in ``Plan.walked`` (None: every one)."""
+        return self._made(name) and (self.plan.walked is None or name in self.plan.walked)
 
     def _library(self):
         """The robot's shipped gait library around the run's gait, or None (none shipped, or
@@ -529,8 +668,9 @@ class Reproduction:
         p = self.plan
         measured = {f"{key}_{d['settings']['world']}": d["basin"] for key, d in designs.items() if d.get("basin")}
         keys, searches = [], {}  # every (design, case, world) in report order; those still to measure
-        for name in filter(self._made, WORLD):
-            for world in (("ideal", "physical") if WORLD[name] == "ideal" or name in DESIGN_RUNS else ("physical",)):
+        for name in filter(self._walked, WORLD):
+            both = WORLD[name] == "ideal" or name in DESIGN_RUNS or name in COMPARED
+            for world in (("ideal", "physical") if both else ("physical",)):
                 for case in (1, 2):
                     keys.append(key := f"{name}_case{case}_{world}")
                     if key not in measured:
@@ -545,7 +685,7 @@ class Reproduction:
                 for name in ("robust", "physical") for case in (1, 2)}
         res = dict(zip([*searches, *maps], run_concurrently([*searches.values(), *maps.values()], self.ex)))
         s = {key: measured[key] if key in measured else res[key].to_dict() for key in keys}
-        for name in filter(self._made, WORLD):
+        for name in filter(self._walked, WORLD):
             self.log(f"  s* of {name}: " + ", ".join(f"{k.split('_')[-1]} case {k.split('case')[1][0]} {v['s_star']:.3g}"
                                                      for k, v in s.items() if k.startswith(name + "_case")))
         return {"s_star": s, "maps": {key: {"ok": res[key]["ok"], "reasons": res[key]["reasons"],
@@ -557,7 +697,7 @@ class Reproduction:
     def convergence(self) -> dict:
         p = self.plan
         jobs = []
-        for name, world in ((n, w) for n, w in WORLD.items() if self._made(n)):
+        for name, world in ((n, w) for n, w in WORLD.items() if self._walked(n)):
             for case in (1, 2):
                 npz = str(self.out / f"walk_{name}_case{case}.npz")
                 opts = WalkOptions(world=walk_options(world).world, rtol=1e-7, atol=1e-8)
@@ -570,9 +710,10 @@ class Reproduction:
     def ramps(self) -> dict:
         p = self.plan
         library = self._library()
-        ramped = [(name, None) for name in RAMP_DESIGNS] + [(name, library) for name in LIBRARY_DESIGNS if library]
+        ramped = [(name, None) for name in RAMP_DESIGNS] + [
+            (name, library) for name in LIBRARY_DESIGNS if library and (p.walked is None or name in LIBRARY_BRIEF)]
         jobs = []
-        for name, lib in ((n, lib) for n, lib in ramped if self._made(n)):
+        for name, lib in ((n, lib) for n, lib in ramped if self._walked(n)):
             for case in (1, 2):
                 c = self._controller(name, case)
                 c = c if lib is None else c.adaptive(lib)
@@ -599,7 +740,7 @@ class Reproduction:
             if spread not in plants:
                 plants[spread] = draw_plants(self.robot, p.loop_robots, p.loop_seed, ModelSpread.percent(spread),
                                              self.context.gait)
-        everyone = [n for n in LOOP_DESIGNS + LOOP_BRIEF if self._made(n)]
+        everyone = [n for n in LOOP_DESIGNS + LOOP_BRIEF if self._walked(n)]
         plan = {n: (variants if (n in LOOP_DESIGNS or p.loop_all) else variants[:1]) for n in everyone}
         searches, walks = {}, {}
         for name, mine in plan.items():
@@ -622,7 +763,7 @@ class Reproduction:
                             s_star, c, self.ex, s_max=p.basin_max, tol=p.loop_tol, steps=p.walk_steps,
                             options=WalkOptions(world=world, loop=Loop.sampled(rate, 1, False)), workers=self.workers)
         ramp_jobs = []
-        for name in (n for n in LOOP_DESIGNS if self._made(n)):
+        for name in (n for n in LOOP_DESIGNS if self._walked(n)):
             for case in (1, 2):
                 opts = WalkOptions(world=world, loop=Loop.sampled(*LOOP_VARIANTS[variants[0]][:3]), start_tolerance=0.03)
                 ramp_jobs += [(name, case, RampJob(self._controller(name, case), kind, r, p.ramp_steps, opts))
@@ -638,7 +779,7 @@ class Reproduction:
                     "spread": ModelSpread.percent(LOOP_VARIANTS[v][3]).to_dict()} for v in variants},
                 "robots": p.loop_robots, "seed": p.loop_seed,
                 "s_star": {k: v.to_dict() for k, v in stars.items()}, "ensembles": {k: v.to_dict() for k, v in shares.items()},
-                "rates": {"designs": [n for n in LOOP_DESIGNS if self._made(n)], "rates": list(p.loop_rates)},
+                "rates": {"designs": [n for n in LOOP_DESIGNS if self._walked(n)], "rates": list(p.loop_rates)},
                 "ramps": [{"design": n, "case": c, "loop": variants[0], **r.to_dict()}
                           for (n, c, _), r in zip(ramp_jobs, res[-1])]}
 
@@ -673,3 +814,30 @@ def lean_gain(robot: Biped, gait, case1, case2) -> tuple[float | None, dict]:
 def _jsonable(x):
     """``x`` as its JSON round trip (tuples become lists, at any depth): what a stage record stores."""
     return json.loads(json.dumps(x))
+
+
+def _same_outputs(a: Design, b: Design) -> bool:
+    """Whether two designs have the same output function (``H_Tp``, ``H_Tv``)."""
+    same = np.array_equal(a.H_Tp, b.H_Tp)
+    return same and (a.H_Tv is None) == (b.H_Tv is None) and (a.H_Tv is None or np.array_equal(a.H_Tv, b.H_Tv))
+
+
+def _stage_design(stage: dict, case: int, family: str) -> Design:
+    """A family's design from its stage record (a search's result or the shipped design)."""
+    entry = stage[f"case{case}"]
+    if stage["source"] == "search":
+        return OptimizationResult.from_dict(entry).design(family)
+    return Design.from_dict(entry, name=family)
+
+
+def gait_distance(a, b, samples: int = 101) -> float:
+    """The largest difference of two gaits' positions [rad] and velocities [rad/s] over one step
+    (``samples`` phases; infinite when their step times differ)."""
+    if a.T != b.T:
+        return float("inf")
+    gap = 0.0
+    for t in np.linspace(0.0, a.T, samples):
+        qa, va, _ = a.evaluate(t)
+        qb, vb, _ = b.evaluate(t)
+        gap = max(gap, float(np.abs(qa - qb).max()), float(np.abs(va - vb).max()))
+    return gap

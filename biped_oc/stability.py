@@ -266,6 +266,10 @@ def monodromy(controller: Controller, intervals: int = DEFAULT_INTERVALS) -> Mon
         if min(margins.values()) <= 0:
             violations.append("a constraint of the constrained controller is active on the orbit "
                               f"(margins {margins}): the monodromy of the IO law does not describe it")
+    caveat = getattr(controller, "monodromy_caveat", None)  # a law whose linearization is not the IO law's
+    if caveat:
+        violations.append(f"{caveat}: the monodromy of the IO law does not describe it; its step map is "
+                          "step_map_jacobian_fd's")
     return MonodromyResult(
         matrix=Phi, eigenvalues=ev, step_map=DP, step_eigenvalues=sev, lambda_s=float(np.abs(sev[0])),
         unit_distance=float(np.min(np.abs(ev - 1.0))), a1=grid.a1, a2_violations=violations,

@@ -111,7 +111,8 @@ def test_sampled_structure(ctx, monkeypatch):
 
 def test_qp_structure(ctx):
     """Part 6: both QPs timed at the same states, where both act; the CLF-QP has the relaxation
-    as a fifth variable and the decay as a fourth row; the solver is put back afterwards."""
+    as a fifth variable and the decay as a fourth row; the shipped robot and clf families at their
+    own walks' QP states; the solver is put back afterwards."""
     from biped_oc import controller as ctrl_module
 
     solver = ctrl_module.solve_qp
@@ -120,9 +121,10 @@ def test_qp_structure(ctx):
     (row,) = rows
     assert row["states"] == 3 and (row["qp"]["variables"], row["qp"]["rows"]) == (4, 3)
     assert (row["clf"]["variables"], row["clf"]["rows"]) == (5, 4)
-    for e in (row["qp"], row["clf"]):
+    assert set(row["shipped"]) == set(bench.SHIPPED_QPS) and row["shipped"]["clf"]["variables"] == 5
+    for e in (row["qp"], row["clf"], *row["shipped"].values()):
         assert positive(e["law_us"]) and 0 < e["solve_us"] <= e["solve_us_max"] and e["solve_us"] < e["law_us"]
-    assert "CLF-QP" in "\n".join(bench.format_qp(rows))
+    assert "CLF-QP" in "\n".join(bench.format_qp(rows)) and "shipped 'clf'" in "\n".join(bench.format_qp(rows))
 
 
 def test_bench_terrain_times_the_clearance_and_the_walks_on_it(ctx):

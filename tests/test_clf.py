@@ -223,3 +223,28 @@ def test_the_monodromy_is_the_io_laws_and_the_step_maps_agree(ctx, gait, case):
     ref = step_map(qp, x, rtol=1e-10, atol=1e-11)
     assert np.abs(step_map(io, x, rtol=1e-10, atol=1e-11) - ref).max() < 1e-12
     assert np.abs(step_map(zero, x, rtol=1e-10, atol=1e-11) - ref).max() < 1e-9
+
+
+@pytest.mark.parametrize("nominal, correction, caveat", [("zero", 0.0, True), ("io", 0.0, False), ("zero", 0.3, False)])
+def test_the_monodromy_describes_the_law_unless_it_says_it_does_not(ctx, gait, nominal, correction, caveat):
+    """Against the finite-difference step map along a direction (the full simulation): nominal "io"
+    at c = 2 > c_max without correction (its relaxed QP moves Phi by O(|eta|^3) near the orbit) and
+    nominal "zero" with the correction (eta = 0 on the model) are the monodromy's step map; nominal
+    "zero" without correction is not (its Jacobian on the orbit is the feedforward's), and the
+    monodromy says so among its violations."""
+    from biped_oc.stability import monodromy, step_map
+
+    d = ctx.design(1, "physical").with_(correction=correction, controller="clf",
+                                        clf=CLFParameters(c=2.0, nominal=nominal))
+    c = Controller.from_design(ctx.robot, gait, d)
+    assert c.clf.c > c.c_max
+    m = monodromy(c)
+    q0, v0, _ = gait.evaluate(0.0)
+    x = np.r_[q0, v0]
+    dx = np.random.default_rng(1).standard_normal(10)
+    dx /= np.linalg.norm(dx)
+    h = 1e-5
+    fd = (step_map(c, x + h * dx) - step_map(c, x - h * dx)) / (2 * h)
+    err = np.abs(fd - m.step_map @ dx).max() / np.abs(fd).max()
+    assert (err > 0.3) if caveat else (err < 1e-3), err
+    assert any("does not describe it" in v for v in m.a2_violations) == caveat

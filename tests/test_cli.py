@@ -257,3 +257,33 @@ def test_gait_designs_the_shipped_request_unless_told_otherwise():
     assert shipped.band == (0.9, 0.95, 1.05, 1.1) and shipped.torque_limit == 60.0
     plain = _spec_from_args(parser.parse_args(["gait", "--no-margins", "--torque-limit", "120"]))
     assert plain == GaitSpec(torque_limit=120.0) and plain.band == ()
+
+
+@pytest.mark.slow
+def test_optimize_a_clf_family_on_the_default_outputs(capsys, tmp_path):
+    """--controller clf --keep-outputs --start default: the CLF-QP on the default design's outputs,
+    bit for bit, its gains, decay and weight searched (a tiny budget); it walks the Fig. 2 errors."""
+    from biped_oc.context import Context
+    from biped_oc.design import DesignFile
+
+    d = tmp_path / "designs.json"
+    code, out, _ = run(capsys, "optimize", "--objective", "physical", "--controller", "clf", "--keep-outputs",
+                       "--start", "default", "--case", "2", "--budget", "6", "--workers", "1", "--no-checkpoint",
+                       "--output", str(d))
+    assert code == 0 and "Case 2 (clf, physical world)" in out
+    design, base = DesignFile.load(d).get("clf", 2), Context.load("paper").design(2, "default")
+    np.testing.assert_array_equal(design.H_Tp, base.H_Tp)
+    np.testing.assert_array_equal(design.H_Tv, base.H_Tv)
+    assert design.controller == "clf" and design.clf.nominal == "zero" and 0.05 <= design.clf.c <= 4.0
+    code, out, _ = run(capsys, "simulate", "--design", f"{d}:clf", "--case", "2", "--world", "physical",
+                       "--steps", "2", "--out", str(tmp_path / "sim"))
+    assert code == 0 and "walked 2 steps" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--controller", "clf"], "searched by the physical or the robot objective"),
+    (["--objective", "physical", "--keep-outputs"], "--keep-outputs searches the gains"),
+])
+def test_optimize_refuses_a_clf_search_it_cannot_make(capsys, argv, message):
+    code, _, err = run(capsys, "optimize", *argv, "--budget", "2", "--no-checkpoint")
+    assert code == 2 and message in err

@@ -21,8 +21,8 @@ from biped_oc.gait import Gait, GaitParameters
 from biped_oc.model import default_urdf
 from biped_oc.robots import load_robot
 
-SHIPPED = ("default", "default_state", "robot", "physical", "physical_state", "robust", "robust_state", "paper",
-           "paper_state", "paper_qp", "hand_picked")
+SHIPPED = ("default", "default_state", "robot", "robot_io", "clf", "physical", "physical_state", "robust",
+           "robust_state", "paper", "paper_state", "paper_qp", "hand_picked")
 IDEAL = ("robust", "robust_state", "paper", "paper_state", "paper_qp", "hand_picked")
 """Designs of the IO law (or the paper's gains under the QP) at the paper's K_p = 40000."""
 
@@ -63,9 +63,11 @@ def test_shipped_designs_are_tied_to_the_shipped_gait(which, case, robot, gait):
     assert d.case == case and d.gait_digest == gait.digest() and d.robot_digest == robot.digest()
     if which in IDEAL:
         assert np.all(d.Kp == 40000.0) and d.correction == 0.0
-    else:  # the physical designs: the QP with a searched K_p and correction, the smooth-stop reference
-        assert d.controller == "qp" and d.extension == "hold" and 10.0 <= d.Kp[0] < 40000.0
-        assert d.limits.torque == 100.0 and d.limits.mu < robot.mu
+    else:  # the physical designs: a searched K_p and correction, the smooth-stop reference, the QP
+        # (the CLF-QP's for clf; robot_io is the robot family's outputs and gains under the IO law)
+        assert d.controller == {"clf": "clf", "robot_io": "io"}.get(which, "qp")
+        assert d.extension == "hold" and 10.0 <= d.Kp[0] < 40000.0
+        assert (d.limits is None) if which == "robot_io" else (d.limits.torque == 100.0 and d.limits.mu < robot.mu)
     assert d.phase == ("state" if "state" in which else "time")
     d.check(robot, gait)  # no error
     c = Controller.from_design(robot, gait, case, which)
@@ -92,8 +94,31 @@ def test_default_is_the_robot_set_and_outputs_default_the_robust_one(robot_name)
             np.testing.assert_array_equal(shipped_outputs(case).H_Tp, f.get("robust", case).H_Tp)
 
 
+@pytest.mark.parametrize("robot_name", ["paper", "rabbit"])
+def test_the_clf_and_io_families_are_the_robot_familys_outputs(robot_name):
+    """The shipped CLF-QP family (the reproduction's clf stage) and the IO law's are the robot
+    family's output function bit for bit; the CLF-QP's numbers were searched by the robot
+    objective (nominal zero, inside their ranges), the IO law's gains are the robot family's."""
+    from biped_oc.optimization.objectives import CLF_C_RANGE, LOG_WEIGHT_RANGE
+    from biped_oc.reproduce import CLF_ROUNDS, CLF_START
+
+    f = shipped_designs(load_robot(robot_name))
+    for case in (1, 2):
+        base, clf, io = (f.get(n, case) for n in ("robot", "clf", "robot_io"))
+        for d in (clf, io):
+            np.testing.assert_array_equal(d.H_Tp, base.H_Tp)
+            assert (d.H_Tv is None) if case == 1 else np.array_equal(d.H_Tv, base.H_Tv)
+        assert clf.controller == "clf" and clf.clf.nominal == CLF_START["nominal"] and clf.limits == base.limits
+        assert CLF_C_RANGE[0] <= clf.clf.c <= CLF_C_RANGE[1]
+        assert LOG_WEIGHT_RANGE[0] <= np.log10(clf.clf.weight) <= LOG_WEIGHT_RANGE[1]
+        st = clf.record["settings"]
+        assert st["objective"] == "robot" and st["search_outputs"] is False and st["robot_seed"] == CLF_ROUNDS[0]["robot_seed"]
+        assert io.controller == "io" and io.limits is None and np.array_equal(io.Kp, base.Kp)
+        assert io.correction == base.correction
+
+
 def test_unknown_design_names_what_exists(robot):
-    with pytest.raises(StateError, match=r"has no design 'fastest' for case 2; it has: default \(1/2\), default_state \(1/2\), hand_picked"):
+    with pytest.raises(StateError, match=r"has no design 'fastest' for case 2; it has: clf \(1/2\), default \(1/2\), default_state \(1/2\), hand_picked"):
         shipped_designs(robot).get("fastest", 2)
 
 

@@ -96,6 +96,13 @@ def test_the_results_page_generator_rewrites_only_its_blocks(tmp_path):
     assert len(rows) == 2
     assert "| physical | QP, 17.4, 0.8, 0 | time | 0.6 | - | 5.19 | fell, swing foot scuffed the ground | 18 |" in rows[0]
     assert "| 5.33 | walked 15 steps | 18 | 127 | 0.35 |" in rows[1]
+    # --only: just the named blocks; the others stay as they are (a larger run's tables)
+    page.write_text("<!-- generated: table-b (old) -->\nkept\n<!-- end generated: table-b -->\n"
+                    "<!-- generated: table-f (old) -->\nstale\n<!-- end generated: table-f -->\n")
+    assert main(["docs-results", str(_results(tmp_path)), "-o", str(page), "--only", "table-f"]) == 0
+    text = page.read_text()
+    assert "\nkept\n" in text and "stale" not in text and "(this run compares no controllers)" in text
+    assert main(["docs-results", str(_results(tmp_path)), "-o", str(page), "--only", "table-z"]) == 2
 
 
 def test_a_new_results_page_has_every_block_and_a_bad_block_is_refused(tmp_path):
@@ -104,7 +111,7 @@ def test_a_new_results_page_has_every_block_and_a_bad_block_is_refused(tmp_path)
 
     results = _results(tmp_path)
     text = write_results_page(results, tmp_path / "new.md", "Results").read_text()
-    for name in ("source", "gait", "table-a", "table-b", "table-c", "table-d", "table-e"):
+    for name in ("source", "gait", "table-a", "table-b", "table-c", "table-d", "table-e", "table-f"):
         assert f"<!-- generated: {name} " in text and f"<!-- end generated: {name} -->" in text
     assert "0.6 m/s, step 0.35 m, T = 0.5833 s" in text and "| 10 (A2 violated at landing) |" in text
     bad = tmp_path / "bad.md"

@@ -259,6 +259,37 @@ def test_the_clf_parameters_are_searched_with_the_outputs(ctx):
         Settings.of("physical", case=1, search_clf=True).validate()
 
 
+@pytest.mark.parametrize("case", [1, 2])
+def test_a_family_searched_on_fixed_outputs_keeps_them(ctx, case):
+    """search_outputs=False: the vector is the gains and the CLF-QP's numbers only, every design it
+    builds has the given H_Tp (and Case 2's H_Tv) bit for bit, a restart moves only those numbers,
+    and the settings refuse what does not fit (no matrices, a stray H_Tv, nothing left to search)."""
+    d = ctx.design(case, "robot").with_(controller="clf", clf={"c": 0.8, "weight": 50.0, "nominal": "zero"})
+    H_Tv = None if case == 1 else d.H_Tv.tolist()
+    st = Settings.of("robot", case=case, H_Tp=d.H_Tp.tolist(), H_Tv=H_Tv, search_outputs=False, controller="clf",
+                     search_clf=True, clf_nominal="zero", Kp=float(d.Kp[0]), correction=d.correction)
+    p = st.parameterization()
+    x = p.parameters(d)
+    assert p.n_outputs == 0 and x.size == p.size == 4
+    assert x.tolist() == pytest.approx([np.log10(d.Kp[0]), d.correction, 0.8, np.log10(50.0)])
+    for y in (x, st.start(0), st.start(2), x + [0.3, 0.1, -0.2, 1.0]):
+        b = p.design(y)
+        np.testing.assert_array_equal(b.H_Tp, d.H_Tp)
+        assert (b.H_Tv is None) if case == 1 else np.array_equal(b.H_Tv, d.H_Tv)
+    b = p.design(x + [0.3, 0.1, -0.2, 1.0])
+    assert b.Kp[0] == pytest.approx(10 ** (x[0] + 0.3)) and b.clf.c == pytest.approx(0.6) and b.clf.nominal == "zero"
+    assert st.stds(x).tolist() == pytest.approx([0.5 / st.sigma0, 0.1 / st.sigma0, 0.2 / st.sigma0, 1.0 / st.sigma0])
+    with pytest.raises(StateError, match="needs H_Tp, and H_Tv in Case 2 only"):
+        Settings.of("robot", case=case, H_Tp=d.H_Tp.tolist(), H_Tv=None if case == 2 else d.H_Tp.tolist(),
+                    search_outputs=False, controller="clf", search_clf=True).validate()
+    with pytest.raises(StateError, match="leaves nothing to search"):
+        Settings.of("robot", case=case, H_Tp=d.H_Tp.tolist(), H_Tv=H_Tv, search_outputs=False,
+                    search_gains=False).validate()
+    if case == 2:
+        with pytest.raises(StateError, match="H_Tv is fixed only with search_outputs=False"):
+            Settings.of("robot", case=2, H_Tp=d.H_Tp.tolist(), H_Tv=H_Tv).validate()
+
+
 def test_the_flip_term_costs_only_eigenvalues_left_of_its_floor():
     """w_flip adds w (-min Re lambda - FLIP_FLOOR) for a step-map eigenvalue left of -FLIP_FLOOR, nothing
     otherwise, and nothing at w_flip 0 (the default)."""

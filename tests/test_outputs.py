@@ -272,7 +272,7 @@ def test_default_outputs_load(case):
 def test_default_outputs_bad_requests():
     with pytest.raises(StateError, match="case must be 1 or 2, got 3"):
         shipped_outputs(3)
-    with pytest.raises(StateError, match=r"has no design 'no-such-set' for case 1; it has: default \(1/2\)"):
+    with pytest.raises(StateError, match=r"has no design 'no-such-set' for case 1; it has: clf \(1/2\), default \(1/2\)"):
         shipped_outputs(1, which="no-such-set")
 
 

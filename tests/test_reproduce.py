@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from biped_oc.design import DesignFile
@@ -16,8 +17,10 @@ from biped_oc.studies import SerialExecutor
 
 TINY = dict(gait="shipped", budget_paper=(16, 16), budget_robust=(16, 16), budget_physical=(8, 8), restarts=1, top_k=1,
             basin_max=0.5, basin_tol=0.5, walk_steps=2, grid=2, grid_steps=1, ramp_steps=2,
-            robot_rounds=({"budget": (2, 2), "robot_n": 1, "robot_steps": 2},), loop_variants=2, loop_robots=2,
-            loop_rates=(250.0,))
+            robot_rounds=({"budget": (2, 2), "robot_n": 1, "robot_steps": 2},),
+            clf_rounds=({"budget": (2, 2), "robot_n": 1, "robot_steps": 2},), loop_variants=2, loop_robots=2,
+            loop_rates=(250.0,), walked=None)
+"""Every design walked (``walked=None``, as ``--full``): the default plan's brief set is a subset."""
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +38,8 @@ def test_report_files(first_run, robot, gait):
         assert (out / name).is_file(), name
     assert {p.name for p in (out / "figures").glob("*.png")} >= {"fig4_ramps.png", "fig4_ramps_all_designs.png",
                                                                   "basin_maps.png",
-                                                                  "fig2_convergence_paper.png", "gait_joint_angles.png"}
+                                                                  "fig2_convergence_paper.png", "gait_joint_angles.png",
+                                                                  "fig2_controllers.png"}
     assert results["gait"]["digest"] == gait.digest() and results["robot"]["name"] == "paper"
     families = [f for f in DESIGN_RUNS] + [f for f in DERIVED]
     assert set(results["designs"]) == {f"{f}_case{c}" for f in DESIGN_RUNS for c in (1, 2)}
@@ -84,6 +88,18 @@ def test_report_files(first_run, robot, gait):
     assert "The controller as a robot runs it" in html and "drawn robots 500 Hz" in html
     assert {"loops_s_star_rate.png", "loops_drawn_robot_speeds.png"} <= {p.name for p in (out / "figures").glob("*.png")}
     assert files.get("default_state", 1).phase == "state"
+    # the controllers side by side on the robot outputs: the IO law, the QP, the CLF-QP (table F)
+    from biped_oc.reproduce import COMPARED
+
+    for case in (1, 2):
+        ds = [files.get(n, case) for n in COMPARED]
+        assert [d.controller for d in ds] == ["io", "qp", "clf"]
+        assert all(np.array_equal(d.H_Tp, ds[1].H_Tp) for d in ds) and ds[2].clf.nominal == "zero"
+        assert {f"{n}_case{case}_{w}" for n in COMPARED for w in ("ideal", "physical")} <= set(results["basins"]["s_star"])
+        for n in ("robot", "clf"):  # one QP's solve time each, at states where it decides by its QP
+            t = results["clf_family"]["solve"][f"case{case}"][n]
+            assert t["problems"] >= 1 and 0 < t["solve_us"] <= t["solve_us_max"]
+    assert "Three controllers on the same outputs" in html and html.count("<td>CLF-QP</td>") == 2
     # a report folder of the user's choosing gets no overview page beside it
     assert not (out.parent / "index.html").exists()
 
@@ -135,7 +151,7 @@ def test_a_changed_plan_recomputes_that_stage(first_run):
     changed = Reproduction(out, Plan(**{**TINY, "loop_seed": 2}), SerialExecutor(), log=logs.append).run()
     resumed = [line.split("]")[0][1:] for line in logs if "(resume)" in line]
     recomputed = [line.split("]")[0][1:] for line in logs if "running" in line]
-    assert resumed == ["gait", "designs", "robot", "basins", "convergence", "ramps"] and recomputed == ["loops"]
+    assert resumed == ["gait", "designs", "robot", "clf", "basins", "convergence", "ramps"] and recomputed == ["loops"]
     stored = json.loads((out / "stage_loops.json").read_text())
     assert stored["plan"]["loop_seed"] == 2 and changed["plan"]["loop_seed"] == 2 and changed["loops"]["seed"] == 2
 
@@ -255,3 +271,63 @@ def test_the_robot_family_is_searched_in_rounds_from_the_physical_designs(first_
         c1, c2 = (OptimizationResult.from_dict(r[f"case{c}"]) for c in (1, 2))
         assert c2.settings["H_Tp"] == c1.outputs.H_Tp.tolist() and c2.settings["objective"] == "robot"
     assert second.settings["robot_seed"] == 7 and second.settings["robot_scales"] == [1.0]
+
+
+@pytest.mark.parametrize("tol, carried", [(None, True), (1e-9, False)])
+def test_shipped_designs_carry_over_to_the_same_gait_designed_elsewhere(tmp_path, robot, gait, monkeypatch, tol, carried):
+    """The shipped request designed on another host (tests/data: this one, 2026-12) lands 1.3e-6
+    from the shipped gait, another digest: within GAIT_CARRY_TOL the shipped robot and clf designs
+    are carried over unchanged (the record says from which gait and how far); beyond it (a
+    tolerance of 1e-9 here) none are (they are searched)."""
+    from pathlib import Path
+
+    from biped_oc import reproduce
+    from biped_oc.design import designs_dir
+    from biped_oc.gait import Gait
+    from biped_oc.reproduce import CLF_FAMILY, ROBOT_FAMILY, gait_distance
+
+    if tol is not None:
+        monkeypatch.setattr(reproduce, "GAIT_CARRY_TOL", tol)
+    other = Gait.load(Path(__file__).parent / "data" / "paper_gait_designed_elsewhere.json", robot)
+    assert other.digest() != gait.digest() and 1e-7 < gait_distance(gait, other) < 1e-5
+    other.save(tmp_path / "gait.json")
+    files = DesignFile.load(designs_dir() / "paper.json")
+    files.gait_digest = other.digest()
+    for name in files.sets:  # the run's own design file (its other families made on this gait)
+        for case in (1, 2):
+            files.put(files.get(name, case).with_(gait_digest=other.digest()))
+    files.save(tmp_path / "designs.json")
+    rep = Reproduction(tmp_path, Plan(**TINY), SerialExecutor(), log=lambda *_: None)
+    for family, base in ((ROBOT_FAMILY, None), (CLF_FAMILY, ROBOT_FAMILY)):
+        got = rep._shipped_family(family, base)
+        if not carried:
+            assert got is None
+            continue
+        assert got["source"] == "shipped" and got["carried_from"] == gait.digest()
+        assert got["gait_distance"] == pytest.approx(gait_distance(gait, other))
+        shipped = DesignFile.load(designs_dir() / "paper.json")
+        for case in (1, 2):
+            mine, theirs = got[f"case{case}"], shipped.get(family, case).to_dict()
+            assert mine["gait_digest"] == other.digest() and theirs["gait_digest"] == gait.digest()
+            assert {k: v for k, v in mine.items() if k != "gait_digest"} == {k: v for k, v in theirs.items() if k != "gait_digest"}
+
+
+def test_the_default_plan_walks_the_brief_set_and_full_walks_everything(tmp_path, gait):
+    """The default plan (sized for 6 minutes) starts from the shipped gait and walks WALKED_BRIEF
+    (library ramps for LIBRARY_BRIEF only); --full designs the gait, searches the robot and clf
+    families with the full budgets and walks every design."""
+    import shutil
+
+    from biped_oc.design import designs_dir
+    from biped_oc.reproduce import FULL_BUDGETS, LIBRARY_BRIEF, WALKED_BRIEF
+
+    gait.save(tmp_path / "gait.json")
+    shutil.copy(designs_dir() / "paper.json", tmp_path / "designs.json")
+    brief = Reproduction(tmp_path, Plan(), SerialExecutor(), log=lambda *_: None)
+    assert [n for n in WORLD if brief._walked(n)] == [n for n in WORLD if n in WALKED_BRIEF]
+    assert {"robot", "robot_io", "clf"} <= set(WALKED_BRIEF) and set(LIBRARY_BRIEF) <= set(WALKED_BRIEF)
+    assert not brief._walked("paper_qp") and Plan().gait == "shipped" and Plan().budget_paper < FULL_BUDGETS[0]
+    full = Plan.full()
+    assert full.walked is None and full.gait == "design" and (full.robot, full.clf) == ("search", "search")
+    assert (full.budget_paper, full.budget_robust, full.budget_physical) == FULL_BUDGETS
+    assert all(Reproduction(tmp_path, full, SerialExecutor(), log=lambda *_: None)._walked(n) for n in WORLD)

@@ -9,20 +9,31 @@ from .common import add_context, add_executor, context, executor, nonnegative_fl
 
 def run(args) -> int:
     from ..design import DesignFile
+    from ..exceptions import StateError
     from ..optimization import Settings, optimize
 
     out = Path(args.output)
     ckpt_dir = out.parent / (out.stem + ".checkpoints")
     ctx = context(args)
-    name = args.name or args.objective + ("_state" if args.phase == "state" else "") + ("_lean" if args.regulator else "")
+    name = args.name or ("clf" if args.controller == "clf" else args.objective) + (
+        "_state" if args.phase == "state" else "") + ("_lean" if args.regulator else "")
     fixed = {"phase": args.phase} if args.phase != "time" else {}
+    if args.controller == "clf":
+        if args.objective not in ("physical", "robot"):
+            raise StateError("--controller clf is searched by the physical or the robot objective (the CLF-QP needs "
+                             f"their limits); got --objective {args.objective}")
+        fixed.update(controller="clf", search_clf=True, clf_nominal=args.clf_nominal)
+    elif args.controller is not None:
+        fixed["controller"] = args.controller
+    if args.keep_outputs and not args.start:
+        raise StateError("--keep-outputs searches the gains (and the CLF-QP's numbers) on the outputs of --start NAME")
     if args.kp is not None:
         fixed["Kp"] = args.kp
     if args.regulator:
         fixed["regulator"] = args.regulator
     with executor(args) as ex:
         H_Tp = None
-        if 2 in args.case and 1 not in args.case:
+        if 2 in args.case and 1 not in args.case and not args.keep_outputs:
             which = args.design if args.design != "default" else name
             H_Tp = ctx.design(1, which).H_Tp.tolist()
         for case in sorted(args.case):
@@ -31,10 +42,18 @@ def run(args) -> int:
             if args.objective == "robot":
                 robot = dict(robot_n=args.robots, robot_steps=args.robot_steps, sigma0=0.1, restarts=1,
                              robot_terrains=list(args.terrains), robot_terrain_steps=args.terrain_steps)
-            st = Settings.of(args.objective, case=case, budget=budget, seed=args.seed, H_Tp=H_Tp if case == 2 else None,
-                             **fixed, **robot)
-            if args.start:  # a warm start: that design's parameters
-                st.x0 = st.parameterization().parameters(ctx.design(case, args.start)).tolist()
+            start = ctx.design(case, args.start) if args.start else None
+            if args.keep_outputs:  # that design's outputs, fixed; its gains the start
+                fixed.update(search_outputs=False, H_Tp=start.H_Tp.tolist(),
+                             H_Tv=None if case == 1 else start.H_Tv.tolist(), Kp=float(start.Kp[0]),
+                             correction=start.correction)
+                H_Tp = start.H_Tp.tolist()
+            st = Settings.of(args.objective, case=case, budget=budget, seed=args.seed, **{
+                "H_Tp": H_Tp if case == 2 else None, **fixed, **robot})
+            if start is not None:  # a warm start: that design's parameters
+                if args.controller == "clf" and start.controller != "clf":
+                    start = start.with_(controller="clf", clf={"nominal": args.clf_nominal})
+                st.x0 = st.parameterization().parameters(start).tolist()
             ckpt = None if args.no_checkpoint else ckpt_dir / f"case{case}_{name}.json"
             if ckpt and not args.resume and ckpt.exists():
                 ckpt.unlink()
@@ -71,6 +90,14 @@ def add_parser(sub) -> None:
                         "sampled loop, biped_oc.optimization.objectives)")
     p.add_argument("--start", metavar="NAME", default=None,
                    help="start the search at this design's parameters (robot: e.g. physical)")
+    p.add_argument("--controller", choices=["io", "qp", "clf"], default=None,
+                   help="the designs' controller (default: the objective's, io or qp); clf: the CLF-QP, its decay c "
+                        "and relaxation weight searched too (physical and robot objectives)")
+    p.add_argument("--clf-nominal", choices=["zero", "io"], default="zero",
+                   help="--controller clf: what its QP stays closest to (default zero: the min-norm law)")
+    p.add_argument("--keep-outputs", action="store_true",
+                   help="keep the output function of --start NAME and search only K_p, the correction (and the "
+                        "CLF-QP's c and weight): another controller on the same outputs")
     p.add_argument("--robots", type=positive_int, default=8, help="robot objective: drawn robots walked (default 8)")
     p.add_argument("--robot-steps", type=positive_int, default=10, help="robot objective: steps of each walk (default 10)")
     p.add_argument("--terrains", nargs="+", default=[], metavar="SPEC",

@@ -41,11 +41,11 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default=None, help="report folder (default results/reproduce/<robot>)")
     p.add_argument("--quick", action="store_true", help="a reduced run (CI)")
     p.add_argument("--full", action="store_true",
-                   help="the larger run: the robot family searched again, 100 drawn robots in every loop variant, "
-                        "s* to 0.1 (about an hour on 2 cores)")
+                   help="the larger run: the gait designed from scratch, the robot and CLF-QP families searched "
+                        "again, every design walked, 100 drawn robots in every loop variant, s* to 0.1 (hours on 2 cores)")
     p.add_argument("--fresh", action="store_true", help="recompute every stage (default: resume finished stages)")
     p.add_argument("--basin-grid", type=int, default=None, metavar="N",
-                   help="a finer basin map: N x N initial errors (default 7; the basins stage is recomputed)")
+                   help="a finer basin map: N x N initial errors (default 3, --full 7; the basins stage is recomputed)")
     add_executor(p, "run walks and evaluations")
     p.set_defaults(func=run)
     d = sub.add_parser("docs-results", help="a documentation page of a reproduction's measured tables, from its results.json",
@@ -55,11 +55,13 @@ def add_parser(sub) -> None:
     d.add_argument("results", help="results.json of a reproduction (e.g. results/reproduce/paper/results.json)")
     d.add_argument("-o", "--out", required=True, help="the Markdown page (e.g. docs/results/paper.md)")
     d.add_argument("--title", default=None, help="title of a new page")
+    d.add_argument("--only", nargs="+", metavar="BLOCK", default=None,
+                   help="rewrite only these blocks (e.g. table-f), keeping the others as they are")
     d.set_defaults(func=run_docs_results)
 
 
 def run_docs_results(args) -> int:
     from ..report import write_results_page
 
-    print(write_results_page(args.results, args.out, args.title))
+    print(write_results_page(args.results, args.out, args.title, args.only))
     return 0

@@ -38,6 +38,7 @@ from ..context import Context
 from ..controller import Controller
 from ..exceptions import BipedOCError, StateError
 from ..model import NQ, NU
+from ..outputs import Outputs
 from .parameterization import case1_outputs, case2_outputs
 
 OBJECTIVES = ("paper", "robust", "physical", "robot")
@@ -72,25 +73,34 @@ class Parameterization:
     numbers, ``log10 K_p`` and the correction, and with ``clf`` two more, the CLF-QP's decay
     ``c`` and ``log10`` of its relaxation weight (:data:`CLF_C_RANGE`, :data:`LOG_WEIGHT_RANGE`).
     ``template``: the design's fixed fields (``Kp``, ``correction``, ``controller``,
-    ``extension``, ``phase``, ``clf``)."""
+    ``extension``, ``phase``, ``clf``). With ``H_Tv`` given (Case 2; Case 1 with ``fixed``) the
+    output function itself is fixed, ``H_Tp`` and ``H_Tv``, and the vector holds only the gains
+    and the CLF-QP's numbers (a controller family searched on another family's outputs)."""
 
     case: int
     H_Tp: tuple | None = None
     gains: bool = False
     template: tuple = ()
     clf: bool = False
+    H_Tv: tuple | None = None
+    fixed: bool = False
 
     def __post_init__(self):
         if self.case not in (1, 2):
             raise StateError(f"case must be 1 or 2, got {self.case!r}")
         if self.case == 2 and self.H_Tp is None:
             raise StateError("Case 2 needs the fixed H_Tp (the Case 1 result): the paper's two-step procedure")
-        if self.H_Tp is not None:
-            object.__setattr__(self, "H_Tp", tuple(map(tuple, np.asarray(self.H_Tp, dtype=float))))
+        if self.fixed and (self.H_Tp is None or (self.case == 2) != (self.H_Tv is not None)):
+            raise StateError("fixed outputs need H_Tp, and H_Tv in Case 2 only")
+        for name in ("H_Tp", "H_Tv"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, tuple(map(tuple, np.asarray(getattr(self, name), dtype=float))))
         object.__setattr__(self, "template", tuple(sorted(dict(self.template).items())))
 
     @property
     def n_outputs(self) -> int:
+        if self.fixed:
+            return 0
         return NQ if self.case == 1 else NU * NQ
 
     @property
@@ -99,6 +109,8 @@ class Parameterization:
 
     def outputs(self, x, name: str = ""):
         x = np.asarray(x, dtype=float)[: self.n_outputs]
+        if self.fixed:
+            return Outputs(np.array(self.H_Tp), None if self.H_Tv is None else np.array(self.H_Tv), name)
         if self.case == 1:
             return case1_outputs(x, name)
         return case2_outputs(np.array(self.H_Tp), x, name)
@@ -108,7 +120,7 @@ class Parameterization:
         from .parameterization import case1_parameters
 
         out = design.outputs()
-        x = case1_parameters(out) if self.case == 1 else out.Yv.ravel()
+        x = np.zeros(0) if self.fixed else case1_parameters(out) if self.case == 1 else out.Yv.ravel()
         if self.gains:
             x = np.r_[x, np.log10(design.Kp[0]), design.correction]
         if self.clf:

@@ -69,6 +69,10 @@ class Settings:
             the first starts at ``x0``, the others at seeded random points.
         intervals: Radau steps of the monodromy during the search (the result is re-evaluated at 160).
         H_Tp: fixed H_Tp for Case 2 (5, 5).
+        search_outputs: search the output function (the paper's two-step procedure); False keeps
+            ``H_Tp`` (and Case 2's ``H_Tv``) fixed, for a controller family searched on another
+            family's outputs (then ``search_gains`` or ``search_clf`` give the parameters).
+        H_Tv: Case 2's fixed H_Tv (5, 5) when ``search_outputs`` is False.
         x0: start parameters (None: Case 1 the shipped "hand_picked" design, Case 2 ``Y_v = Y_p / 20``).
         Kp: proportional gain.
         lambda_floor, w_gain, w_cond: robust-objective constants.
@@ -97,6 +101,8 @@ class Settings:
     popsize: int | None = None
     intervals: int = 80
     H_Tp: list | None = None
+    search_outputs: bool = True
+    H_Tv: list | None = None
     x0: list | None = None
     Kp: float = 40000.0
     lambda_floor: float = 0.3
@@ -137,6 +143,15 @@ class Settings:
             raise StateError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
         if self.case == 2 and self.H_Tp is None:
             raise StateError("Case 2 needs the fixed H_Tp (the Case 1 result): the paper's two-step procedure")
+        if not self.search_outputs:
+            if self.H_Tp is None or (self.case == 2) != (self.H_Tv is not None):
+                raise StateError("search_outputs=False keeps the outputs fixed: it needs H_Tp, and H_Tv in Case 2 only")
+            if not (self.search_gains or self.search_clf):
+                raise StateError("search_outputs=False leaves nothing to search: set search_gains or search_clf")
+            if self.case == 2:
+                val.matrix(self.H_Tv, (NQ, NQ), "H_Tv (the fixed Case 2 matrix)")
+        elif self.H_Tv is not None:
+            raise StateError("H_Tv is fixed only with search_outputs=False (else Case 2 searches it)")
         val.integer(self.budget, "budget (objective evaluations)", 1)
         val.integer(self.seed, "seed (cma treats 0 as 'seed from the clock')", 1)
         val.integer(self.restarts, "restarts", 1)
@@ -166,7 +181,8 @@ class Settings:
             template["clf"] = CLFParameters(self.clf_c, self.clf_weight, self.clf_nominal)
         elif self.search_clf:
             raise StateError("search_clf searches the CLF-QP's parameters: it needs controller='clf'")
-        return Parameterization(self.case, self.H_Tp, self.search_gains, tuple(template.items()), self.search_clf)
+        return Parameterization(self.case, self.H_Tp, self.search_gains, tuple(template.items()), self.search_clf,
+                                self.H_Tv, not self.search_outputs)
 
     def objective_spec(self) -> Objective:
         trial = None
@@ -208,7 +224,9 @@ class Settings:
             gains = np.r_[gains, self.clf_c, np.log10(self.clf_weight)]
         if restart > 0:
             rng = np.random.default_rng([self.seed, restart])
-            if self.case == 1:
+            if not self.search_outputs:
+                x = np.zeros(0)
+            elif self.case == 1:
                 x = rng.normal(size=NQ)
             else:
                 base = case2_start(self.H_Tp)
@@ -218,6 +236,8 @@ class Settings:
             if self.search_clf:
                 gains[-2:] = [rng.uniform(*CLF_C_RANGE), rng.uniform(*LOG_WEIGHT_RANGE)]
             return np.r_[x, gains]
+        if not self.search_outputs:
+            return gains
         if self.case == 1:  # a fixed start, independent of what the package ships as default
             return np.r_[CASE1_START, gains]
         return np.r_[case2_start(self.H_Tp), gains]
@@ -227,7 +247,7 @@ class Settings:
         correction on their own scales."""
         n = self.parameterization().n_outputs
         out = np.ones(x_start.size)
-        if self.case == 2:  # H H_Tv entries ~ 1/k: relative to their size
+        if self.case == 2 and n:  # H H_Tv entries ~ 1/k: relative to their size
             out[:n] = float(np.sqrt(np.mean(x_start[:n] ** 2)))
         if self.search_gains:
             out[n:n + 2] = [GAIN_STD[0] / self.sigma0, GAIN_STD[1] / self.sigma0]
