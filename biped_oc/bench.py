@@ -596,6 +596,13 @@ def qp_states(ctrl, states: list, cc, n: int) -> list:
     return [s for s in states if ctrl.solve(*s, c=cc).status != "io"][:n]
 
 
+def own_qp_times(ctrl, n: int, repeats: int) -> dict:
+    """:func:`qp_times` of a controller at the first ``n`` states of its own Fig. 2 walk where it
+    decides by its QP."""
+    walk, cc = fig2_states(ctrl)
+    return qp_times(ctrl, qp_states(ctrl, walk, cc, n), cc, repeats)
+
+
 def bench_qp(ctx, repeats: int, n: int = QP_STATES, cases=(1, 2), log=None) -> list[dict]:
     """Per case: the wall time of one QP of the constrained controller (``"qp"``) and of the CLF-QP
     (the same design with ``controller="clf"``), at the states of the design's Fig. 2 walk (physical
@@ -620,9 +627,7 @@ def bench_qp(ctx, repeats: int, n: int = QP_STATES, cases=(1, 2), log=None) -> l
         entry["shipped"] = {}
         for name in SHIPPED_QPS:  # the shipped families, each where its own QP decides in its own Fig. 2 walk
             if name in ctx.designs.names():
-                c = ctx.controller(case, name)
-                walk, wcc = fig2_states(c)
-                entry["shipped"][name] = qp_times(c, qp_states(c, walk, wcc, n), wcc, repeats)
+                entry["shipped"][name] = own_qp_times(ctx.controller(case, name), n, repeats)
         rows.append(entry)
     return rows
 

@@ -575,8 +575,8 @@ class Reproduction:
             out.update(results)  # the last round's are the family's
         return out
 
-    def _plan_choice(self, field: str, family: str) -> bool:
-        """Whether the plan's ``field`` asks to search ``family`` (``"search"``) or take the shipped one."""
+    def _plan_choice(self, field: str) -> bool:
+        """Whether the plan's ``field`` asks to search its family (``"search"``) or take the shipped one."""
         choice = getattr(self.plan, field)
         if choice not in ("shipped", "search"):
             from .exceptions import StateError
@@ -589,7 +589,7 @@ class Reproduction:
         "shipped"``), else the two-step searches of the ``robot`` objective of ``Plan.robot_rounds``
         (:data:`ROBOT_ROUNDS`), the first warm-started at the :data:`ROBOT_BASE` designs of this run,
         each next at the last one's (Case 2's ``H_Tp`` always the round's Case 1's)."""
-        if not self._plan_choice("robot", ROBOT_FAMILY):
+        if not self._plan_choice("robot"):
             if (got := self._shipped_family(ROBOT_FAMILY)) is not None:
                 return got
             self.log(f"  {ROBOT_FAMILY}: no shipped designs for this gait: searching them")
@@ -604,7 +604,7 @@ class Reproduction:
         :data:`CLF_START_CORRECTION`: without one the min-norm law has no monodromy) and
         :data:`CLF_START`. The shipped designs when they were made on this gait and outputs
         (``Plan.clf == "shipped"``)."""
-        if not self._plan_choice("clf", CLF_FAMILY):
+        if not self._plan_choice("clf"):
             if (got := self._shipped_family(CLF_FAMILY, base=ROBOT_FAMILY)) is not None:
                 return got
             self.log(f"  {CLF_FAMILY}: no shipped designs for this gait and these robot outputs: searching them")
@@ -624,17 +624,15 @@ class Reproduction:
         family's constrained controller and of the CLF-QP, each at the first ``states`` states of
         its own Fig. 2 walk (physical world) where it decides by its QP (:func:`biped_oc.bench.qp_times`:
         medians of ``repeats`` calls; measured while no other stage runs)."""
-        from .bench import fig2_states, qp_states, qp_times
+        from .bench import own_qp_times
         from .controller import Controller
 
         family = self.clf_designs(robot)
         ctx, solve = self.context, {}
         for case in (1, 2):
-            solve[f"case{case}"] = {}
-            for name, d in ((ROBOT_FAMILY, ctx.designs.get(ROBOT_FAMILY, case)), (CLF_FAMILY, _stage_design(family, case, CLF_FAMILY))):
-                c = Controller.from_design(ctx.robot, ctx.gait, d)
-                walk, cc = fig2_states(c)
-                solve[f"case{case}"][name] = qp_times(c, qp_states(c, walk, cc, states), cc, repeats)
+            laws = {ROBOT_FAMILY: ctx.designs.get(ROBOT_FAMILY, case), CLF_FAMILY: _stage_design(family, case, CLF_FAMILY)}
+            solve[f"case{case}"] = {name: own_qp_times(Controller.from_design(ctx.robot, ctx.gait, d), states, repeats)
+                                    for name, d in laws.items()}
         return {**family, "solve": solve}
 
     def _made(self, name: str) -> bool:
