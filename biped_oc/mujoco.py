@@ -67,12 +67,16 @@ FOOT_RADIUS = 0.002
 """Radius of the spheres that are the feet [m]: their centres are the package's point feet."""
 TIMESTEP = 2.5e-4
 """MuJoCo's time step [s] (four per 1 kHz control tick)."""
-SOLREF = (0.002, 1.0)
+SOLREF = (0.0015, 1.0)
 """MuJoCo's contact ``solref`` (time constant [s], damping ratio): critically damped and stiff,
 close to the rigid, perfectly plastic impact at this time step (MuJoCo advises a time constant
-of at least twice the step). Softer contact lets the new stance foot slide forward while it
-lands and slows the gait: on RABBIT, 0.004 s gives 4 mm and step speeds 3-4 % below this
-library's, 0.002 s 2 mm and 1-2 % (the shipped designs from the orbit, 15 steps)."""
+of at least twice the step; this is six). Softer contact lets the new stance foot slide forward
+while it lands and slows the gait. The shipped default designs from the orbit, 15 steps, the
+mean step speed of the last 10 against this library's (paper Case 1 / 2, RABBIT Case 1 / 2):
+0.003 s gives -1.2 / +1.0 / -3.1 / -2.4 %, 0.002 s -1.0 / +0.4 / -2.1 / -1.4 %, 0.0015 s
+(shipped) -0.9 / +1.2 / -1.5 / -0.8 %; stiffer still, 0.0005 s at a 0.0625 ms step, brings
+RABBIT to -0.3 / -0.1 % but the paper robot's Case 1 to -5.4 % (its step speeds jitter by
++-3 % from step to step at every stiffness)."""
 SOLIMP = (0.95, 0.99, 0.001)
 """MuJoCo's contact ``solimp`` (impedance from 0.95 to 0.99 over 1 mm of penetration)."""
 NQ_MJ = 7
