@@ -567,7 +567,9 @@ def fig2_states(ctrl, steps: int = 2) -> tuple[list, np.ndarray | None]:
 
 def qp_times(ctrl, states: list, cc, repeats: int) -> dict:
     """Wall times of a constrained controller's law and of DAQP's solve alone at ``states``
-    (see :func:`bench_qp`): medians [us] over the states (problems) of ``repeats`` calls each."""
+    (see :func:`bench_qp`): medians [us] over the states (problems) of ``repeats`` calls each.
+    The problems are the QPs the law poses there, whether or not it solves them: the CLF-QP of
+    nominal ``"zero"`` takes its minimizer in closed form where no limit binds."""
     from . import controller as ctrl_module
 
     problems, solve_qp = [], ctrl_module.solve_qp
@@ -577,9 +579,10 @@ def qp_times(ctrl, states: list, cc, repeats: int) -> dict:
         return solve_qp(*args, **kw)
 
     ctrl_module.solve_qp = capture  # one pass collects the QPs (each relaxation tried is one)
-    try:
-        for s in states:
-            ctrl.solve(*s, c=cc, check=False)
+    try:  # the QP the law poses at each state (the CLF-QP's law may take its closed form instead)
+        for rho, q, v in states:
+            a, u, _, _, _, terms = ctrl._law_with_terms(rho, q, v, cc, False)
+            ctrl._qp(rho, q, v, cc, u, terms)
     finally:
         ctrl_module.solve_qp = solve_qp
     if not problems:

@@ -50,7 +50,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from .controller import ConstrainedController
 from .design import CLFParameters, ControlLimits
 from .exceptions import StateError
-from .model import B, NU
+from .model import B, NQ, NU
 
 _INF = np.inf
 
@@ -160,9 +160,10 @@ class CLFController(ConstrainedController, family="clf"):
 
     def lyapunov(self, eta: np.ndarray) -> tuple[float, float, np.ndarray]:
         """``(V, dV/dt at Phi = 0, dV/dPhi (4,))`` at ``eta`` ``(4, r)``."""
-        Pe = np.einsum("ijk,ik->ij", self._P, eta)  # P eta, per output
-        V = float(np.sum(Pe * eta))
-        Vdot0 = float(2.0 * np.sum(Pe * np.einsum("ijk,ik->ij", self._A, eta)))
+        col = eta[:, :, None]
+        Pe = (self._P @ col)[:, :, 0]  # P eta, per output
+        V = float((Pe * eta).sum())
+        Vdot0 = 2.0 * float((Pe * (self._A @ col)[:, :, 0]).sum())
         return V, Vdot0, 2.0 * Pe[:, -1]
 
     def _gain_term(self, eta: np.ndarray) -> np.ndarray:
@@ -174,12 +175,40 @@ class CLFController(ConstrainedController, family="clf"):
 
     # ------------------------------------------------------------------ the law
     def _limit(self, rho, q, v, c, a, u, status, terms):
-        """The IO law where it satisfies the limits and the decay (nominal ``"io"``), else the QP."""
-        if self.clf.nominal == "io" and self._feasible(q, v, a, u):
-            V, Vdot0, _ = self.lyapunov(self.eta(rho, q, v, c))
-            if Vdot0 <= -self.rate * V:
-                return a, u, status
+        """The QP's minimizer: in closed form where no limit binds (nominal ``"io"``: the IO law
+        where it satisfies the decay; ``"zero"``: :meth:`_min_norm_law`), else by the QP."""
+        if self.clf.nominal == "io":
+            if self._feasible(q, v, a, u):
+                V, Vdot0, _ = self.lyapunov(self.eta(rho, q, v, c))
+                if Vdot0 <= -self.rate * V:
+                    return a, u, status
+        else:
+            terms = self._io_terms(rho, q, v, c) if terms is None else terms
+            a_mn, u_mn = self._min_norm_law(rho, q, v, c, terms)
+            if self._feasible(q, v, a_mn, u_mn):
+                return a_mn, u_mn, self.QP_STATUS
         return self._qp(rho, q, v, c, u, terms)
+
+    def _min_norm_law(self, rho, q, v, c, terms) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal ``"zero"`` without its limits: ``e^(r)`` the relaxed min-norm law
+        (:func:`min_norm`), i.e. ``Phi = e^(r) + K eta`` imposed: ``(a, u)``. Where its torque and
+        reaction are within the limits it is the QP's minimizer (a convex problem whose other
+        rows are inactive there), which the QP solver would find to its tolerance."""
+        M, h, Y, phi0 = terms[:4]
+        eta = self.eta(rho, q, v, c)
+        V, Vdot0, g = self.lyapunov(eta)
+        K = self._gain_term(eta)
+        mu = min_norm(Vdot0 + g @ K + self.rate * V, g, self.clf.weight)
+        sol = self._imposed(M, h, Y, mu + K - phi0)
+        return sol[:NQ], sol[NQ:]
+
+    def _law_batch(self, rho, q, v, c):
+        """Nominal ``"zero"`` decides at every state (its law is not the IO law's anywhere): one
+        :meth:`_law` per state, on the terms it solved with (nominal ``"io"``: the batched IO law,
+        then :meth:`_limit_batch`)."""
+        if self.clf.nominal == "io":
+            return super()._law_batch(rho, q, v, c)
+        return self._law_each(rho, q, v, c)
 
     def _limit_batch(self, rho, q, v, c, a, u, status):
         for i in range(rho.size):

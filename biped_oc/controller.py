@@ -71,6 +71,9 @@ has not landed after this many nominal step times is a fall (the robot has stall
 _DIAG = (np.arange(NU), np.arange(NU))
 _ZERO = np.zeros(NQ)
 _ZERO.flags.writeable = False
+_KKT = np.zeros((NQ + NU, NQ + NU))
+_KKT[:NQ, NQ:] = -B  # the law's matrix [[M, -B], [Y, 0]] without its M and Y blocks (copied per solve)
+_KKT.flags.writeable = False
 
 #: Quintic Hermite blend of the post-impact correction on s in [0, 1], as power-series
 #: coefficients (lowest first): H0 (value 1, slope 0, curvature 0 at s = 0) and H1 (value 0,
@@ -537,9 +540,13 @@ class Controller:
         ``(a (N, 5), u (N, 4), statuses)``. The numpy work is done once for all; outputs that
         are not batched fall back to one :meth:`_law` per state."""
         if not self.batched:
-            out = [self._law(float(r), qi, vi, c, False) for r, qi, vi in zip(rho, q, v)]
-            return np.array([o[0] for o in out]), np.array([o[1] for o in out]), [o[2] for o in out]
+            return self._law_each(rho, q, v, c)
         return self._limit_batch(rho, q, v, c, *self._io_batch(rho, q, v, c)[:3])
+
+    def _law_each(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
+        """:meth:`_law_batch` as one :meth:`_law` per state."""
+        out = [self._law(float(r), qi, vi, c, False) for r, qi, vi in zip(rho, q, v)]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out]), [o[2] for o in out]
 
     def closed_loop_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
         """The closed loop at ``N`` states at once (batched outputs, time phase): ``(a (N, 5),
@@ -632,12 +639,8 @@ class Controller:
         """:meth:`_law` and the IO terms it solved with: ``(a, u, status, cond, ref, terms)``."""
         terms = self._io_terms(rho, q, v, c)
         M, h, Y, phi0, ref = terms[:5]
-        K = np.zeros((NQ + NU, NQ + NU))
-        K[:NQ, :NQ] = M
-        K[:NQ, NQ:] = -B
-        K[NQ:, :NQ] = Y
         cond = self.decoupling_condition(Y, M) if check else float("nan")
-        sol = dgesv(K, np.concatenate((-h, -phi0)))[2]
+        sol = self._imposed(M, h, Y, -phi0)
         if (check and not cond < COND_MAX) or not math.isfinite(sol.sum()):
             raise SingularMatrixError(
                 f"decoupling matrix Y M^-1 B is singular (cond {cond:.3g}) at rho = {float(rho):.6g} s, "
@@ -645,6 +648,15 @@ class Controller:
                 cond=cond, where=f"rho={float(rho)}",
             )
         return sol[:NQ], sol[NQ:], "io", cond, ref, terms
+
+    @staticmethod
+    def _imposed(M, h, Y, target) -> np.ndarray:
+        """``(a, u)`` ``(9,)`` with ``M a + h = B u`` (eq. 1) and ``Y a = target`` (the imposed output
+        dynamics): one 9 x 9 LAPACK solve (not finite where the decoupling matrix is singular)."""
+        K = _KKT.copy()
+        K[:NQ, :NQ] = M
+        K[NQ:, :NQ] = Y
+        return dgesv(K, np.concatenate((-h, target)))[2]
 
     def torque(self, rho, q, v, c=None) -> np.ndarray:
         """Control input u, shape ``(4,)`` [N m]."""

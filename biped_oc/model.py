@@ -420,6 +420,10 @@ class Biped:
         self.leg_length = self.l_shin + self.l_thigh
         self.tangent = np.array([np.cos(self.slope), np.sin(self.slope)])
         self.normal = np.array([-np.sin(self.slope), np.cos(self.slope)])
+        # reaction(): F = G a_com - G (g_x, 0, g_z), G = m (tangent; normal) on the world (x, y, z)
+        self._reaction_map = self.total_mass * np.array([[self.tangent[0], 0.0, self.tangent[1]],
+                                                         [self.normal[0], 0.0, self.normal[1]]])
+        self._reaction_offset = self._reaction_map @ np.array([self._field[0], 0.0, self._field[1]])
         self._foot = model.getFrameId("swing_foot")
         self._free_foot = self.free_model.getFrameId("swing_foot")
         self._torso_top = model.getFrameId("torso_top")
@@ -714,12 +718,9 @@ class Biped:
 
     def reaction(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """:meth:`ground_reaction` without input checks (the controllers' and the simulation's hot path)."""
-        pin.centerOfMass(self.model, self._ws.data, q, v, a)
-        acc = self._ws.data.acom[0]
-        m, (gx, gz) = self.total_mass, self._field
-        Fx, Fz = m * (acc[0] - gx), m * (acc[2] - gz)
-        (t0, t1), (n0, n1) = self.tangent, self.normal
-        return np.array((t0 * Fx + t1 * Fz, n0 * Fx + n1 * Fz))
+        d = self._ws.data
+        pin.centerOfMass(self.model, d, q, v, a)
+        return self._reaction_map @ d.acom[0] - self._reaction_offset
 
     def energy(self, q, v) -> tuple[float, float]:
         """(kinetic, potential) energy [J]; the potential includes the COM push field."""

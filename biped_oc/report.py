@@ -621,7 +621,7 @@ def results_markdown(results: dict) -> dict[str, str]:
         f"The robot family's outputs and gait under three controllers; walks, ramps and drawn robots in the "
         f"{worlds['physical']['label']} (s* ideal: {worlds['ideal']['label']}); continuous loop, the exact model, "
         f"but for the drawn robots (the loops stage's first loop). QP solve: DAQP's median at the states of the "
-        f"design's own Fig. 2 walk where it decides by its QP.\n\n" + _md_table(CONTROLLER_HEAD, f_rows)
+        f"design's own Fig. 2 walk where it is not the IO law (the QP its law poses there).\n\n" + _md_table(CONTROLLER_HEAD, f_rows)
     ) if f_rows else "(this run compares no controllers)\n"
     return blocks
 

@@ -182,14 +182,16 @@ WALKED_BRIEF = ("paper", "robust", "physical", "robot", "robot_io", "clf")
 """The designs the default plan walks (s*, Fig. 2, ramps, loops): the paper's, the robust and
 physical families, the default and the three controllers on its outputs; ``--full`` walks every
 design (``Plan.walked = None``)."""
-LIBRARY_BRIEF = ("robot", "clf")
-"""The designs the default plan ramps with the gait library too (``--full``: :data:`LIBRARY_DESIGNS`)."""
+LIBRARY_BRIEF = ("robot",)
+"""The designs the default plan ramps with the gait library too (``--full``: :data:`LIBRARY_DESIGNS`):
+the default only (its force ramps walk all 40 steps, the run's longest walks)."""
 OBJECTIVE_LABEL = {"paper": "paper objective", "robust": "robust objective", "physical": "physical objective"}
 
 
 FULL_BUDGETS = ((1000, 6000), (1500, 6000), (1000, 3000))
 """The design searches' budgets (Case 1, Case 2) of ``--full`` for the paper, robust and physical
-objectives (the shipped designs' runs); the default plan halves them for its 6 minutes."""
+objectives (the shipped designs' runs); the default plan takes half of Case 1's and a third
+(paper, robust) or a half (physical) of Case 2's for its 6 minutes."""
 
 
 @dataclass
@@ -203,20 +205,22 @@ class Plan:
     :data:`LOOP_VARIANTS` on ``loop_robots`` robots drawn with ``loop_seed``, s* to ``loop_tol`` and
     at the extra ``loop_rates`` [Hz]; ``loop_all``: every family in every loop, with s*.
     ``clf``: ``"shipped"`` or ``"search"`` (the CLF-QP family, :data:`CLF_ROUNDS`). ``walked``: the
-    designs the walking studies walk (:data:`WALKED_BRIEF`; None: every design). The default
-    plan starts from the shipped gait and walks the brief set, sized for 6 minutes on 2 cores;
-    :meth:`full` designs the gait, searches the robot and CLF-QP families and walks everything.
+    designs the walking studies walk (:data:`WALKED_BRIEF`; None: every design). ``both_worlds``:
+    s* in both worlds for the physical-world designs too (else the ideal world's s* is measured
+    for the ideal-world designs only). The default plan starts from the shipped gait and walks
+    the brief set, s* to 0.25, sized for 6 minutes on 2 cores; :meth:`full` designs the gait,
+    searches the robot and CLF-QP families and walks everything, s* to 0.1 in both worlds.
     """
 
     gait: str = "shipped"
     gait_nodes: int = 200
-    budget_paper: tuple = (500, 3000)
-    budget_robust: tuple = (750, 3000)
+    budget_paper: tuple = (500, 2000)
+    budget_robust: tuple = (750, 2000)
     budget_physical: tuple = (500, 1500)
     restarts: int = 3
     top_k: int = 2
     basin_max: float = 6.0
-    basin_tol: float = 0.1
+    basin_tol: float = 0.25
     walk_steps: int = 15
     grid: int = 3
     grid_steps: int = 10
@@ -235,6 +239,7 @@ class Plan:
     loop_rates: tuple = ()
     loop_all: bool = False
     walked: tuple | None = WALKED_BRIEF
+    both_worlds: bool = False
 
     @classmethod
     def quick(cls) -> "Plan":
@@ -249,7 +254,8 @@ class Plan:
         """The larger run (``biped-oc reproduce --full``): the robot family searched, every loop
         variant for every design, 100 drawn robots, s* to 0.1 and more control rates."""
         return cls(gait="design", budget_paper=FULL_BUDGETS[0], budget_robust=FULL_BUDGETS[1],
-                   budget_physical=FULL_BUDGETS[2], robot="search", clf="search", walked=None, grid=7, loop_variants=len(LOOP_VARIANTS), loop_robots=100, loop_tol=0.1,
+                   budget_physical=FULL_BUDGETS[2], robot="search", clf="search", walked=None, both_worlds=True,
+                   basin_tol=0.1, grid=7, loop_variants=len(LOOP_VARIANTS), loop_robots=100, loop_tol=0.1,
                    loop_rates=(250.0, 2000.0, 4000.0), loop_all=True)
 
 
@@ -259,7 +265,8 @@ STAGE_FIELDS = {
     "gait": ("gait", "gait_nodes"),
     "designs": ("budget_paper", "budget_robust", "budget_physical", "restarts", "top_k", "basin_max", "basin_tol",
                 "walk_steps", "seed"),
-    "basins": ("basin_max", "basin_tol", "walk_steps", "grid", "grid_steps", "grid_a", "grid_b", "walked"),
+    "basins": ("basin_max", "basin_tol", "walk_steps", "grid", "grid_steps", "grid_a", "grid_b", "walked",
+               "both_worlds"),
     "robot": ("robot", "robot_rounds", "seed", "top_k", "walk_steps"),
     "clf": ("clf", "clf_rounds", "seed", "top_k", "walk_steps"),
     "convergence": ("walk_steps", "walked"),
@@ -667,7 +674,7 @@ class Reproduction:
         measured = {f"{key}_{d['settings']['world']}": d["basin"] for key, d in designs.items() if d.get("basin")}
         keys, searches = [], {}  # every (design, case, world) in report order; those still to measure
         for name in filter(self._walked, WORLD):
-            both = WORLD[name] == "ideal" or name in DESIGN_RUNS or name in COMPARED
+            both = WORLD[name] == "ideal" or (p.both_worlds and (name in DESIGN_RUNS or name in COMPARED))
             for world in (("ideal", "physical") if both else ("physical",)):
                 for case in (1, 2):
                     keys.append(key := f"{name}_case{case}_{world}")

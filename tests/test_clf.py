@@ -187,6 +187,37 @@ def test_nominal_zero_without_limits_is_the_relaxed_min_norm_law(ctx, gait, near
     assert np.array_equal(min_norm(-1.0, np.ones(4), 1.0), np.zeros(4))
 
 
+@pytest.mark.parametrize("torque", [100.0, 5.0])
+def test_nominal_zeros_closed_form_is_the_qps_minimizer_and_yields_to_it_where_a_limit_binds(ctx, gait, torque):
+    """Nominal "zero" takes the relaxed min-norm law in closed form where its torque and reaction
+    are within the limits: there DAQP's solution of the same QP is the same torque (to 1e-8);
+    where a limit binds (a 5 N m bound) the closed form's torque is out of it and the law is
+    the QP's, within the bound."""
+    from biped_oc.design import ControlLimits
+
+    d = clf_design(ctx, 2, c=1.5, weight=50.0, nominal="zero").with_(limits=ControlLimits(torque=torque))
+    c = Controller.from_design(ctx.robot, gait, d)
+    rng = np.random.default_rng(5)
+    cc = c.correction_coefficients(*gait.evaluate(0.0)[:2])
+    closed = bound = 0
+    for rho in (0.01, 0.05, 0.1, 0.2, 0.3, 0.4):
+        q, v, _ = gait.evaluate(rho)
+        q, v = q + 0.005 * rng.standard_normal(5), v + 0.05 * rng.standard_normal(5)
+        a_io, u_io, _, _, _, terms = c._law_with_terms(rho, q, v, cc, False)
+        a_mn, u_mn = c._min_norm_law(rho, q, v, cc, terms)
+        a_qp, u_qp, status = c._qp(rho, q, v, cc, u_io, terms)
+        sol = c.solve(rho, q, v, c=cc)
+        assert sol.status.startswith("clf") and status.startswith("clf")
+        if c._feasible(q, v, a_mn, u_mn):
+            np.testing.assert_allclose(u_mn, u_qp, atol=1e-8)
+            assert np.array_equal(sol.u, u_mn)
+            closed += 1
+        else:
+            assert np.array_equal(sol.u, u_qp) and np.max(np.abs(sol.u)) <= torque + 1e-9
+            bound += 1
+    assert closed >= 4 if torque == 100.0 else bound >= 2
+
+
 def test_design_entries_round_trip_and_refuse_what_does_not_belong(ctx):
     d = clf_design(ctx, 1, c=0.4, weight=200.0, nominal="zero")
     back = Design.from_dict(d.to_dict())

@@ -19,8 +19,9 @@ TINY = dict(gait="shipped", budget_paper=(16, 16), budget_robust=(16, 16), budge
             basin_max=0.5, basin_tol=0.5, walk_steps=2, grid=2, grid_steps=1, ramp_steps=2,
             robot_rounds=({"budget": (2, 2), "robot_n": 1, "robot_steps": 2},),
             clf_rounds=({"budget": (2, 2), "robot_n": 1, "robot_steps": 2},), loop_variants=2, loop_robots=2,
-            loop_rates=(250.0,), walked=None)
-"""Every design walked (``walked=None``, as ``--full``): the default plan's brief set is a subset."""
+            loop_rates=(250.0,), walked=None, both_worlds=True)
+"""Every design walked (``walked=None``, s* in both worlds, as ``--full``): the default plan's brief
+set is a subset."""
 
 
 @pytest.fixture(scope="module")
@@ -330,4 +331,5 @@ def test_the_default_plan_walks_the_brief_set_and_full_walks_everything(tmp_path
     full = Plan.full()
     assert full.walked is None and full.gait == "design" and (full.robot, full.clf) == ("search", "search")
     assert (full.budget_paper, full.budget_robust, full.budget_physical) == FULL_BUDGETS
+    assert full.both_worlds and not Plan().both_worlds and full.basin_tol < Plan().basin_tol
     assert all(Reproduction(tmp_path, full, SerialExecutor(), log=lambda *_: None)._walked(n) for n in WORLD)
