@@ -392,7 +392,7 @@ def write_report(outdir, results: dict, context, log=print, overview: bool = Fal
                       "s* (ideal)", "Fig. 2 walk (ideal)", "peak |u| [N m]"], a_rows)
     # B: ideal and physical side by side
     all_rows = design_rows(results, tuple(n for n in results.get("design_order", FAMILY_LABELS)))
-    b_rows = [f"<tr><td>{r['label']}</td><td>{r['world']}</td><td>{r['controller']}</td><td>{r['phase']}</td>"
+    b_rows = [f"<tr><td>{r['label']}</td><td>{_fmt(r['world'])}</td><td>{r['controller']}</td><td>{r['phase']}</td>"
               f"<td>{_fmt(r['Kp'])}</td><td>{_fmt(r['correction'])}</td><td>{_fmt(r['regulator'])}</td>"
               f"<td>{_fmt(r['lambda_s'], 4)}</td>"
               f"<td>{_fmt(r['s_ideal'])}</td><td><b>{_fmt(r['s_physical'])}</b></td><td>{_fmt(r['fig2'])}</td>"
@@ -401,7 +401,7 @@ def write_report(outdir, results: dict, context, log=print, overview: bool = Fal
     table_b = _table(["design", "walked in", "controller", "phase", "K_p", "correction [T]", "regulator k [s]", "lambda_s", "s* ideal",
                       "s* physical", "Fig. 2 walk", "peak |u| [N m]", "min F_n [N]", "max |F_t/F_n|"], b_rows)
     # C: ramps
-    c_rows = [f"<tr><td>{r['label']}</td><td>{r['world']}</td>{_ramp_cells(r)}</tr>"
+    c_rows = [f"<tr><td>{r['label']}</td><td>{_fmt(r['world'])}</td>{_ramp_cells(r)}</tr>"
               for r in all_rows + library_rows(results) if r["ramps"]]
     table_c = _table(["design", "world", "falls at force + [N]", "force - [N]", "slope + [deg]", "slope - [deg]"], c_rows)
     # D: time phase vs state phase
@@ -525,7 +525,7 @@ def summary_markdown(results: dict, rows: list[dict] | None = None) -> str:
     return _md_table(
         ["design", "world", "lambda_s", "s* ideal", "s* physical", "Fig. 2 walk", "peak |u| [N m]",
          "falls (force+ / force- N, slope+ / slope- deg)"],
-        [[r["label"], r["world"], _fmt(r["lambda_s"], 4), _fmt(r["s_ideal"]), _fmt(r["s_physical"]), r["fig2"],
+        [[r["label"], _fmt(r["world"]), _fmt(r["lambda_s"], 4), _fmt(r["s_ideal"]), _fmt(r["s_physical"]), r["fig2"],
           _fmt(r["peak_torque"]), " / ".join(_ramp_text(r, k) for k in RAMP_KEYS)] for r in rows + lib])
 
 
@@ -576,14 +576,14 @@ def results_markdown(results: dict) -> dict[str, str]:
     blocks["table-b"] = _md_table(
         ["design", "walked in", "controller, K_p, correction [T], regulator [s]", "phase", "lambda_s", "s* ideal",
          "s* physical", "Fig. 2 walk", "peak |u| [N m]", "least F_n [N]", "max |F_t/F_n|"],
-        [[r["label"], r["world"], f"{r['controller'].upper()}, {_fmt(r['Kp'])}, {_fmt(r['correction'], 2)}, "
+        [[r["label"], _fmt(r["world"]), f"{r['controller'].upper()}, {_fmt(r['Kp'])}, {_fmt(r['correction'], 2)}, "
           f"{_fmt(r['regulator'])}", r["phase"], _fmt(r["lambda_s"], 4), _fmt(r["s_ideal"]), _fmt(r["s_physical"]),
           _short(r["fig2"].replace("fell: ", "fell, ")), _fmt(r["peak_torque"]), _fmt(r["min_normal_force"]),
           _fmt(r["max_friction_ratio"], 2)]
          for r in rows])
     ramp_head = ["falls at force + [N]", "force - [N]", "slope + [deg]", "slope - [deg]"]
     blocks["table-c"] = _md_table(["design", "world"] + ramp_head,
-                                  [[r["label"], r["world"]] + _ramp_md(r)
+                                  [[r["label"], _fmt(r["world"])] + _ramp_md(r)
                                    for r in rows + library_rows(results) if r["ramps"]])
     by = {(r["key"], r["case"]): r for r in rows}
     blocks["table-d"] = _md_table(
