@@ -195,12 +195,17 @@ class CLFController(ConstrainedController, family="clf"):
         reaction are within the limits it is the QP's minimizer (a convex problem whose other
         rows are inactive there), which the QP solver would find to its tolerance."""
         M, h, Y, phi0 = terms[:4]
-        eta = self.eta(rho, q, v, c)
-        V, Vdot0, g = self.lyapunov(eta)
-        K = self._gain_term(eta)
-        mu = min_norm(Vdot0 + g @ K + self.rate * V, g, self.clf.weight)
+        V, Vdot0, g, K = self._decay_in_highest(self.eta(rho, q, v, c))
+        mu = min_norm(Vdot0 + self.rate * V, g, self.clf.weight)
         sol = self._imposed(M, h, Y, mu + K - phi0)
         return sol[:NQ], sol[NQ:]
+
+    def _decay_in_highest(self, eta: np.ndarray):
+        """``(V, dV/dt at e^(r) = 0, dV/de^(r) (4,), K eta (4,))``: the decay in the outputs' highest
+        derivative ``e^(r) = Phi - K eta`` (nominal ``"zero"``'s variable) instead of ``Phi``."""
+        V, Vdot0, g = self.lyapunov(eta)
+        K = self._gain_term(eta)
+        return V, Vdot0 + g @ K, g, K
 
     def _law_batch(self, rho, q, v, c):
         """Nominal ``"zero"`` decides at every state (its law is not the IO law's anywhere): one
@@ -218,10 +223,11 @@ class CLFController(ConstrainedController, family="clf"):
     def _problem(self, rho, q, v, c, terms, D, b, A, lo, hi):
         """``x = (u, delta)``: the nominal's cost, the decay row after the contact rows."""
         eta = self.eta(rho, q, v, c)
-        V, Vdot0, g = self.lyapunov(eta)
-        if self.clf.nominal == "zero":
-            b = b - self._gain_term(eta)  # D u + b is now e^(r); dV/dt = Vdot0 + g (e^(r) + K eta)
-            Vdot0 = Vdot0 + g @ self._gain_term(eta)
+        if self.clf.nominal == "zero":  # D u + b is now e^(r); dV/dt = Vdot0 + g (e^(r) + K eta)
+            V, Vdot0, g, K = self._decay_in_highest(eta)
+            b = b - K
+        else:
+            V, Vdot0, g = self.lyapunov(eta)
         n = NU + 1
         H = np.zeros((n, n))
         H[:NU, :NU] = D.T @ D

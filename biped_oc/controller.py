@@ -790,7 +790,7 @@ class ConstrainedController(Controller, family="qp"):
         return T @ Fu, T @ F0
 
     def _feasible(self, q, v, a, u) -> bool:
-        """Whether the IO law's torque and the reaction it implies are within the limits."""
+        """Whether a law's torque ``u`` and the reaction of its acceleration ``a`` are within the limits."""
         lim = self.limits
         if max(map(abs, u.tolist())) > lim.torque:  # (4 numbers: Python's max beats two numpy reductions)
             return False

@@ -424,6 +424,7 @@ class Biped:
         self._reaction_map = self.total_mass * np.array([[self.tangent[0], 0.0, self.tangent[1]],
                                                          [self.normal[0], 0.0, self.normal[1]]])
         self._reaction_offset = self._reaction_map @ np.array([self._field[0], 0.0, self._field[1]])
+        self._reaction_map.flags.writeable = self._reaction_offset.flags.writeable = False
         self._foot = model.getFrameId("swing_foot")
         self._free_foot = self.free_model.getFrameId("swing_foot")
         self._torso_top = model.getFrameId("torso_top")

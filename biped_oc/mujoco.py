@@ -326,7 +326,7 @@ IMPACT_RESET = True
 of its last reading before the landing: MuJoCo's landing is not over at the next tick."""
 IMPACT_TICKS = 3
 """... and for this many ticks it reads the impact map's velocities in place of MuJoCo's, which
-are still in the landing's transient (about 3 ms with :data:`SOLREF`)."""
+are still in the landing's transient (a few milliseconds with :data:`SOLREF`)."""
 LIFTOFF_TIME = 0.05
 """How long after a touchdown the trailing foot may stay on the ground (double support) [s]."""
 

@@ -71,7 +71,7 @@ def _s_star(results: dict, design: str, case: int, world: str):
 
 
 def design_rows(results: dict, designs) -> list[dict]:
-    """One row per (design, case): lambda_s, gains, s* in both worlds, the Fig. 2 walk, ramps."""
+    """One row per (design, case): lambda_s, gains, s* in each world it was measured in, the Fig. 2 walk, ramps."""
     from .design import DesignFile
 
     files = DesignFile.load(Path(results["gait"]["path"]).parent / "designs.json")
@@ -135,7 +135,7 @@ CONTROLLER_HEAD = ["case", "controller", "lambda_s", "s* ideal", "s* physical", 
 
 def controller_rows(results: dict) -> list[list[str]]:
     """The controllers side by side (:data:`CONTROLLER_NAMES`), one row per case and controller:
-    ``lambda_s``, s* in both worlds, the Fig. 2 walk's peak torque (physical world), the first loop
+    ``lambda_s``, s* in each world measured, the Fig. 2 walk's peak torque (physical world), the first loop
     variant's drawn robots that walked and settled, every ramp without and with the gait library
     (physical world) and the median DAQP solve of one QP (the ``clf`` stage's timing); cells as
     text (:data:`CONTROLLER_HEAD`)."""
@@ -519,7 +519,7 @@ def _design_order(results: dict) -> tuple:
 
 def summary_markdown(results: dict, rows: list[dict] | None = None) -> str:
     """The report's summary table (``table.md``): every design and its gait-library ramps, with
-    lambda_s, s* in both worlds, the Fig. 2 walk, the peak torque and where each ramp fell."""
+    lambda_s, s* in each world measured, the Fig. 2 walk, the peak torque and where each ramp fell."""
     rows = design_rows(results, _design_order(results)) if rows is None else rows
     lib = [dict(r, lambda_s=None, s_ideal=None, s_physical=None, fig2="-", peak_torque=None) for r in library_rows(results)]
     return _md_table(

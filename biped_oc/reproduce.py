@@ -148,8 +148,9 @@ WORLD = {"paper": "ideal", "robust": "ideal", "paper_state": "ideal", "robust_st
 """The world each design is walked in (for the Fig. 2 walk and the ramps)."""
 COMPARED = ("robot_io", "robot", "clf")
 """The three controllers side by side on the robot family's outputs, gait and limits (the
-paper's IO law, this library's QP, the CLF-QP): s* in both worlds, every ramp with and
-without the gait library, the drawn robots, one QP's solve time (``controllers`` in the results)."""
+paper's IO law, this library's QP, the CLF-QP): s*, every ramp, the drawn robots, one QP's solve
+time (``controllers`` in the results); s* in both worlds with ``Plan.both_worlds`` and the ramps
+with the gait library for :data:`LIBRARY_BRIEF` unless every design is walked (``--full``)."""
 ALIASES = {"default": "robot", "default_state": "physical_state"}
 """The shipped names: ``default`` is the ``robot`` family (the physical one when a run has none)."""
 RAMP_DESIGNS = ("paper", "robust", "robust_state", "physical", "physical_state", "paper_qp", "physical_lean", "robot",
@@ -206,8 +207,9 @@ class Plan:
     at the extra ``loop_rates`` [Hz]; ``loop_all``: every family in every loop, with s*.
     ``clf``: ``"shipped"`` or ``"search"`` (the CLF-QP family, :data:`CLF_ROUNDS`). ``walked``: the
     designs the walking studies walk (:data:`WALKED_BRIEF`; None: every design). ``both_worlds``:
-    s* in both worlds for the physical-world designs too (else the ideal world's s* is measured
-    for the ideal-world designs only). The default plan starts from the shipped gait and walks
+    s* in both worlds for the optimized physical-world families and the compared controllers too
+    (:data:`DESIGN_RUNS`, :data:`COMPARED`; else the ideal world's s* is measured for the
+    ideal-world designs only). The default plan starts from the shipped gait and walks
     the brief set, s* to 0.25, sized for 6 minutes on 2 cores; :meth:`full` designs the gait,
     searches the robot and CLF-QP families and walks everything, s* to 0.1 in both worlds.
     """

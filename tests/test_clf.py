@@ -187,15 +187,17 @@ def test_nominal_zero_without_limits_is_the_relaxed_min_norm_law(ctx, gait, near
     assert np.array_equal(min_norm(-1.0, np.ones(4), 1.0), np.zeros(4))
 
 
+@pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("torque", [100.0, 5.0])
-def test_nominal_zeros_closed_form_is_the_qps_minimizer_and_yields_to_it_where_a_limit_binds(ctx, gait, torque):
+def test_nominal_zeros_closed_form_is_the_qps_minimizer_and_yields_to_it_where_a_limit_binds(ctx, gait, case, torque):
     """Nominal "zero" takes the relaxed min-norm law in closed form where its torque and reaction
-    are within the limits: there DAQP's solution of the same QP is the same torque (to 1e-8);
-    where a limit binds (a 5 N m bound) the closed form's torque is out of it and the law is
-    the QP's, within the bound."""
+    are within the limits: there it meets the optimality (KKT) conditions of the problem written
+    from its definition, and DAQP's solution of the same QP is the same torque (to 1e-8); where a
+    limit binds (a 5 N m bound) the closed form's torque is out of it and the law is the QP's,
+    within the bound."""
     from biped_oc.design import ControlLimits
 
-    d = clf_design(ctx, 2, c=1.5, weight=50.0, nominal="zero").with_(limits=ControlLimits(torque=torque))
+    d = clf_design(ctx, case, c=1.5, weight=50.0, nominal="zero").with_(limits=ControlLimits(torque=torque))
     c = Controller.from_design(ctx.robot, gait, d)
     rng = np.random.default_rng(5)
     cc = c.correction_coefficients(*gait.evaluate(0.0)[:2])
@@ -211,6 +213,9 @@ def test_nominal_zeros_closed_form_is_the_qps_minimizer_and_yields_to_it_where_a
         if c._feasible(q, v, a_mn, u_mn):
             np.testing.assert_allclose(u_mn, u_qp, atol=1e-8)
             assert np.array_equal(sol.u, u_mn)
+            V, Vdot = c.decay(rho, q, v, sol.u, cc)
+            violation, kkt = _kkt_residual(c, rho, q, v, cc, sol.u, max(0.0, Vdot + c.rate * V))
+            assert violation < 1e-7 and kkt < 1e-6, (rho, violation, kkt)
             closed += 1
         else:
             assert np.array_equal(sol.u, u_qp) and np.max(np.abs(sol.u)) <= torque + 1e-9
