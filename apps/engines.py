@@ -233,7 +233,8 @@ def main(argv=None) -> int:
         key = "default_case2" if "default_case2" in out["results"] else next(iter(out["results"]))
         m = out["results"][key]
         fig = figure_engine_steps({LABELS[e]: m[e]["orbit"] for e in ENGINES}, ctx.gait,
-                                  f"{ctx.robot.name}, {key}: from the orbit, 1 kHz with one tick of delay, physical world")
+                                  f"{ctx.robot.name}, {key}: from the orbit, physical world, 1 kHz with one tick of delay on the exact "
+                                  "state, the exact model")
         path = Path(args.figure)
         save_figures({path.stem: fig}, path.parent)
     return 0
