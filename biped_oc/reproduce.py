@@ -709,6 +709,13 @@ class Reproduction:
                 npz = str(self.out / f"walk_{name}_case{case}.npz")
                 opts = WalkOptions(world=walk_options(world).world, rtol=1e-7, atol=1e-8)
                 jobs.append((name, case, RecordedWalkJob(self._controller(name, case), 1.0, p.walk_steps, npz, opts)))
+        # an earlier run's walks of designs this run does not walk would pass for this run's
+        stale = sorted(set(self.out.glob("walk_*_case[12].npz")) - {Path(j.npz) for *_, j in jobs})
+        for path in stale:
+            path.unlink()
+        if stale:
+            self.log(f"  removed {len(stale)} walks of an earlier run that this one does not make: "
+                     + ", ".join(path.name for path in stale))
         res = list(self.ex.map(recorded_walk, [j for *_, j in jobs]))
         return {"walks": [{"design": name, "case": case, "world": WORLD[name], "scale": 1.0, **r}
                           for (name, case, _), r in zip(jobs, res)]}

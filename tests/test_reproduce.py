@@ -313,6 +313,28 @@ def test_shipped_designs_carry_over_to_the_same_gait_designed_elsewhere(tmp_path
             assert {k: v for k, v in mine.items() if k != "gait_digest"} == {k: v for k, v in theirs.items() if k != "gait_digest"}
 
 
+def test_the_convergence_stage_removes_an_earlier_runs_walks_it_does_not_make(tmp_path, gait):
+    """A run in a folder where an earlier one walked other designs: the walks it makes are written,
+    the earlier run's walks of designs it does not walk are removed (they would pass for its own),
+    and no other file is touched."""
+    import shutil
+
+    from biped_oc.design import designs_dir
+
+    gait.save(tmp_path / "gait.json")
+    shutil.copy(designs_dir() / "paper.json", tmp_path / "designs.json")
+    stale, other = tmp_path / "walk_paper_qp_case1.npz", tmp_path / "walk_notes.txt"
+    stale.write_bytes(b"an earlier run's walk")
+    other.write_text("the user's")
+    logs = []
+    rep = Reproduction(tmp_path, Plan(**{**TINY, "walked": ("robot",)}), SerialExecutor(), log=logs.append)
+    walks = rep.convergence()["walks"]
+    assert [(w["design"], w["case"]) for w in walks] == [("robot", 1), ("robot", 2)]
+    assert sorted(p.name for p in tmp_path.glob("walk_*.npz")) == ["walk_robot_case1.npz", "walk_robot_case2.npz"]
+    assert not stale.exists() and other.read_text() == "the user's"
+    assert any("removed 1 walks" in m and "walk_paper_qp_case1.npz" in m for m in logs)
+
+
 def test_the_default_plan_walks_the_brief_set_and_full_walks_everything(tmp_path, gait):
     """The default plan (sized for 6 minutes) starts from the shipped gait and walks WALKED_BRIEF
     (library ramps for LIBRARY_BRIEF only); --full designs the gait, searches the robot and clf
