@@ -641,16 +641,15 @@ def format_qp(rows: list[dict]) -> list[str]:
     lines = [f"one QP of the constrained controller and of the CLF-QP ({QP_DESIGN}'s outputs and limits), at the "
              "states of its Fig. 2 walk where both decide by their QP (medians over the states)",
              f"  {'what':<34s} {'variables':>9s} {'rows':>5s} {'whole law':>11s} {'DAQP solve':>11s} {'(max)':>9s}"]
+    def line(case, what, e, tail=""):
+        return (f"  Case {case} {what:<27s} {e['variables']:9d} {e['rows']:5d} {e['law_us']:8.1f} us "
+                f"{e['solve_us']:8.1f} us {e['solve_us_max']:6.1f} us{tail}")
+
     for row in rows:
-        for name, label in (("qp", "constrained QP"), ("clf", "CLF-QP")):
-            e = row[name]
-            lines.append(f"  Case {row['case']} {label:<27s} {e['variables']:9d} {e['rows']:5d} {e['law_us']:8.1f} us "
-                         f"{e['solve_us']:8.1f} us {e['solve_us_max']:6.1f} us")
+        lines += [line(row["case"], label, row[name]) for name, label in (("qp", "constrained QP"), ("clf", "CLF-QP"))]
         lines.append(f"    ({row['states']} states)")
-        for name, e in row.get("shipped", {}).items():
-            what = f"shipped {name!r}"
-            lines.append(f"  Case {row['case']} {what:<27s} {e['variables']:9d} {e['rows']:5d} {e['law_us']:8.1f} us "
-                         f"{e['solve_us']:8.1f} us {e['solve_us_max']:6.1f} us  ({e['states']} states of its own walk)")
+        lines += [line(row["case"], f"shipped {name!r}", e, f"  ({e['states']} states of its own walk)")
+                  for name, e in row.get("shipped", {}).items()]
     return lines
 
 

@@ -76,7 +76,8 @@ mean step speed of the last 10 against this library's (paper Case 1 / 2, RABBIT 
 0.003 s gives -1.2 / +1.0 / -3.1 / -2.4 %, 0.002 s -1.0 / +0.4 / -2.1 / -1.4 %, 0.0015 s
 (shipped) -0.9 / +1.2 / -1.5 / -0.8 %; stiffer still, 0.0005 s at a 0.0625 ms step, brings
 RABBIT to -0.3 / -0.1 % but the paper robot's Case 1 to -5.4 % (its step speeds jitter by
-+-3 % from step to step at every stiffness)."""
++-3 % from step to step at every stiffness). Physical world, 1 kHz with a tick of delay on the
+exact state, the exact model; the 2 and 1.5 ms figures by ``apps/engines.py``, the others by hand."""
 SOLIMP = (0.95, 0.99, 0.001)
 """MuJoCo's contact ``solimp`` (impedance from 0.95 to 0.99 over 1 mm of penetration)."""
 NQ_MJ = 7

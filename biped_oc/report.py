@@ -133,6 +133,16 @@ CONTROLLER_HEAD = ["case", "controller", "lambda_s", "s* ideal", "s* physical", 
                    "slope + / - [deg]", "QP solve [us]"]
 
 
+def controller_caption(results: dict) -> str:
+    """What table F's cells are: world, loop and plant of its walks, and what its QP column times."""
+    worlds = results["worlds"]
+    return (f"The robot family's outputs and gait under three controllers (the IO law has no limits of its own: the "
+            f"motors saturate it); walks, ramps and drawn robots in the {worlds['physical']['label']} (s* ideal: "
+            f"{worlds['ideal']['label']}); continuous loop, the exact model, but for the drawn robots (the loops "
+            f"stage's first loop). QP solve: DAQP's median at the states of the design's own Fig. 2 walk where it is "
+            f"not the IO law (the QP its law poses there).")
+
+
 def controller_rows(results: dict) -> list[list[str]]:
     """The controllers side by side (:data:`CONTROLLER_NAMES`), one row per case and controller:
     ``lambda_s``, s* in each world measured, the Fig. 2 walk's peak torque (physical world), the first loop
@@ -482,9 +492,8 @@ its first (section search to {results['plan']['basin_tol']:g}).</p>
 <h2>Time phase against state phase</h2>{table_d}
 <h2>The controller as a robot runs it: sampled loops, sensors, drawn robots</h2>{table_e}{loop_text}
 <h2>Three controllers on the same outputs, gait and limits: the IO law, the QP, the CLF-QP</h2>{table_f}
-<p>The robot family's output function and gait under the paper's IO law, this library's constrained QP and the
-CLF-QP (its own eps, correction, decay c and relaxation weight searched by the robot objective); walks and ramps in
-the physical world; the IO law has no limits of its own (the motors saturate it).</p>
+<p>{html.escape(controller_caption(results))} The CLF-QP has its own eps, correction, decay c and relaxation weight,
+searched by the robot objective.</p>
 <h2>Animations</h2><ul>{anim_links}</ul>
 {f"<h2>Other robots</h2><ul>{others}</ul>" if others else ""}
 <h2>Figures</h2>{imgs}
@@ -617,12 +626,8 @@ def results_markdown(results: dict) -> dict[str, str]:
     else:
         blocks["table-e"] = "(this run has no loops stage)\n"
     f_rows = controller_rows(results)
-    blocks["table-f"] = (
-        f"The robot family's outputs and gait under three controllers; walks, ramps and drawn robots in the "
-        f"{worlds['physical']['label']} (s* ideal: {worlds['ideal']['label']}); continuous loop, the exact model, "
-        f"but for the drawn robots (the loops stage's first loop). QP solve: DAQP's median at the states of the "
-        f"design's own Fig. 2 walk where it is not the IO law (the QP its law poses there).\n\n" + _md_table(CONTROLLER_HEAD, f_rows)
-    ) if f_rows else "(this run compares no controllers)\n"
+    blocks["table-f"] = (controller_caption(results) + "\n\n" + _md_table(CONTROLLER_HEAD, f_rows)
+                         if f_rows else "(this run compares no controllers)\n")
     return blocks
 
 

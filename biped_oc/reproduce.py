@@ -24,8 +24,9 @@ interrupted run resumes; ``fresh=True`` recomputes):
    its own without shipped designs). Then ``clf``: the CLF-QP family on the robot family's
    outputs (its gains, decay and weight searched by the robot objective, :data:`CLF_ROUNDS`;
    shipped or searched like the robot family), and one QP's solve time of each constrained law.
-3. ``basins``: s* of every design in the ideal and the physical world (those the designs
-   stage measured are taken from its record), and basin maps.
+3. ``basins``: s* of every walked design in its world, and in the ideal one too for the
+   ideal-world designs (for the optimized physical families and :data:`COMPARED` as well with
+   ``Plan.both_worlds``; those the designs stage measured are taken from its record), and basin maps.
 4. ``convergence``: the Fig. 2 walk of every design in its world (the distance to the orbit
    per step against ``lambda_s^k``, the last two steps: Fig. 3).
 5. ``ramps``: a COM force growing 0.5 N per step, a slope growing +-1 deg per step, both
@@ -41,8 +42,9 @@ interrupted run resumes; ``fresh=True`` recomputes):
 7. the report: PNG figures, ``results.json``, ``index.html`` (with the walk animations).
 
 Stages 3-6 walk the designs of ``Plan.walked`` (every design with ``--full``) and
-compare the IO law, the QP and the CLF-QP on the robot outputs (:data:`COMPARED`: s* in both
-worlds, every ramp with and without the library, the drawn robots). They depend on the designs only and run side by side, every s* search and basin map
+compare the IO law, the QP and the CLF-QP on the robot outputs (:data:`COMPARED`: s*, every
+ramp, the drawn robots; s* in both worlds with ``Plan.both_worlds``). They depend on the
+designs only and run side by side, every s* search and basin map
 of them too (:func:`~biped_oc.studies.run_concurrently`): a search waiting for its round
 leaves the workers to the others.
 
@@ -606,7 +608,7 @@ class Reproduction:
         return self._warm_rounds(ROBOT_FAMILY, self.plan.robot_rounds, start, lambda case, d: {})
 
     def clf_designs(self, robot: dict) -> dict:
-        """The ``clf`` family: the CLF-QP (:mod:`biped_oc.clf`, nominal :data:`CLF_NOMINAL`) on the
+        """The ``clf`` family: the CLF-QP (:mod:`biped_oc.clf`, nominal ``"zero"`` of :data:`CLF_START`) on the
         run's ``robot`` outputs, its ``eps`` (``K_p``), post-impact correction, decay ``c`` and
         relaxation weight searched by the ``robot`` objective in ``Plan.clf_rounds``
         (:data:`CLF_ROUNDS`), from the robot family's gains (a correction of 0 starts at
