@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     p.add_argument("--robot", default="paper")
     p.add_argument("--design", default="default", help="a design, or several separated by commas")
     p.add_argument("--variants", default=";".join(VARIANTS),
-                   help=f"loops, separated by semicolons (default: {';'.join(VARIANTS)})")
+                   help=f"loops, separated by semicolons (default: {';'.join(VARIANTS).replace('%', '%%')})")
     p.add_argument("--robots", type=int, default=100)
     p.add_argument("--seed", type=int, default=1, help="seed of the drawn robots (default 1)")
     p.add_argument("--tol", type=float, default=0.1, help="s*: bracket width (default 0.1)")

@@ -16,6 +16,8 @@ from biped_oc.cli import build_parser, main
 from biped_oc.model import default_urdf
 from biped_oc.stability import monodromy
 
+from test_controller import APPS, load_app
+
 
 def run(capsys, *argv):
     code = main(list(argv))
@@ -287,3 +289,12 @@ def test_optimize_a_clf_family_on_the_default_outputs(capsys, tmp_path):
 def test_optimize_refuses_a_clf_search_it_cannot_make(capsys, argv, message):
     code, _, err = run(capsys, "optimize", *argv, "--budget", "2", "--no-checkpoint")
     assert code == 2 and message in err
+
+
+@pytest.mark.parametrize("app", sorted(p.stem for p in APPS.glob("*.py")))
+def test_every_app_help_exits_0(app, capsys):
+    """Each of apps/*.py prints its help (a bare '%' in a help text once made argparse raise)."""
+    with pytest.raises(SystemExit) as e:
+        load_app(app).main(["--help"])
+    assert e.value.code == 0
+    assert "usage:" in capsys.readouterr().out
