@@ -309,7 +309,7 @@ class Gait:
         """``(4, 5)``: q_d, dq_d, ddq_d, dddq_d at the phase rho [s], no checks (the hot path;
         rho must be in the gait's domain)."""
         i = min(int(rho / self._h), self._table.shape[0] - 1)
-        return (rho / self._h - i) ** self._powers @ self._table[i]
+        return ((rho / self._h - i) ** self._powers @ self._table_flat[i]).reshape(4, NQ)
 
     def actuated(self, rho, order: int = 3, right: bool = False) -> list[np.ndarray]:
         """Actuated joints q[1:] and their rho-derivatives, each ``(4,)`` or ``(N, 4)``: the Bezier

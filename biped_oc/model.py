@@ -357,10 +357,15 @@ _LOWER = np.tril_indices(NQ, -1)
 _UPPER_T = (_LOWER[1], _LOWER[0])
 
 
+_LOWER_FLAT = np.ravel_multi_index(_LOWER, (NQ, NQ))
+_UPPER_T_FLAT = np.ravel_multi_index(_UPPER_T, (NQ, NQ))
+
+
 def symmetric(M: np.ndarray) -> np.ndarray:
     """The full symmetric ``(5, 5)`` matrix from Pinocchio's upper triangle (CRBA fills only that), a new array."""
     S = np.array(M)
-    S[_LOWER] = S[_UPPER_T]
+    flat = S.ravel()  # a view: S is a new C-ordered array
+    flat[_LOWER_FLAT] = flat[_UPPER_T_FLAT]
     return S
 
 
@@ -420,11 +425,12 @@ class Biped:
         self.leg_length = self.l_shin + self.l_thigh
         self.tangent = np.array([np.cos(self.slope), np.sin(self.slope)])
         self.normal = np.array([-np.sin(self.slope), np.cos(self.slope)])
-        # reaction(): F = G a_com - G (g_x, 0, g_z), G = m (tangent; normal) on the world (x, y, z)
-        self._reaction_map = self.total_mass * np.array([[self.tangent[0], 0.0, self.tangent[1]],
-                                                         [self.normal[0], 0.0, self.normal[1]]])
-        self._reaction_offset = self._reaction_map @ np.array([self._field[0], 0.0, self._field[1]])
-        self._reaction_map.flags.writeable = self._reaction_offset.flags.writeable = False
+        # reaction(): F = G a_com - G g, G = m (tangent; normal) on the world (x, z): the hot path's
+        # floats (G's four entries, then G g), immutable
+        (tx, tz), (nx, nz), m = self.tangent.tolist(), self.normal.tolist(), self.total_mass
+        gx, gz = self._field.tolist()
+        self._reaction_coef = (m * tx, m * tz, m * nx, m * nz, m * tx * gx + m * tz * gz, m * nx * gx + m * nz * gz)
+        self._axes = (tx, tz, nx, nz)
         self._foot = model.getFrameId("swing_foot")
         self._free_foot = self.free_model.getFrameId("swing_foot")
         self._torso_top = model.getFrameId("torso_top")
@@ -616,9 +622,10 @@ class Biped:
         """``(foot along the ground, foot height, hip height)`` [m] in ground axes, from one forward
         kinematics pass (no input checks): what the simulation's event functions watch."""
         foot, hip = self._foot_and_hip(q)
-        fx, fz, hx, hz = foot[0], foot[2], hip[0], hip[2]
-        t, n = self.tangent, self.normal
-        return np.array([t[0] * fx + t[1] * fz, n[0] * fx + n[1] * fz, n[0] * hx + n[1] * hz])
+        fx, _, fz = foot.tolist()
+        hx, _, hz = hip.tolist()
+        tx, tz, nx, nz = self._axes
+        return np.array((tx * fx + tz * fz, nx * fx + nz * fz, nx * hx + nz * hz))
 
     def event_points(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World (x, z) [m] of the swing foot and the hip, stance foot at the origin, from one
@@ -721,7 +728,9 @@ class Biped:
         """:meth:`ground_reaction` without input checks (the controllers' and the simulation's hot path)."""
         d = self._ws.data
         pin.centerOfMass(self.model, d, q, v, a)
-        return self._reaction_map @ d.acom[0] - self._reaction_offset
+        ax, _, az = d.acom[0].tolist()
+        gtx, gtz, gnx, gnz, ot, on = self._reaction_coef
+        return np.array((gtx * ax + gtz * az - ot, gnx * ax + gnz * az - on))
 
     def energy(self, q, v) -> tuple[float, float]:
         """(kinetic, potential) energy [J]; the potential includes the COM push field."""

@@ -54,6 +54,7 @@ into the new ground's frame (the package's angles from the vertical are kept).
 
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -220,8 +221,8 @@ class MujocoBiped:
         ``stance`` (0: a, 1: b) on the ground."""
         (hs, ks), (hw, kw) = _LEG_DOFS[stance], _LEG_DOFS[1 - stance]
         out = []
-        for x, gamma in ((qpos, self.slope), (qvel, 0.0)):
-            out.append(np.array([x[2] + x[hs] + x[ks] - gamma, -x[ks], -x[hs], x[hw], x[kw]]))
+        for x, gamma in ((qpos.tolist(), self.slope), (qvel.tolist(), 0.0)):
+            out.append(np.array((x[2] + x[hs] + x[ks] - gamma, -x[ks], -x[hs], x[hw], x[kw])))
         return out[0], out[1]
 
     def _hip(self, q: np.ndarray, v: np.ndarray):
@@ -293,24 +294,27 @@ class MujocoBiped:
     def foot_forces(self) -> np.ndarray:
         """The ground's force on each foot ``(2, 2)`` (leg a, leg b; tangential, normal) [N] in
         the ground's frame, and whether another geom (the torso) touches the ground: ``(F, other)``."""
-        m, d = self.model, self.data
-        F = np.zeros((2, 2))
+        m, d, f6 = self.model, self.data, self._force6
+        F = [[0.0, 0.0], [0.0, 0.0]]
         other = None
         for i in range(d.ncon):
             c = d.contact[i]
             g1, g2 = c.geom1, c.geom2
             geom = g2 if g1 == self.ground else g1
-            self.mj.mj_contactForce(m, d, i, self._force6)
-            f = c.frame.reshape(3, 3).T @ self._force6[:3]  # world frame; the normal points from geom1 to geom2
-            if g1 != self.ground:
-                f = -f
-            if geom == self.foot_geoms[0]:
-                F[0] += (f[0], f[2])
-            elif geom == self.foot_geoms[1]:
-                F[1] += (f[0], f[2])
+            self.mj.mj_contactForce(m, d, i, f6)
+            # the world frame's (x, z) of the contact frame's force (rows: normal, tangents), the
+            # normal from geom1 to geom2
+            n0, n1, n2, t0, t1, t2, s0, s1, s2 = c.frame.tolist()
+            fn, ft, fs = f6[:3].tolist()
+            sign = -1.0 if g1 != self.ground else 1.0
+            fx, fz = sign * (fn * n0 + ft * t0 + fs * s0), sign * (fn * n2 + ft * t2 + fs * s2)
+            if geom in self.foot_geoms:
+                leg = F[self.foot_geoms.index(geom)]
+                leg[0] += fx
+                leg[1] += fz
             else:
                 other = m.geom(geom).name
-        return F, other
+        return np.array(F), other
 
     def foot_positions(self) -> np.ndarray:
         """The feet's centres ``(2, 2)`` (leg a, leg b; x, z) [m] in the ground's frame."""
@@ -328,6 +332,11 @@ of its last reading before the landing: MuJoCo's landing is not over at the next
 IMPACT_TICKS = 3
 """... and for this many ticks it reads the impact map's velocities in place of MuJoCo's, which
 are still in the landing's transient (a few milliseconds with :data:`SOLREF`)."""
+LANDING_WATCH = 0.01
+"""Above this height [m] of the swing foot's centre MuJoCo steps a whole tick at once: to reach the
+ground within the tick from there (1.25 ms: MuJoCo's positions are those its last step started
+from) the foot would have to fall at 8 m/s. Below it, step by step, each step's contacts
+checked for the touchdown."""
 LIFTOFF_TIME = 0.05
 """How long after a touchdown the trailing foot may stay on the ground (double support) [s]."""
 
@@ -422,6 +431,7 @@ class _MujocoWalk:
         m, d, mj = mb.model, mb.data, mb.mj
         add = ticks.rows.append
         h, n = self.h, 0
+        swing_geom = mb.foot_geoms[::-1]  # the swing foot's geom, by the stance leg
         while True:
             t = t0 + n * self.loop.dt
             x = self._state()
@@ -438,8 +448,8 @@ class _MujocoWalk:
             self.step_u.append(u)
             self.step_F.append(Fs)
             self.step_status.append(ticks.status)
-            if not self.passed and self.friction is None:  # no landing to look for: the tick at once
-                mj.mj_step(m, d, self.nsub)
+            if self.friction is None and (not self.passed or d.geom_xpos[swing_geom[self.stance], 2] > LANDING_WATCH):
+                mj.mj_step(m, d, self.nsub)  # no landing to look for within the tick: the tick at once
                 n += 1
                 continue
             for j in range(self.nsub):
@@ -456,14 +466,12 @@ class _MujocoWalk:
     def _swing_contact(self) -> bool:
         """Whether the swing foot touches the ground (after a MuJoCo step)."""
         d = self.mb.data
-        if d.ncon == 0:
-            return False
-        return bool((d.contact.geom[:d.ncon] == self.mb.foot_geoms[1 - self.stance]).any())
+        return d.ncon > 0 and self.mb.foot_geoms[1 - self.stance] in d.contact.geom.ravel().tolist()  # (ncon, 2)
 
     def _check(self, t: float) -> np.ndarray:
         """At a tick: the falls, the swing foot's lift-off and passing; the feet's forces ``(2, 2)``."""
         mb, run, d = self.mb, self.run, self.mb.data
-        if not np.isfinite(d.qpos).all() or not np.isfinite(d.qvel).all():
+        if not math.isfinite(d.qpos.sum() + d.qvel.sum()):  # (NaN and inf propagate into the sum)
             raise _Fall("MuJoCo's state is not finite", t)
         F, other = mb.foot_forces()
         if other is not None:

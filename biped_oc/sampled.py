@@ -199,7 +199,7 @@ class _Ticks:
         self.transient = self.held > 0  # a torque computed before the last landing
         self.held = max(self.held - 1, 0)
         limit = self.limit
-        if limit is not None and max(u.max(), -u.min()) > limit:
+        if limit is not None and max(map(abs, u.tolist())) > limit:  # (4 numbers: Python beats numpy here)
             u = np.clip(u, -limit, limit)
         if est is not None:
             est.applied(u)
@@ -286,7 +286,7 @@ class _Sampled:
             if self.contact and not self.transient:
                 self._check_contact(x, k1, t)
         x1 = ode.rk4(x, u, h, k1)
-        if not np.isfinite(x1).all():
+        if not math.isfinite(x1.sum()):  # (one number: NaN and inf propagate into the sum)
             raise _Fall("integrator failed: the plant's state is not finite", t + h)
         ev1 = ode.events(x1)
         if not self.passed:
@@ -388,7 +388,7 @@ class _Sampled:
 def check_reaction(F, mu: float, t: float) -> None:
     """A fall at ``t`` if the ground reaction ``F`` (tangential, normal) [N] is not a contact's:
     a normal force that is not positive, or a reaction outside the friction cone ``mu``."""
-    Ft, Fn = F
+    Ft, Fn = F.tolist()
     if not Fn > 0:
         raise _Fall(f"normal ground force <= 0 ({Fn:.4g} N): the stance foot lifts off", t)
     if abs(Ft) > mu * Fn:

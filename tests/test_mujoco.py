@@ -119,6 +119,28 @@ def test_a_short_mujoco_walk_of_the_default_design_keeps_this_librarys_step_spee
     assert res.peak_torque <= 100.0 + 1e-9
 
 
+@pytest.mark.parametrize("case", (1, 2))
+def test_whole_ticks_above_the_landing_watch_find_the_same_landings_as_step_by_step(chains, case, monkeypatch):
+    """MuJoCo steps a whole tick at once while the swing foot is above LANDING_WATCH: the same walk,
+    to the bit, as stepping every MuJoCo step after the swing foot passed (LANDING_WATCH infinite);
+    a watch below the ground (the ticks at once throughout) never finds the landing (the check can fail)."""
+    from biped_oc import mujoco as bm
+
+    robot, gait, ctrls = chains["paper"]
+    q0, v0, _ = gait.evaluate(0.0)
+
+    def walk(watch):
+        monkeypatch.setattr(bm, "LANDING_WATCH", watch)
+        return simulate(ctrls[case], q0 + E_Q, v0 + E_V, steps=3, engine="mujoco")
+
+    a, b, late = walk(bm.LANDING_WATCH), walk(np.inf), walk(-1.0)
+    assert not a.fell and len(a.steps) == len(b.steps) == 3
+    for s, r in zip(a.steps, b.steps):
+        assert s.t_impact == r.t_impact and np.array_equal(s.q_plus, r.q_plus) and np.array_equal(s.v_plus, r.v_plus)
+    assert np.array_equal(a.u, b.u)
+    assert late.fell and not late.steps
+
+
 def test_a_mujoco_walk_saves_and_loads_like_any_other(chains, tmp_path):
     _, gait, ctrls = chains["paper"]
     q0, v0, _ = gait.evaluate(0.0)

@@ -125,7 +125,7 @@ def walker(request, robot, gait):
     shipped Case 2 in the physical world, in both loops. The continuous loop's QP switches at
     event-located instants, which limits agreement to ~1e-6 at the last steps of a fall; the
     sampled loop (RK4 between ticks) is deterministic to rounding."""
-    tol = (1e-7, 1e-4) if request.param == "continuous" else (1e-9, 1e-8)
+    tol = (1e-6, 1e-4) if request.param == "continuous" else (1e-9, 1e-8)
     return Controller.from_design(robot, gait, 2), {"world": "physical", "loop": request.param}, tol
 
 
