@@ -46,8 +46,8 @@ limit, or a state that is not finite. A walk's first trailing foot may start und
 result is the same :class:`~biped_oc.simulation.SimulationResult`: the dense rows are the ticks
 (``F`` MuJoCo's ground force on the stance foot), a step's record has its landing's time,
 pre-landing state and step length (the feet's distance at the first contact) and, as its
-post-landing state, MuJoCo's state at the ``1 + IMPACT_TICKS``-th tick after the touchdown (4-5
-ms after it); the walk's last landing ends it, its transient walked with the motors held. A
+post-landing state, MuJoCo's state at the first tick at least ``1 + IMPACT_TICKS`` ticks after
+the touchdown (5-6 ms after it); the walk's last landing ends it, its transient walked with the motors held. A
 slope that changes from one step to the next turns the robot's state about the new stance foot
 into the new ground's frame (the package's angles from the vertical are kept).
 """
@@ -329,9 +329,19 @@ SLIDE_LIMIT = 0.01
 IMPACT_RESET = True
 """At the contact signal the controller starts its step (its correction) on the model's impact map
 of its last reading before the landing: MuJoCo's landing is not over at the next tick."""
-IMPACT_TICKS = 3
+IMPACT_TICKS = 4
 """... and for this many ticks it reads the impact map's velocities in place of MuJoCo's, which
-are still in the landing's transient (a few milliseconds with :data:`SOLREF`)."""
+are still in the landing's transient: on the paper robot the new stance foot's normal force
+reads 4.8 kN at the first tick after the touchdown, then 1.1 kN, 260 N, 100 N and 170 N, and is
+near the step's level (about 440 N) at the sixth (:data:`SOLREF`; the default Case 2 design's
+second landing of the Fig. 2 walk). With 4 the controller reads MuJoCo's velocities from the
+fifth tick. Chosen by ``apps/engines.py`` on the paper robot (3 / 4 / 5 ticks; the default's and
+the CLF-QP's and IO law's s* in MuJoCo): with 3, Case 2's velocity outputs read the fourth
+tick's mid-landing velocities, the IO law (``robot_io``, no contact limits) asks for the torque
+bound 4-7 ms after the touchdown, its reaction reaches the friction cone and its stance foot
+slides 1 cm within 3 steps of the Fig. 2 walk (s* 0.44 / 4.22 / 4.22, the CLF-QP's 4.00 / 4.67 /
+3.78); with 5, the default Case 1's walks from 3.3 and 4 times the Fig. 2 errors no longer
+settle within MuJoCo's 6 % band (s* 5.78 / 5.78 / 3.11)."""
 LANDING_WATCH = 0.01
 """Above this height [m] of the swing foot's centre MuJoCo steps a whole tick at once: to reach the
 ground within the tick from there (1.25 ms: MuJoCo's positions are those its last step started

@@ -141,6 +141,24 @@ def test_whole_ticks_above_the_landing_watch_find_the_same_landings_as_step_by_s
     assert late.fell and not late.steps
 
 
+def test_the_impact_maps_velocities_cover_mujocos_landing_transient(monkeypatch):
+    """The paper robot's IO law in Case 2 (``robot_io``, no contact limits) walks the Fig. 2
+    experiment in MuJoCo because the controller reads the impact map's velocities for
+    IMPACT_TICKS = 4 ticks after each touchdown; with 3 it reads MuJoCo's mid-landing velocities,
+    asks for the torque bound 4-7 ms after the touchdown and its stance foot slides 1 cm."""
+    from biped_oc import mujoco as bm
+    from biped_oc.context import Context
+
+    ctx = Context.load("paper")
+    c = ctx.controller(2, "robot_io")
+    q0, v0, _ = ctx.gait.evaluate(0.0)
+    res = simulate(c, q0 + E_Q, v0 + E_V, steps=5, engine="mujoco")
+    assert bm.IMPACT_TICKS == 4 and not res.fell, res.fall_reason
+    monkeypatch.setattr(bm, "IMPACT_TICKS", 3)
+    short = simulate(c, q0 + E_Q, v0 + E_V, steps=5, engine="mujoco")
+    assert short.fell and "slid" in short.fall_reason
+
+
 def test_a_mujoco_walk_saves_and_loads_like_any_other(chains, tmp_path):
     _, gait, ctrls = chains["paper"]
     q0, v0, _ = gait.evaluate(0.0)
