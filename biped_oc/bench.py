@@ -553,19 +553,21 @@ SHIPPED_QPS = ("robot", "clf")
 its QP: the default's constrained QP and the CLF-QP family's (the report's table F)."""
 
 
-def fig2_states(ctrl, steps: int = 2) -> tuple[list, np.ndarray | None]:
-    """The states ``(rho, q, v)`` of a controller's Fig. 2 walk (physical world, ``steps`` steps)
-    and the post-impact correction's coefficients of its first step (None without one)."""
+def fig2_states(ctrl, steps: int = 2, scale: float = 1.0) -> list:
+    """The states ``(rho, q, v, c)`` of a controller's walk from ``scale`` times the Fig. 2 errors
+    (physical world, ``steps`` steps, or to its fall), ``c`` the post-impact correction's
+    coefficients of the state's own step (None without one)."""
     from .simulation import World, simulate
-    from .studies import E_Q, E_V
+    from .studies import BASIN_START_TOLERANCE, initial_state
 
-    q0, v0, _ = ctrl.gait.evaluate(0.0)
-    res = simulate(ctrl, q0 + E_Q, v0 + E_V, steps=steps, world=World.physical())
-    cc = ctrl.correction_coefficients(res.q[0], res.v[0]) if ctrl.n_c else None
-    return [(float(r), q, v) for r, q, v in zip(res.rho, res.q, res.v)], cc
+    res = simulate(ctrl, *initial_state(ctrl.gait, scale), steps=steps, world=World.physical(),
+                   start_tolerance=BASIN_START_TOLERANCE)
+    starts = [(res.q[0], res.v[0])] + [(s.q_plus, s.v_plus) for s in res.steps]  # each step's first state
+    cs = [ctrl.correction_coefficients(q, v) if ctrl.n_c else None for q, v in starts]
+    return [(float(r), q, v, cs[k]) for r, q, v, k in zip(res.rho, res.q, res.v, res.step)]
 
 
-def qp_times(ctrl, states: list, cc, repeats: int) -> dict:
+def qp_times(ctrl, states: list, repeats: int) -> dict:
     """Wall times of a constrained controller's law and of DAQP's solve alone at ``states``
     (see :func:`bench_qp`): medians [us] over the states (problems) of ``repeats`` calls each.
     The problems are the QPs the law poses there, whether or not it solves them: the CLF-QP of
@@ -580,30 +582,41 @@ def qp_times(ctrl, states: list, cc, repeats: int) -> dict:
 
     ctrl_module.solve_qp = capture  # one pass collects the QPs (each relaxation tried is one)
     try:  # the QP the law poses at each state (the CLF-QP's law may take its closed form instead)
-        for rho, q, v in states:
+        for rho, q, v, cc in states:
             a, u, _, _, _, terms = ctrl._law_with_terms(rho, q, v, cc, False)
             ctrl._qp(rho, q, v, cc, u, terms)
     finally:
         ctrl_module.solve_qp = solve_qp
     if not problems:
         raise StateError(f"{ctrl.design.label if ctrl.design else ctrl!r} solved no QP at these {len(states)} states")
-    law = [_median_time(lambda s=s: ctrl.solve(*s, c=cc, check=False), repeats) for s in states]
+    law = [_median_time(lambda s=s: ctrl.solve(*s[:3], c=s[3], check=False), repeats) for s in states]
     solve = [_median_time(lambda p=p: solve_qp(*p[0], **p[1]), repeats) for p in problems]
     return {"law_us": 1e6 * float(np.median(law)), "solve_us": 1e6 * float(np.median(solve)),
             "solve_us_max": 1e6 * float(np.max(solve)), "variables": int(problems[0][0][0].shape[0]),
             "rows": int(problems[0][0][4].shape[0]), "states": len(states), "problems": len(problems)}
 
 
-def qp_states(ctrl, states: list, cc, n: int) -> list:
-    """The first ``n`` of ``states`` where the controller decides by its QP (not the IO law)."""
-    return [s for s in states if ctrl.solve(*s, c=cc).status != "io"][:n]
+def qp_states(ctrl, states: list, n: int) -> list:
+    """The first ``n`` of ``states`` ``(rho, q, v, c)`` where the controller decides by its QP (not the IO law)."""
+    return [s for s in states if ctrl.solve(*s[:3], c=s[3]).status != "io"][:n]
 
 
-def own_qp_times(ctrl, n: int, repeats: int) -> dict:
-    """:func:`qp_times` of a controller at the first ``n`` states of its own Fig. 2 walk where it
-    decides by its QP."""
-    walk, cc = fig2_states(ctrl)
-    return qp_times(ctrl, qp_states(ctrl, walk, cc, n), cc, repeats)
+OWN_QP_SCALES = (1.0, 2.0, 3.0, 4.0)
+"""The multiples of the Fig. 2 errors whose walks :func:`own_qp_times` tries in turn: a design whose
+post-impact correction keeps it within its limits through the Fig. 2 walk itself (the shipped
+default's) solves no QP there."""
+OWN_QP_RANGE = f"{OWN_QP_SCALES[0]:g}-{OWN_QP_SCALES[-1]:g}"
+
+
+def own_qp_times(ctrl, n: int, repeats: int) -> dict | None:
+    """:func:`qp_times` of a controller at the first ``n`` states where it decides by its QP of its
+    walk from the least of :data:`OWN_QP_SCALES` times the Fig. 2 errors that has one (``scale``);
+    None if none has (its law is the IO law's throughout them)."""
+    for scale in OWN_QP_SCALES:
+        states = qp_states(ctrl, fig2_states(ctrl, scale=scale), n)
+        if states:
+            return {**qp_times(ctrl, states, repeats), "scale": scale}
+    return None
 
 
 def bench_qp(ctx, repeats: int, n: int = QP_STATES, cases=(1, 2), log=None) -> list[dict]:
@@ -621,12 +634,12 @@ def bench_qp(ctx, repeats: int, n: int = QP_STATES, cases=(1, 2), log=None) -> l
     for case in cases:
         qp = ctx.controller(case, QP_DESIGN)
         clf = Controller.from_design(ctx.robot, ctx.gait, qp.design.with_(controller="clf", clf=CLFParameters()))
-        states, cc = fig2_states(qp)
-        states = qp_states(clf, qp_states(qp, states, cc, len(states)), cc, n)
+        states = fig2_states(qp)
+        states = qp_states(clf, qp_states(qp, states, len(states)), n)
         log(f"  QPs of Case {case} ({qp.design.label}): {len(states)} states where both QPs decide, {repeats} calls each")
         entry = {"case": case, "design": qp.design.label, "states": len(states)}
         for name, c in (("qp", qp), ("clf", clf)):
-            entry[name] = {k: v for k, v in qp_times(c, states, cc, repeats).items() if k not in ("states", "problems")}
+            entry[name] = {k: v for k, v in qp_times(c, states, repeats).items() if k not in ("states", "problems")}
         entry["shipped"] = {}
         for name in SHIPPED_QPS:  # the shipped families, each where its own QP decides in its own Fig. 2 walk
             if name in ctx.designs.names():
@@ -648,8 +661,11 @@ def format_qp(rows: list[dict]) -> list[str]:
     for row in rows:
         lines += [line(row["case"], label, row[name]) for name, label in (("qp", "constrained QP"), ("clf", "CLF-QP"))]
         lines.append(f"    ({row['states']} states)")
-        lines += [line(row["case"], f"shipped {name!r}", e, f"  ({e['states']} states of its own walk)")
-                  for name, e in row.get("shipped", {}).items()]
+        for name, e in row.get("shipped", {}).items():
+            what = f"shipped {name!r}"
+            lines.append(f"  Case {row['case']} {what}: no QP in its walks from {OWN_QP_RANGE} x the Fig. 2 errors"
+                         if e is None else
+                         line(row["case"], what, e, f"  ({e['states']} states of its walk from {e['scale']:g} x the Fig. 2 errors)"))
     return lines
 
 

@@ -135,12 +135,15 @@ CONTROLLER_HEAD = ["case", "controller", "lambda_s", "s* ideal", "s* physical", 
 
 def controller_caption(results: dict) -> str:
     """What table F's cells are: world, loop and plant of its walks, and what its QP column times."""
+    from .bench import OWN_QP_RANGE
+
     worlds = results["worlds"]
     return (f"The robot family's outputs and gait under three controllers (the IO law has no limits of its own: the "
             f"motors saturate it); walks, ramps and drawn robots in the {worlds['physical']['label']} (s* ideal: "
             f"{worlds['ideal']['label']}); continuous loop, the exact model, but for the drawn robots (the loops "
-            f"stage's first loop). QP solve: DAQP's median at the states of the design's own Fig. 2 walk where it is "
-            f"not the IO law (the QP its law poses there).")
+            f"stage's first loop). QP solve: DAQP's median at the states where it is not the IO law (the QP its law "
+            f"poses there) of the design's own walk from the least of {OWN_QP_RANGE} times the Fig. 2 errors that "
+            f"has them; '-' where none has.")
 
 
 def controller_rows(results: dict) -> list[list[str]]:

@@ -141,3 +141,19 @@ def test_bench_terrain_times_the_clearance_and_the_walks_on_it(ctx):
     assert all(w["steps"] == 1 and not w["fell"] for w in r["walks"])
     text = "\n".join(bench.format_terrain(r))
     assert "event coordinates at one state" in text and "step ends only" in text
+
+
+def test_fig2_states_carry_their_own_steps_correction(ctx):
+    """Each state of the Fig. 2 walk comes with the correction coefficients of its own step: the
+    second step's are those of the first landing's post-impact state, not the first step's."""
+    import numpy as np
+
+    from biped_oc.studies import BASIN_START_TOLERANCE, initial_state
+
+    ctrl = ctx.controller(2, "robot")
+    states = bench.fig2_states(ctrl)
+    res = simulate(ctrl, *initial_state(ctrl.gait, 1.0), steps=2, world="physical", start_tolerance=BASIN_START_TOLERANCE)
+    first, second = states[0][3], states[-1][3]
+    assert first is not None and second is not None and not np.allclose(first, second)
+    assert np.array_equal(first, ctrl.correction_coefficients(res.q[0], res.v[0]))
+    assert np.array_equal(second, ctrl.correction_coefficients(res.steps[0].q_plus, res.steps[0].v_plus))

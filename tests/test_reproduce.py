@@ -11,6 +11,7 @@ import json
 import numpy as np
 import pytest
 
+from biped_oc import bench
 from biped_oc.design import DesignFile
 from biped_oc.reproduce import DERIVED, DESIGN_RUNS, LIBRARY_DESIGNS, RAMP_DESIGNS, STAGE_FIELDS, WORLD, Plan, Reproduction
 from biped_oc.studies import SerialExecutor
@@ -99,7 +100,10 @@ def test_report_files(first_run, robot, gait):
         assert {f"{n}_case{case}_{w}" for n in COMPARED for w in ("ideal", "physical")} <= set(results["basins"]["s_star"])
         for n in ("robot", "clf"):  # one QP's solve time each, at states where it decides by its QP
             t = results["clf_family"]["solve"][f"case{case}"][n]
-            assert t["problems"] >= 1 and 0 < t["solve_us"] <= t["solve_us_max"]
+            if t is None:  # the QP family's law may be the IO law's throughout its walks (bench.OWN_QP_SCALES)
+                assert n == "robot"
+                continue
+            assert t["problems"] >= 1 and 0 < t["solve_us"] <= t["solve_us_max"] and t["scale"] in bench.OWN_QP_SCALES
     assert "Three controllers on the same outputs" in html and html.count("<td>CLF-QP</td>") == 2
     # a report folder of the user's choosing gets no overview page beside it
     assert not (out.parent / "index.html").exists()
