@@ -663,9 +663,11 @@ def format_qp(rows: list[dict]) -> list[str]:
         lines.append(f"    ({row['states']} states)")
         for name, e in row.get("shipped", {}).items():
             what = f"shipped {name!r}"
-            lines.append(f"  Case {row['case']} {what}: no QP in its walks from {OWN_QP_RANGE} x the Fig. 2 errors"
-                         if e is None else
-                         line(row["case"], what, e, f"  ({e['states']} states of its walk from {e['scale']:g} x the Fig. 2 errors)"))
+            if e is None:
+                lines.append(f"  Case {row['case']} {what}: no QP in its walks from {OWN_QP_RANGE} x the Fig. 2 errors")
+            else:
+                lines.append(line(row["case"], what, e,
+                                  f"  ({e['states']} states of its walk from {e['scale']:g} x the Fig. 2 errors)"))
     return lines
 
 

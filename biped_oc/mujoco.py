@@ -47,8 +47,8 @@ result is the same :class:`~biped_oc.simulation.SimulationResult`: the dense row
 (``F`` MuJoCo's ground force on the stance foot), a step's record has its landing's time,
 pre-landing state and step length (the feet's distance at the first contact) and, as its
 post-landing state, MuJoCo's state at the first tick at least ``1 + IMPACT_TICKS`` ticks after
-the touchdown (5-6 ms after it); the walk's last landing ends it, its transient walked with the motors held. A
-slope that changes from one step to the next turns the robot's state about the new stance foot
+the touchdown (5-6 ms after it); the walk's last landing ends it, its transient walked with the
+motors held. A slope that changes from one step to the next turns the robot's state about the new stance foot
 into the new ground's frame (the package's angles from the vertical are kept).
 """
 
@@ -334,7 +334,7 @@ IMPACT_TICKS = 4
 are still in the landing's transient: on the paper robot the new stance foot's normal force
 reads 4.8 kN at the first tick after the touchdown, then 1.1 kN, 260 N, 100 N and 170 N, and is
 near the step's level (about 440 N) at the sixth (:data:`SOLREF`; the default Case 2 design's
-second landing of the Fig. 2 walk). With 4 the controller reads MuJoCo's velocities from the
+first landing of the Fig. 2 walk). With 4 the controller reads MuJoCo's velocities from the
 fifth tick. Chosen by ``apps/engines.py`` on the paper robot (3 / 4 / 5 ticks; the default's and
 the CLF-QP's and IO law's s* in MuJoCo): with 3, Case 2's velocity outputs read the fourth
 tick's mid-landing velocities, the IO law (``robot_io``, no contact limits) asks for the torque

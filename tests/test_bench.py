@@ -157,3 +157,14 @@ def test_fig2_states_carry_their_own_steps_correction(ctx):
     assert first is not None and second is not None and not np.allclose(first, second)
     assert np.array_equal(first, ctrl.correction_coefficients(res.q[0], res.v[0]))
     assert np.array_equal(second, ctrl.correction_coefficients(res.steps[0].q_plus, res.steps[0].v_plus))
+
+
+def test_a_shipped_family_without_qp_states_is_said_so(ctx):
+    """The paper robot's Case 1 default is the IO law throughout its walks from 1-4 times the Fig. 2
+    errors: it has no QP timing (None), and part 6 says why instead of a row of numbers."""
+    assert bench.own_qp_times(ctx.controller(1, "robot"), 3, 1) is None
+    e = {"variables": 5, "rows": 4, "law_us": 2.0, "solve_us": 1.0, "solve_us_max": 1.5}
+    rows = [{"case": 1, "qp": e, "clf": e, "states": 3, "shipped": {"robot": None, "clf": {**e, "states": 3, "scale": 1.0}}}]
+    text = "\n".join(bench.format_qp(rows))
+    assert f"shipped 'robot': no QP in its walks from {bench.OWN_QP_RANGE} x" in text
+    assert "(3 states of its walk from 1 x the Fig. 2 errors)" in text
