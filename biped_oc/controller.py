@@ -577,11 +577,10 @@ class Controller:
         R = self.gait.reference_tables(rho)
         ref = Reference(rho, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
         M, h = self.robot.terms_batch(q, v)
-        K = np.zeros((n, NQ + NU, NQ + NU))
+        K = np.tile(_KKT, (n, 1, 1))
         rhs = np.empty((n, NQ + NU))
         K[:, :NQ, :NQ] = M
         rhs[:, :NQ] = -h
-        K[:, :NQ, NQ:] = -B
         K[:, NQ:, :NQ] = self.outputs.acceleration_matrix(ref, q, v)
         ders = self.outputs.derivatives(ref, q, v, 0.0 * q)
         phi0 = ders[1] + self.Kp * ders[0] if self.relative_degree == 1 else ders[2] + self.Kd * ders[1] + self.Kp * ders[0]

@@ -355,8 +355,6 @@ class _Workspace:
 
 _LOWER = np.tril_indices(NQ, -1)
 _UPPER_T = (_LOWER[1], _LOWER[0])
-
-
 _LOWER_FLAT = np.ravel_multi_index(_LOWER, (NQ, NQ))
 _UPPER_T_FLAT = np.ravel_multi_index(_UPPER_T, (NQ, NQ))
 

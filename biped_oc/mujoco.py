@@ -441,7 +441,6 @@ class _MujocoWalk:
         m, d, mj = mb.model, mb.data, mb.mj
         add = ticks.rows.append
         h, n = self.h, 0
-        swing_geom = mb.foot_geoms[::-1]  # the swing foot's geom, by the stance leg
         while True:
             t = t0 + n * self.loop.dt
             x = self._state()
@@ -458,7 +457,7 @@ class _MujocoWalk:
             self.step_u.append(u)
             self.step_F.append(Fs)
             self.step_status.append(ticks.status)
-            if self.friction is None and (not self.passed or d.geom_xpos[swing_geom[self.stance], 2] > LANDING_WATCH):
+            if self.friction is None and (not self.passed or d.geom_xpos[self._swing_geom(), 2] > LANDING_WATCH):
                 mj.mj_step(m, d, self.nsub)  # no landing to look for within the tick: the tick at once
                 n += 1
                 continue
@@ -473,10 +472,14 @@ class _MujocoWalk:
                     self._land(t + j * h, before)
             n += 1
 
+    def _swing_geom(self) -> int:
+        """The swing foot's geom id."""
+        return self.mb.foot_geoms[1 - self.stance]
+
     def _swing_contact(self) -> bool:
         """Whether the swing foot touches the ground (after a MuJoCo step)."""
         d = self.mb.data
-        return d.ncon > 0 and self.mb.foot_geoms[1 - self.stance] in d.contact.geom.ravel().tolist()  # (ncon, 2)
+        return d.ncon > 0 and self._swing_geom() in d.contact.geom.ravel().tolist()  # (ncon, 2)
 
     def _check(self, t: float) -> np.ndarray:
         """At a tick: the falls, the swing foot's lift-off and passing; the feet's forces ``(2, 2)``."""
