@@ -1,6 +1,7 @@
 """Design the gait library of a robot's shipped gait (:mod:`biped_oc.library`).
 
     python apps/gait_library.py [--robot paper] [--workers 2] [--out FILE]
+    python apps/gait_library.py --schedule [--robot paper] [--design default] [--out FILE]
 
 Designs, with the shipped gait's own request (``GaitSpec.robust()``: its speed, step length,
 clearance and landing margins; the friction ratio within ``LIBRARY_FRICTION`` of mu), a gait under each COM force of ``biped_oc.library.FORCES`` on
@@ -9,6 +10,12 @@ neighbour nearer to 0, and writes them with their design reports to
 ``biped_oc/data/gaits/<robot>_library.json`` (or ``--out``), atomically. Prints each gait's
 peak torque, least normal force, friction ratio and periodicity residual. 175 s on 2 cores for the
 paper robot.
+
+With ``--schedule`` it designs no gait: it tunes the output schedule of each named design (both
+cases) over the shipped library's slope axis (:mod:`biped_oc.optimization.schedule`: the outputs
+re-tuned where their ``lambda_s`` on a library gait exceeds the cap), prints ``lambda_s`` before
+and after at every node, and writes ``biped_oc/data/designs/<robot>_schedules.json`` (or
+``--out``). One case per worker; about a minute for the paper robot.
 """
 
 from __future__ import annotations
@@ -24,7 +31,36 @@ import numpy as np
 from biped_oc.context import Context
 from biped_oc.exceptions import BipedOCError
 from biped_oc.gait_design import GaitSpec
-from biped_oc.library import LIBRARY_FRICTION, design_library, library_path
+from biped_oc.library import LIBRARY_FRICTION, design_library, library_path, shipped_library
+from biped_oc.optimization.schedule import design_schedule
+from biped_oc.schedule import save_schedules, schedules_path
+
+
+def _schedule_task(args):
+    robot, name, case = args
+    ctx = Context.load(robot)
+    ctrl = ctx.controller(case, name)
+    lines = []
+    sched = design_schedule(ctrl, shipped_library(ctrl.gait), progress=lambda s, b, a: lines.append(
+        f"  {name} Case {case} {np.degrees(s):+5.1f} deg: lambda_s {b:.3f} -> {a:.3f}" + ("" if a == b else " (re-tuned)")))
+    return sched.to_dict(), lines
+
+
+def schedules(args) -> int:
+    """Tune and write the output schedules of the named designs (``--schedule``)."""
+    ctx = Context.load(args.robot)
+    tasks = [(args.robot, name, case) for name in args.design.split(",") for case in (1, 2)]
+    t0 = time.perf_counter()
+    from biped_oc.schedule import OutputSchedule
+
+    out = []
+    with ProcessPoolExecutor(args.workers) as pool:
+        for (robot, name, case), (rec, lines) in zip(tasks, pool.map(_schedule_task, tasks)):
+            print("\n".join(lines), flush=True)
+            out.append(OutputSchedule.from_dict(rec, ctx.controller(case, name).design))
+    path = save_schedules(args.out or schedules_path(ctx.robot), ctx.robot, shipped_library(ctx.gait), out)
+    print(f"{args.robot}: {len(out)} schedules in {time.perf_counter() - t0:.0f} s; wrote {path}")
+    return 0
 
 
 def main(argv=None) -> int:
@@ -32,7 +68,11 @@ def main(argv=None) -> int:
     p.add_argument("--robot", default="paper", help="a shipped robot (paper, rabbit)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", help="where to write the library (default: the package's data folder)")
+    p.add_argument("--schedule", action="store_true", help="tune the designs' output schedules over the shipped library")
+    p.add_argument("--design", default="default", help="with --schedule: comma-separated design names")
     args = p.parse_args(argv)
+    if args.schedule:
+        return schedules(args)
     ctx = Context.load(args.robot)
     recorded = ctx.gait.info.get("spec")
     spec = GaitSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in recorded.items()}) if recorded else GaitSpec.robust()

@@ -50,6 +50,8 @@ DOWN = (-1.0, -2.0, -3.0, -4.0, -5.0, -6.0, -8.0)
 """The heights of the single steps tried [cm], in order until the first fall at each position."""
 RAMP_RATE = 1 * DEG
 RAMP_STEPS = 40
+LIBRARY_MODES = {"off": None, "on": {}, "trend": {"predict": "trend"}, "plain": {"schedule": None}}
+"""The ``--library`` choices: the keyword arguments of ``Controller.adaptive`` (off: no library)."""
 TARGETS = {"uphill": 8.0, "downhill": -8.0, "up": 0.02, "down": -0.04, "rough": 0.9}
 
 
@@ -133,8 +135,10 @@ def main(argv=None) -> int:
     p.add_argument("--design", default="default,default_state",
                    help="designs separated by commas: shipped names or design files (FILE.json[:NAME])")
     p.add_argument("--case", type=int, nargs="+", choices=(1, 2), default=[1, 2])
-    p.add_argument("--library", nargs="+", choices=("off", "on"), default=["off", "on"],
-                   help="walk without and/or with the shipped gait library (default both)")
+    p.add_argument("--library", nargs="+", choices=tuple(LIBRARY_MODES), default=["off", "on"],
+                   help="walk without and/or with the shipped gait library: on (with the design's shipped output "
+                        "schedule), trend (the same, the next slope predicted by the trend of the last two), plain "
+                        "(the design's outputs on every reference) (default: off on)")
     p.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE",
                    help="override design fields of every design walked (Kp=60, correction=0.3, extension=polynomial, "
                         "regulator=1.0): the measured effect of one knob")
@@ -187,9 +191,9 @@ def main(argv=None) -> int:
                         continue
                     t1 = time.perf_counter()
                     c = ctx.controller(case, name, **overrides)
-                    if lib == "on":
+                    if lib != "off":
                         try:
-                            c = c.adaptive()
+                            c = c.adaptive(**LIBRARY_MODES[lib])
                         except StateError as exc:  # the state phase and the speed regulator adapt on their own
                             print(f"{key}: skipped ({exc})", file=sys.stderr)
                             continue

@@ -69,6 +69,8 @@ STATE_STEP_LIMIT = 3.0
 """With the state phase a slow step (a backward push, uphill) simply takes longer: a step that
 has not landed after this many nominal step times is a fall (the robot has stalled)."""
 _DIAG = (np.arange(NU), np.arange(NU))
+PREDICTIONS = ("last", "trend")
+"""How an adaptive controller predicts the next step's slope from what it read (:meth:`Controller.adaptive`)."""
 _ZERO = np.zeros(NQ)
 _ZERO.flags.writeable = False
 _KKT = np.zeros((NQ + NU, NQ + NU))
@@ -263,6 +265,7 @@ class Controller:
         self.design: Design | None = None
         #: the gait library the simulation picks each step's reference from (None: the gait, every step)
         self.library = None
+        self.schedule, self.predict = None, "last"  # (an adaptive controller's: see adaptive)
 
     @classmethod
     def from_design(cls, robot: Biped, gait: Gait, case=2, which: str = "default", *,
@@ -289,14 +292,24 @@ class Controller:
         c.design = design
         return c
 
-    def adaptive(self, library=None) -> "Controller":
+    def adaptive(self, library=None, schedule="shipped", predict: str = "last") -> "Controller":
         """This controller with a gait library (:mod:`biped_oc.library`; default: the robot's
         shipped one): the simulation then walks each step on the library's reference for the
         environment estimated from the step before. Time phase, no speed regulator.
 
+        Args:
+            library: a :class:`~biped_oc.library.GaitLibrary` around this controller's gait.
+            schedule: the output function per slope (:mod:`biped_oc.optimization.schedule`):
+                ``"shipped"`` (the design's shipped schedule if it has one for this library),
+                None (the design's outputs on every reference) or an ``OutputSchedule``.
+            predict: the slope a step's reference is picked for: ``"last"`` (the slope read from
+                the step before) or ``"trend"`` (that slope plus its change since the step before
+                that: exact on a constant ramp, a step's error doubled on ground that does not
+                change like one; :data:`PREDICTIONS`).
+
         Raises:
             StateError: the state phase or a speed regulator (both adapt the reference in their
-                own way), or a library around another gait."""
+                own way), a library around another gait, an unknown prediction."""
         from .library import GaitLibrary, shipped_library
 
         if self._state is not None or self.regulator is not None:
@@ -308,8 +321,27 @@ class Controller:
         if library.base.digest() != self.gait.digest():
             raise StateError(f"the library was designed around the gait {library.base.digest()}, the controller "
                              f"tracks {self.gait.digest()}")
+        if predict not in PREDICTIONS:
+            raise StateError(f"predict must be one of {PREDICTIONS}, got {predict!r}")
+        from .schedule import OutputSchedule, shipped_schedule
+
+        if isinstance(schedule, str) and schedule == "shipped":
+            schedule = shipped_schedule(self, library)
+        elif schedule is not None and not isinstance(schedule, OutputSchedule):
+            raise StateError(f"schedule must be 'shipped', None or an OutputSchedule, got {type(schedule).__name__}")
         out = copy.copy(self)
         out.library = library.with_extension(self.gait.extension)
+        out.schedule, out.predict = schedule, predict
+        return out
+
+    def for_environment(self, force: float, slope: float) -> "Controller":
+        """The controller of a step on the library's reference for ``(force [N], slope [rad])``,
+        with the schedule's outputs for that slope (an adaptive controller only)."""
+        if self.library is None:
+            raise StateError("for_environment needs a gait library (Controller.adaptive)")
+        out = self.with_gait(self.library.reference(force, slope))
+        if self.schedule is not None:
+            out.outputs = self.schedule.outputs(slope)
         return out
 
     def with_gait(self, gait: Gait) -> "Controller":

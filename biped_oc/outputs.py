@@ -178,3 +178,28 @@ class Outputs(OutputFunction):
     def from_dict(cls, d: dict) -> "Outputs":
         H_Tv = d.get("H_Tv")
         return cls(np.array(d["H_Tp"]), None if H_Tv is None else np.array(H_Tv), d.get("name", ""))
+
+
+# --------------------------------------------------------------------------- effective parameters
+def null_direction_outputs(n, name: str = "") -> Outputs:
+    """Case 1 outputs whose ``H H_Tp`` has the null direction ``n`` (5,) (any nonzero scale): the
+    closed loop depends on nothing else (:mod:`biped_oc.optimization.parameterization`)."""
+    n = np.asarray(n, dtype=float)
+    n = n / np.linalg.norm(n)
+    _, _, Vt = np.linalg.svd(n[None, :])
+    return Outputs(np.vstack([n, Vt[1:]]), None, name)
+
+
+def null_direction(out: Outputs) -> np.ndarray:
+    """The unit null direction of ``H H_Tp`` of Case 1 outputs, its largest entry positive."""
+    _, _, Vt = np.linalg.svd(out.Yp)
+    n = Vt[-1]
+    return n * np.sign(n[np.argmax(np.abs(n))])
+
+
+def velocity_row_outputs(H_Tp, Yv, name: str = "") -> Outputs:
+    """Case 2 outputs with ``H_Tp`` and ``H H_Tv = Yv`` (20 entries, rows of 5); ``H_Tv``'s first
+    row, which never matters, is ``Y_v``'s unit null vector."""
+    Yv = np.asarray(Yv, dtype=float).reshape(NU, NQ)
+    _, _, Vt = np.linalg.svd(Yv)
+    return Outputs(np.asarray(H_Tp, dtype=float), np.vstack([Vt[-1], Yv]), name)

@@ -606,7 +606,9 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
                     outputs=getattr(controller.outputs, "to_dict", lambda: repr(controller.outputs))(),
                     Kp=controller.Kp.tolist(), Kd=controller.Kd.tolist(), gait=controller.gait.digest(),
                     robot=base.identity(), plant=None if plant.is_model_of(base) else plant.to_dict(),
-                    library=None if controller.library is None else controller.library.summary())
+                    library=None if controller.library is None else dict(
+                        controller.library.summary(), predict=controller.predict,
+                        schedule=None if controller.schedule is None else controller.schedule.summary()))
     run = _Run(controller, world, plant, force_of, slope_of, hip_min, callback, float(t0),
                val.vector(stance_foot, 2, "stance_foot (x, z) [m]"), settings, terrain)
     if terrain is not None:  # before the first step's ground is read from it
@@ -633,6 +635,7 @@ class _Run:
         self.controller, self.world, self.plant = controller, world, plant
         self.force_of, self.slope_of, self.hip_min, self.callback = force_of, slope_of, hip_min, callback
         self.t, self.foot_w, self.settings, self.terrain = t0, foot_w, settings, terrain
+        self.last_slope = None  # the slope read from the step before (the "trend" prediction's)
         self.records: list[StepRecord] = []
         self.dense = {k: [] for k in _DENSE + _MEASURED}
         self.fall: _Fall | None = None
@@ -668,7 +671,7 @@ class _Run:
         if lib is None:
             return self.controller
         try:
-            return self.controller.with_gait(lib.reference(*estimate))
+            return self.controller.for_environment(*estimate)
         except BipedOCError as exc:
             raise _Fall(f"no reference for the estimated environment at step {k}: {exc}", self.t) from exc
 
@@ -721,9 +724,13 @@ class _Run:
     def estimate(self, k, rho, q, v, qm, t):
         """The environment read from step ``k``'s samples (a fall at ``t`` if it cannot be)."""
         try:
-            return estimate_environment(self.controller.robot, rho, q, v, qm)
+            force, slope = estimate_environment(self.controller.robot, rho, q, v, qm)
         except BipedOCError as exc:  # the step was walked; the next one has no reference
             raise _Fall(f"the environment could not be estimated from step {k}: {exc}", t) from exc
+        last, self.last_slope = self.last_slope, slope
+        if self.controller.predict == "trend" and last is not None:
+            slope = slope + (slope - last)  # the ramp's next step
+        return force, slope
 
     def append(self, s, t, k, foot_w, slope):
         """Dense samples ``s`` (phases from ``t``) of step ``k``."""

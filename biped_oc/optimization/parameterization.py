@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import NQ, NU
-from ..outputs import H, Outputs
+from ..outputs import H, Outputs, null_direction, null_direction_outputs, velocity_row_outputs
 
 CASE2_START_K = 20.0
 """Start of the Case 2 search, ``Y_v = Y_p / k`` [1/s]: the velocity error enters with a time
@@ -29,24 +29,17 @@ nearly unchanged at the start."""
 
 def case1_outputs(x, name: str = "") -> Outputs:
     """Case 1 outputs from a null direction ``x`` (5,) of ``H H_Tp`` (any nonzero scale)."""
-    n = np.asarray(x, dtype=float)
-    n = n / np.linalg.norm(n)
-    _, _, Vt = np.linalg.svd(n[None, :])
-    return Outputs(np.vstack([n, Vt[1:]]), None, name)
+    return null_direction_outputs(x, name)
 
 
 def case1_parameters(out: Outputs) -> np.ndarray:
     """The unit null direction of ``H H_Tp`` (inverse of :func:`case1_outputs` up to sign)."""
-    _, _, Vt = np.linalg.svd(out.Yp)
-    n = Vt[-1]
-    return n * np.sign(n[np.argmax(np.abs(n))])
+    return null_direction(out)
 
 
 def case2_outputs(H_Tp, x, name: str = "") -> Outputs:
     """Case 2 outputs with fixed ``H_Tp`` and ``H H_Tv = x.reshape(4, 5)``."""
-    Yv = np.asarray(x, dtype=float).reshape(NU, NQ)
-    _, _, Vt = np.linalg.svd(Yv)
-    return Outputs(H_Tp, np.vstack([Vt[-1], Yv]), name)
+    return velocity_row_outputs(H_Tp, x, name)
 
 
 def case2_start(H_Tp, k: float = CASE2_START_K) -> np.ndarray:
