@@ -13,13 +13,15 @@ If the three fall at the same value, neither the torque bound nor friction is th
 fall belongs to the gait and the outputs (README, table C). Every walk is one process-pool task.
 
 With ``--library`` each world's controller walks on the shipped gait library's reference for
-the force and slope estimated from the step before (:mod:`biped_oc.library`).
+the force and slope estimated from the step before (:mod:`biped_oc.library`), with the design's
+shipped output schedule (:mod:`biped_oc.schedule`); ``--predict trend`` picks each step's slope
+by the steady trend of the slopes read (``Controller.adaptive(predict="trend")``).
 
 With ``--control-rate HZ`` (and ``--delay TICKS``, default 1) every walk runs in a sampled loop
 (:mod:`biped_oc.sampled`) instead of the continuous one.
 
 Run: ``python apps/ramp_limits.py [--design physical] [--case 2] [--kind force] [--rate -0.5]
-[--regulator K] [--library] [--control-rate 1000 --delay 1] [--steps 40] [--workers 2]`` (paper robot;
+[--regulator K] [--library [--predict trend]] [--control-rate 1000 --delay 1] [--steps 40] [--workers 2]`` (paper robot;
 about a minute).
 """
 
@@ -57,6 +59,8 @@ def main(argv=None) -> int:
     p.add_argument("--rate", type=float, default=-0.5, help="growth per step: N (force) or deg (slope); default -0.5")
     p.add_argument("--regulator", type=float, default=None, help="override the design's speed-regulator gain [s]")
     p.add_argument("--library", action="store_true", help="walk on the shipped gait library (biped_oc.library)")
+    p.add_argument("--predict", choices=("last", "trend"), default="last",
+                   help="with --library: the slope of the step before, or its steady trend (default last)")
     p.add_argument("--control-rate", type=float, default=None, metavar="HZ",
                    help="run the controller sampled at this rate [Hz] (default: the continuous loop)")
     p.add_argument("--delay", type=int, default=1, help="ticks of delay of the sampled loop (default 1)")
@@ -72,7 +76,7 @@ def main(argv=None) -> int:
     runs = worlds(ctx, args.design, args.case, args.regulator)
     try:
         loop = Loop.continuous() if args.control_rate is None else Loop.sampled(args.control_rate, args.delay)
-        jobs = [RampJob(c.adaptive() if args.library else c, args.kind, rate, args.steps,
+        jobs = [RampJob(c.adaptive(predict=args.predict) if args.library else c, args.kind, rate, args.steps,
                         WalkOptions(world=w, rtol=1e-7, atol=1e-8, start_tolerance=0.03, loop=loop))
                 for c, w in runs.values()]
     except BipedOCError as exc:

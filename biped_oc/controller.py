@@ -304,8 +304,8 @@ class Controller:
                 None (the design's outputs on every reference) or an ``OutputSchedule``.
             predict: the slope a step's reference is picked for: ``"last"`` (the slope read from
                 the step before) or ``"trend"`` (that slope plus its change since the step before
-                that: exact on a constant ramp, a step's error doubled on ground that does not
-                change like one; :data:`PREDICTIONS`).
+                that when the change is steady, as on a ramp: exact on a constant one;
+                :func:`biped_oc.simulation.trend_prediction`; :data:`PREDICTIONS`).
 
         Raises:
             StateError: the state phase or a speed regulator (both adapt the reference in their

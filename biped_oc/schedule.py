@@ -2,16 +2,17 @@
 
 Beyond the paper. The gait library (:mod:`biped_oc.library`) gives each step a reference
 designed for the slope read from the step before, but the design's output function was
-optimized for the flat gait only, and on the library's uphill gaits its orbits are unstable:
-the shipped Case 1 ``default``'s ``lambda_s`` is 1.49 on the +4 deg gait, 2.94 at +6, 5.03 at +8
-(Case 2: 0.60, 2.30, 4.47). Started on its own orbit, on its own slope, the +8 deg gait's
-errors grow 4.5 times per step and the robot falls within 14 steps, whatever the estimate.
+optimized for the flat gait only, and on the library's steep gaits its orbits are unstable:
+the paper robot's Case 1 ``default`` has ``lambda_s`` 1.49 on the +4 deg gait, 2.94 at +6, 5.03
+at +8 (Case 2: 0.60, 2.30, 4.47), RABBIT's 1.38 / 1.27 at -6 deg and 2.38 / 2.36 at -10 (Case 1 /
+2). Started on its own orbit, on its own slope, the paper's +8 deg gait's errors grow 4.5 times
+per step and the robot falls within 14 steps, whatever the estimate.
 
 The schedule keeps the design's output function wherever its ``lambda_s`` on a library gait is
 at most :data:`CAP`, and elsewhere replaces it by the nearest one (in the design's effective
 parameters, :mod:`~biped_oc.optimization.parameterization`) whose ``lambda_s`` there is at
-most ``CAP``: a Nelder-Mead search on ``|x - x_0|^2 / |x_0|^2 + 10 max(0, lambda_s - CAP + 0.02)``,
-each node started from its tuned neighbour nearer to 0. The gains, the correction, the
+most ``CAP`` (:func:`biped_oc.optimization.schedule.design_schedule`: a Nelder-Mead search on
+``|x - x_0|^2 / |x_0|^2 + 10 max(0, lambda_s - CAP + 0.02)``, each node started from its tuned neighbour nearer to 0). The gains, the correction, the
 controller family and its limits stay the design's. A step on the library's reference for the
 slope ``gamma`` takes the parameters interpolated linearly between the two nearest nodes
 (clamped at the ends), as the reference is; at slope 0 they are the design's own, so the
@@ -90,7 +91,7 @@ class OutputSchedule:
             raise StateError("a schedule's parameters must be finite")
         if design.case == 1:  # one sign for every direction: the interpolation never crosses 0
             self.params = self.params / np.linalg.norm(self.params, axis=1, keepdims=True)
-            self.params *= np.sign(self.params @ x0)[:, None]
+            self.params *= np.where(self.params @ x0 < 0.0, -1.0, 1.0)[:, None]
         self._cache: dict = {}
 
     def parameters(self, slope: float) -> np.ndarray:

@@ -626,6 +626,22 @@ def simulate(controller: Controller, q0, v0, steps: int = 15, *, world: World | 
     return run.result()
 
 
+TREND_TOLERANCE = np.radians(0.25)
+"""The ``"trend"`` prediction extrapolates only a steady change: the last two changes of the slope
+read agree within this [rad]."""
+
+
+def trend_prediction(read: list) -> float:
+    """The next step's slope [rad] from the slopes read so far (the last one last): the last one
+    plus its change since the one before when that change is steady (the two last changes agree
+    within :data:`TREND_TOLERANCE`: a ramp, exact on a constant one); the last one otherwise (a
+    single step, rough ground: a change that does not continue)."""
+    if len(read) < 3:
+        return read[-1]
+    d1, d0 = read[-1] - read[-2], read[-2] - read[-3]
+    return read[-1] + d1 if abs(d1 - d0) <= TREND_TOLERANCE else read[-1]
+
+
 class _Run:
     """What both loops share while they walk: the environments' plants, the step records, the
     dense samples and the fall (the sampled loop, :mod:`biped_oc.sampled`, uses it too)."""
@@ -635,7 +651,7 @@ class _Run:
         self.controller, self.world, self.plant = controller, world, plant
         self.force_of, self.slope_of, self.hip_min, self.callback = force_of, slope_of, hip_min, callback
         self.t, self.foot_w, self.settings, self.terrain = t0, foot_w, settings, terrain
-        self.last_slope = None  # the slope read from the step before (the "trend" prediction's)
+        self.slopes_read: list = []  # the slope read from each step so far (the "trend" prediction's)
         self.records: list[StepRecord] = []
         self.dense = {k: [] for k in _DENSE + _MEASURED}
         self.fall: _Fall | None = None
@@ -727,9 +743,9 @@ class _Run:
             force, slope = estimate_environment(self.controller.robot, rho, q, v, qm)
         except BipedOCError as exc:  # the step was walked; the next one has no reference
             raise _Fall(f"the environment could not be estimated from step {k}: {exc}", t) from exc
-        last, self.last_slope = self.last_slope, slope
-        if self.controller.predict == "trend" and last is not None:
-            slope = slope + (slope - last)  # the ramp's next step
+        self.slopes_read.append(slope)
+        if self.controller.predict == "trend":
+            slope = trend_prediction(self.slopes_read)
         return force, slope
 
     def append(self, s, t, k, foot_w, slope):

@@ -101,9 +101,10 @@ def test_trend_prediction_extrapolates_the_slope(ctx):
     last = simulate(c.adaptive(), q0, v0, steps=5, world="physical", slope=ramp)
     trend = simulate(c.adaptive(predict="trend"), q0, v0, steps=5, world="physical", slope=ramp)
     est_last = [s.estimate[1] / DEG for s in last.steps[1:]]
-    est_trend = [s.estimate[1] / DEG for s in trend.steps[2:]]
+    est_trend = [s.estimate[1] / DEG for s in trend.steps[1:]]
     assert np.allclose(est_last, [-k for k in range(1, 5)], atol=1e-6)
-    assert np.allclose(est_trend, [-k for k in range(3, 6)], atol=1e-6)
+    # steps 1 and 2 read 1 and 2 deg (one change only: no trend yet), then 4 and 5: the ramp's own
+    assert np.allclose(est_trend, [-1, -2, -4, -5], atol=1e-6)
     assert trend.settings["library"]["predict"] == "trend" and last.settings["library"]["predict"] == "last"
     assert last.settings["library"]["schedule"]["case"] == 2
 
@@ -165,3 +166,26 @@ def test_design_schedule_tunes_only_what_exceeds_the_cap(ctx):
     x0 = design_parameters(c.design)
     assert 0 < np.linalg.norm(sched.params[1] - x0) < 0.3
     assert np.allclose(parameter_outputs(c.design, sched.params[0]).Yp @ np.zeros(5), 0)
+
+
+def test_trend_prediction_extrapolates_only_a_steady_change():
+    from biped_oc.simulation import TREND_TOLERANCE, trend_prediction
+
+    assert trend_prediction([0.02]) == 0.02 and trend_prediction([0.0, 0.02]) == 0.02
+    assert trend_prediction([0.0, 0.01, 0.02]) == pytest.approx(0.03)  # a ramp
+    assert trend_prediction([0.0, 0.0, -0.05]) == -0.05  # a single step read as a slope: not continued
+    assert trend_prediction([0.0, -0.05, 0.0]) == 0.0  # and back
+    d = TREND_TOLERANCE
+    assert trend_prediction([0.0, 0.01, 0.02 + 0.9 * d]) == pytest.approx(0.03 + 1.8 * d)
+    assert trend_prediction([0.0, 0.01, 0.02 + 1.1 * d]) == 0.02 + 1.1 * d
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_rabbits_schedule_stabilizes_its_downhill_gaits(case):
+    """RABBIT's default is unstable on the library's downhill gaits; its shipped schedule is not."""
+    c = Context.load("rabbit").controller(case, "default")
+    ad = c.adaptive()
+    s, g = _node(ad.library, -10)
+    assert monodromy(on_gait(c, g)).lambda_s > 2.0
+    assert monodromy(with_outputs(on_gait(c, g), ad.schedule.outputs(s))).lambda_s <= CAP + 1e-6
+    assert -10 * DEG in [round(x / DEG) * DEG for x in ad.schedule.tuned()]
