@@ -151,10 +151,13 @@ def test_bad_input(ctx, tmp_path, monkeypatch):
         shipped_schedule(c, lib)
 
 
-def test_design_schedule_tunes_only_what_exceeds_the_cap(ctx):
-    """A schedule tuned afresh on a two-node library (0 and +4 deg, Case 1): the +4 deg node is
-    re-tuned below the cap, near the design's parameters."""
+def test_design_schedule_tunes_only_what_exceeds_the_cap(ctx, monkeypatch):
+    """A schedule tuned afresh on a two-node library (0 and +4 deg, Case 1; 150 evaluations, a
+    quarter of the shipped tuning's budget): the +4 deg node is re-tuned below the cap, near the
+    design's parameters."""
     from biped_oc.library import GaitLibrary
+
+    monkeypatch.setattr("biped_oc.optimization.schedule._MAX_EVALUATIONS", {1: 150, 2: 2000})
 
     c = ctx.controller(1, "default")
     full = c.adaptive().library
