@@ -15,16 +15,19 @@ With ``--schedule`` it designs no gait: it tunes the output schedule of each nam
 cases) over the shipped library's slope axis (:mod:`biped_oc.optimization.schedule`: the outputs
 re-tuned where their ``lambda_s`` on a library gait exceeds the cap), prints ``lambda_s`` before
 and after at every node, and writes ``biped_oc/data/designs/<robot>_schedules.json`` (or
-``--out``). One case per worker; about a minute for the paper robot.
+``--out``; the file's schedules of other designs are kept). One case per worker; 155 s for the
+paper robot, 115 s for RABBIT on 2 cores.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from dataclasses import replace
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
@@ -46,6 +49,22 @@ def _schedule_task(args):
     return sched.to_dict(), lines
 
 
+def _other_schedules(path, lib, replaced: set, ctx) -> list:
+    """The schedules an existing file holds for designs other than ``replaced`` (same library), to keep."""
+    from biped_oc.schedule import FORMAT, OutputSchedule, library_digest
+
+    if not path.is_file():
+        return []
+    rec = json.loads(path.read_text())
+    if rec.get("format") != FORMAT or rec.get("library") != library_digest(lib):
+        return []
+    kept = []
+    for d in rec.get("schedules", []):
+        if (d["design"], d["case"]) not in replaced:
+            kept.append(OutputSchedule.from_dict(d, ctx.designs.get(d["design"], d["case"]), source=str(path)))
+    return kept
+
+
 def schedules(args) -> int:
     """Tune and write the output schedules of the named designs (``--schedule``)."""
     ctx = Context.load(args.robot)
@@ -58,7 +77,12 @@ def schedules(args) -> int:
         for (robot, name, case), (rec, lines) in zip(tasks, pool.map(_schedule_task, tasks)):
             print("\n".join(lines), flush=True)
             out.append(OutputSchedule.from_dict(rec, ctx.controller(case, name).design))
-    path = save_schedules(args.out or schedules_path(ctx.robot), ctx.robot, shipped_library(ctx.gait), out)
+    path = Path(args.out) if args.out else schedules_path(ctx.robot)
+    lib = shipped_library(ctx.gait)
+    kept = _other_schedules(path, lib, {(s.design.name, s.design.case) for s in out}, ctx)
+    path = save_schedules(path, ctx.robot, lib, kept + out)
+    if kept:
+        print(f"kept the file's {len(kept)} other schedules ({', '.join(f'{s.design.name} Case {s.design.case}' for s in kept)})")
     print(f"{args.robot}: {len(out)} schedules in {time.perf_counter() - t0:.0f} s; wrote {path}")
     return 0
 

@@ -67,6 +67,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=40)
     p.add_argument("--workers", type=int, default=2)
     args = p.parse_args(argv)
+    if args.predict != "last" and not args.library:
+        p.error("--predict chooses how the gait library picks a step's slope: it needs --library")
     ctx = Context.load("paper")
     if ctx.design(args.case, args.design).controller != "qp":
         print(f"error: design {args.design!r} uses the IO law; this study varies the constrained controller's limits "

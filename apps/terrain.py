@@ -52,6 +52,9 @@ RAMP_RATE = 1 * DEG
 RAMP_STEPS = 40
 LIBRARY_MODES = {"off": None, "on": {}, "trend": {"predict": "trend"}, "plain": {"schedule": None}}
 """The ``--library`` choices: the keyword arguments of ``Controller.adaptive`` (off: no library)."""
+LIBRARY_MODES_VERSION = 2
+"""Recorded in the study: ``on`` walks with the output schedule since version 2 (a file of an
+earlier version is not resumed)."""
 TARGETS = {"uphill": 8.0, "downhill": -8.0, "up": 0.02, "down": -0.04, "rough": 0.9}
 
 
@@ -176,7 +179,7 @@ def main(argv=None) -> int:
     out = {"robot": ctx.robot.identity(), "options": _options(args.rate, args.delay).label(), "versions": versions(),
            "study": {"rate": args.rate, "delay": args.delay, "up_cm": args.up, "down_cm": args.down, "positions": args.positions, "step_steps": args.step_steps,
                      "ramp_rate_deg": 1.0, "ramp_steps": args.ramp_steps, "seeds": args.seeds,
-                     "rough_steps": args.rough_steps}, "results": {}}
+                     "rough_steps": args.rough_steps, "library_modes": LIBRARY_MODES_VERSION}, "results": {}}
     if args.resume and args.json and Path(args.json).is_file():
         old = json.loads(Path(args.json).read_text())
         if old.get("robot") == out["robot"] and old.get("study") == json.loads(json.dumps(out["study"])):

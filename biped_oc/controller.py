@@ -299,7 +299,7 @@ class Controller:
 
         Args:
             library: a :class:`~biped_oc.library.GaitLibrary` around this controller's gait.
-            schedule: the output function per slope (:mod:`biped_oc.optimization.schedule`):
+            schedule: the output function per slope (:mod:`biped_oc.schedule`):
                 ``"shipped"`` (the design's shipped schedule if it has one for this library),
                 None (the design's outputs on every reference) or an ``OutputSchedule``.
             predict: the slope a step's reference is picked for: ``"last"`` (the slope read from
@@ -323,12 +323,17 @@ class Controller:
                              f"tracks {self.gait.digest()}")
         if predict not in PREDICTIONS:
             raise StateError(f"predict must be one of {PREDICTIONS}, got {predict!r}")
-        from .schedule import OutputSchedule, shipped_schedule
+        from .schedule import OutputSchedule, design_digest, shipped_schedule
 
         if isinstance(schedule, str) and schedule == "shipped":
             schedule = shipped_schedule(self, library)
         elif schedule is not None and not isinstance(schedule, OutputSchedule):
             raise StateError(f"schedule must be 'shipped', None or an OutputSchedule, got {type(schedule).__name__}")
+        elif schedule is not None and (self.design is None or design_digest(schedule.design) != design_digest(self.design)):
+            raise StateError(f"the schedule was tuned for the design {schedule.design.name!r} Case {schedule.design.case} "
+                             f"({design_digest(schedule.design)}), not for this controller's "
+                             + ("(none)" if self.design is None else f"{self.design.name!r} Case {self.design.case} "
+                                                                   f"({design_digest(self.design)})"))
         out = copy.copy(self)
         out.library = library.with_extension(self.gait.extension)
         out.schedule, out.predict = schedule, predict
@@ -341,7 +346,9 @@ class Controller:
             raise StateError("for_environment needs a gait library (Controller.adaptive)")
         out = self.with_gait(self.library.reference(force, slope))
         if self.schedule is not None:
-            out.outputs = self.schedule.outputs(slope)
+            from .schedule import with_outputs
+
+            out = with_outputs(out, self.schedule.outputs(slope))
         return out
 
     def with_gait(self, gait: Gait) -> "Controller":

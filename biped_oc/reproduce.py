@@ -343,7 +343,7 @@ class Reproduction:
                               "digest": self._designs_digest()}
         if name == "ramps":
             key["library"] = {"designs": list(LIBRARY_DESIGNS), "brief": list(LIBRARY_BRIEF),
-                              "digest": _library_digest(self.robot)}
+                              "digest": _library_digest(self.robot), "schedules": _schedules_digest(self.robot)}
         if name == "loops":
             key["loops"] = json.loads(json.dumps({"variants": LOOP_VARIANTS, "designs": LOOP_DESIGNS, "brief": LOOP_BRIEF}))
         return key
@@ -805,6 +805,14 @@ def _library_digest(robot: Biped) -> str | None:
     from .library import library_path
 
     path = library_path(robot)
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+
+
+def _schedules_digest(robot: Biped) -> str | None:
+    """SHA-256 of the robot's shipped output schedules (:mod:`biped_oc.schedule`; None: it has none)."""
+    from .schedule import schedules_path
+
+    path = schedules_path(robot)
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 

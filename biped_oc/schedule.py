@@ -90,8 +90,16 @@ class OutputSchedule:
         if not np.all(np.isfinite(self.params)):
             raise StateError("a schedule's parameters must be finite")
         if design.case == 1:  # one sign for every direction: the interpolation never crosses 0
-            self.params = self.params / np.linalg.norm(self.params, axis=1, keepdims=True)
+            norms = np.linalg.norm(self.params, axis=1, keepdims=True)
+            if not np.all(norms > 0):
+                raise StateError("a Case 1 schedule's null directions must be nonzero")
+            self.params = self.params / norms
             self.params *= np.where(self.params @ x0 < 0.0, -1.0, 1.0)[:, None]
+        self._x0 = x0
+        i0 = int(np.flatnonzero(self.slopes == 0.0)[0])
+        if not np.allclose(self.params[i0], x0, rtol=0, atol=1e-12):
+            raise StateError("a schedule's parameters at slope 0 must be the design's own (the nominal orbit's outputs)")
+        self.params.flags.writeable = False
         self._cache: dict = {}
 
     def parameters(self, slope: float) -> np.ndarray:
@@ -103,18 +111,22 @@ class OutputSchedule:
 
     def outputs(self, slope: float) -> Outputs:
         """The output function of a step on the library's reference for ``slope`` [rad]."""
+        if not math.isfinite(slope):
+            raise StateError(f"slope must be finite, got {slope!r}")
         key = float(min(max(float(slope), self.slopes[0]), self.slopes[-1]))
-        if key not in self._cache:
+        out = self._cache.get(key)
+        if out is None:
+            x = self.parameters(key)
+            # where the parameters are the design's (slope 0, or between untuned nodes): its own outputs
+            out = self.design.outputs() if np.allclose(x, self._x0, rtol=0, atol=1e-12) else parameter_outputs(self.design, x)
             if len(self._cache) >= 16:
-                self._cache.pop(next(iter(self._cache)))
-            self._cache[key] = parameter_outputs(self.design, self.parameters(key))
-        return self._cache[key]
+                self._cache.pop(next(iter(self._cache), None), None)
+            self._cache[key] = out
+        return out
 
     def tuned(self) -> list[float]:
         """The nodes [rad] whose parameters are not the design's."""
-        x0 = design_parameters(self.design)
-        x0 = x0 / np.linalg.norm(x0) if self.design.case == 1 else x0
-        return [float(s) for s, x in zip(self.slopes, self.params) if not np.allclose(x, x0, rtol=0, atol=1e-12)]
+        return [float(s) for s, x in zip(self.slopes, self.params) if not np.allclose(x, self._x0, rtol=0, atol=1e-12)]
 
     def summary(self) -> dict:
         """What a result file records: the design, the nodes [deg] re-tuned and their ``lambda_s``."""
@@ -135,16 +147,15 @@ class OutputSchedule:
                 raise FileFormatError(f"{source} was tuned for another {d['design']!r} Case {d['case']} design "
                                       f"({d['design_digest']}), not for {design_digest(design)}")
             return cls(design, d["slopes"], d["params"], d.get("info"))
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, StateError) as exc:
             raise FileFormatError(f"{source} is incomplete or malformed ({type(exc).__name__}: {exc})") from exc
 
 
 def design_digest(design) -> str:
-    """A digest of what the schedule's tuning started from: the design's outputs and gains."""
-    out = design.outputs()
-    blob = [design.case, np.asarray(out.H_Tp).tolist(), None if out.H_Tv is None else np.asarray(out.H_Tv).tolist(),
-            np.asarray(design.Kp).tolist(), design.correction, design.controller]
-    return hashlib.sha256(json.dumps(blob).encode()).hexdigest()[:16]
+    """A digest of what defines the design's closed loop (its record, name and identity digests
+    left out): outputs, gains, correction, controller family, limits, extension, phase."""
+    d = {k: v for k, v in design.to_dict().items() if k not in ("name", "record", "robot_digest", "gait_digest")}
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
 # --------------------------------------------------------------------------- shipped files
@@ -158,12 +169,12 @@ def save_schedules(path, robot, library, schedules: list) -> Path:
     """Write schedules of one robot's designs around its library (atomically, with the versions)."""
     from .io import versions, write_json_atomic
 
-    rec = {"format": FORMAT, "robot": robot.identity(), "library": _library_digest(library),
+    rec = {"format": FORMAT, "robot": robot.identity(), "library": library_digest(library),
            "schedules": [s.to_dict() for s in schedules], "versions": versions()}
     return write_json_atomic(path, rec)
 
 
-def _library_digest(library) -> str:
+def library_digest(library) -> str:
     """A digest of the library's slope axis: its nodes and their gaits (any extension)."""
     slopes, gaits = library._axes[1]
     blob = [library.base.digest()] + [[float(s), g.digest()] for s, g in zip(slopes, gaits)]
@@ -182,7 +193,8 @@ def shipped_schedule(controller, library):
     path = schedules_path(controller.robot)
     if not path.is_file():
         return None
-    key = (str(path), path.stat().st_mtime_ns)
+    st = path.stat()
+    key = (str(path), st.st_mtime_ns, st.st_size, st.st_ino)
     if key not in _SHIPPED:
         try:
             _SHIPPED[key] = json.loads(path.read_text())
@@ -191,7 +203,7 @@ def shipped_schedule(controller, library):
     rec = _SHIPPED[key]
     if rec.get("format") != FORMAT:
         raise FileFormatError(f"{path} is not a biped_oc output schedule file (format {rec.get('format')!r})")
-    if rec.get("library") != _library_digest(library):
+    if rec.get("library") != library_digest(library):
         return None
     digest = design_digest(design)
     for d in rec.get("schedules", []):

@@ -254,7 +254,9 @@ class StepRecord:
         relaxed: samples where it had to relax a contact margin (see ConstrainedController).
         estimate: with a gait library (:meth:`Controller.adaptive`), the environment
             ``(F [N], slope [rad])`` whose reference the step walked on, estimated from the
-            step before (:func:`biped_oc.library.estimate_environment`); None without one.
+            step before (:func:`biped_oc.library.estimate_environment`; with the ``"trend"``
+            prediction, the slope predicted from the steps before: :func:`trend_prediction`);
+            None without one.
     """
 
     index: int

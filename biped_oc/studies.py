@@ -505,7 +505,10 @@ def ramp(job: RampJob) -> RampOutcome:
     stats = _extremes(st)
     if c.library is not None and n > 1:
         which = 0 if job.kind == "force" else 1
-        stats["estimate_error"] = max(abs(s.estimate[which] - schedule(s.index - 1)) for s in st[1:])
+        # the slope of the step before, or with the trend prediction the step's own (force: always the one before)
+        ahead = int(which == 1 and c.predict == "trend")
+        stats["estimate_error"] = max(abs(s.estimate[which] - schedule(s.index - 1 + ahead * (s.index >= 3)))
+                                      for s in st[1:])
     return RampOutcome(job.kind, job.rate, n, res.fell, res.fall_reason, schedule(n) if res.fell else None,
                        res.speeds().tolist(), [schedule(k) for k in range(n)], **stats)
 

@@ -131,6 +131,20 @@ def test_bad_input(ctx, tmp_path, monkeypatch):
         OutputSchedule(c.design, sched.slopes[::-1], sched.params)
     with pytest.raises(StateError, match="finite"):
         OutputSchedule(c.design, sched.slopes, sched.params * np.nan)
+    with pytest.raises(StateError, match="nonzero"):
+        OutputSchedule(c.design, sched.slopes, np.vstack([np.zeros((1, 5)), sched.params[1:]]))
+    at_zero = np.array(sched.params)
+    at_zero[int(np.flatnonzero(sched.slopes == 0.0)[0])] = sched.params[-1]
+    with pytest.raises(StateError, match="at slope 0 must be the design's own"):
+        OutputSchedule(c.design, sched.slopes, at_zero)
+    with pytest.raises(StateError, match="slope must be finite"):
+        sched.outputs(float("nan"))
+    with pytest.raises(StateError, match="tuned for the design"):  # the Case 2 design's schedule
+        c.adaptive(schedule=ctx.controller(2, "default").adaptive().schedule)
+    other = ctx.controller(1, "default", Kd=2.0 * c.Kd)  # another closed loop: the shipped schedule is not its
+    assert other.adaptive().schedule is None
+    with pytest.raises(StateError, match="tuned for the design"):
+        other.adaptive(schedule=sched)
     with pytest.raises(FileFormatError, match="another"):  # a Case 1 schedule read for the Case 2 design
         OutputSchedule.from_dict(sched.to_dict(), ctx.controller(2, "default").design)
     with pytest.raises(StateError, match="relative degree"):
@@ -168,7 +182,8 @@ def test_design_schedule_tunes_only_what_exceeds_the_cap(ctx, monkeypatch):
     assert before[1] > 1.0 and after[1] <= CAP and before[0] == after[0] < CAP
     x0 = design_parameters(c.design)
     assert 0 < np.linalg.norm(sched.params[1] - x0) < 0.3
-    assert np.allclose(parameter_outputs(c.design, sched.params[0]).Yp @ np.zeros(5), 0)
+    assert np.allclose(parameter_outputs(c.design, sched.params[0]).Yp @ x0, 0, atol=1e-12)  # the design's null direction
+    assert np.allclose(sched.params[0], x0, atol=1e-15)
 
 
 def test_trend_prediction_extrapolates_only_a_steady_change():
@@ -192,3 +207,15 @@ def test_rabbits_schedule_stabilizes_its_downhill_gaits(case):
     assert monodromy(on_gait(c, g)).lambda_s > 2.0
     assert monodromy(with_outputs(on_gait(c, g), ad.schedule.outputs(s))).lambda_s <= CAP + 1e-6
     assert -10 * DEG in [round(x / DEG) * DEG for x in ad.schedule.tuned()]
+
+
+def test_a_ramps_estimate_error_is_measured_against_what_each_prediction_aims_at(ctx):
+    """The ramp study's estimate error: the slope of the step before ("last") or the step's own
+    ("trend", from its fourth step): within 1e-6 deg both, on a physical-world ramp of -1 deg per step."""
+    from biped_oc.studies import RampJob, WalkOptions, ramp
+
+    c = ctx.controller(1, "default")
+    opts = WalkOptions(rtol=1e-7, atol=1e-8, start_tolerance=0.03, world="physical")
+    for predict in ("last", "trend"):
+        out = ramp(RampJob(c.adaptive(predict=predict), "slope", -DEG, 6, opts))
+        assert out.steps == 6 and out.estimate_error < 1e-6 * DEG, (predict, out.estimate_error)

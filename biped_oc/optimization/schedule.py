@@ -10,6 +10,8 @@ CAP + 0.02)``), each node started from its tuned neighbour nearer to 0. Made and
 from __future__ import annotations
 
 import copy
+import math
+import warnings
 
 import numpy as np
 from scipy.optimize import minimize
@@ -55,6 +57,8 @@ def tune_node(controller, gait, x_start, cap: float = CAP) -> tuple[np.ndarray, 
     r = minimize(cost, np.asarray(x_start, dtype=float), method="Nelder-Mead",
                  options=dict(maxfev=_MAX_EVALUATIONS[design.case], xatol=1e-7, fatol=1e-10, adaptive=True))
     after = _lambda(with_outputs(c0, parameter_outputs(design, r.x)))
+    if after >= before:  # the search found nothing better: the design's own
+        return x0, before, before
     return np.asarray(r.x), before, after
 
 
@@ -64,6 +68,8 @@ def design_schedule(controller, library, cap: float = CAP, progress=None) -> Out
     design = controller.design
     if design is None:
         raise StateError("a schedule tunes a design: this controller has none (Controller.from_design)")
+    if controller._state is not None or controller.regulator is not None:
+        raise StateError("a schedule is for the gait library, which works with the time phase and no speed regulator")
     slopes, gaits = library._axes[1]
     x0 = design_parameters(design)
     params = np.tile(x0, (slopes.size, 1))
@@ -75,6 +81,9 @@ def design_schedule(controller, library, cap: float = CAP, progress=None) -> Out
             x, before, after = tune_node(controller, gaits[i], start, cap)
             params[i], start = x, x
             info["lambda_before"][i], info["lambda_after"][i] = before, after
+            if after > cap:
+                warnings.warn(f"the schedule's node at {math.degrees(slopes[i]):+g} deg keeps lambda_s {after:.3f} > {cap:g} "
+                              f"(from {before:.3f}): the search's budget did not reach the cap", RuntimeWarning, stacklevel=2)
             if progress is not None:
                 progress(float(slopes[i]), before, after)
     lam0 = _lambda(controller)
