@@ -22,7 +22,6 @@ paper robot, 115 s for RABBIT on 2 cores.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from dataclasses import replace
@@ -51,18 +50,10 @@ def _schedule_task(args):
 
 def _other_schedules(path, lib, replaced: set, ctx) -> list:
     """The schedules an existing file holds for designs other than ``replaced`` (same library), to keep."""
-    from biped_oc.schedule import FORMAT, OutputSchedule, library_digest
+    from biped_oc.schedule import OutputSchedule, schedule_records
 
-    if not path.is_file():
-        return []
-    rec = json.loads(path.read_text())
-    if rec.get("format") != FORMAT or rec.get("library") != library_digest(lib):
-        return []
-    kept = []
-    for d in rec.get("schedules", []):
-        if (d["design"], d["case"]) not in replaced:
-            kept.append(OutputSchedule.from_dict(d, ctx.designs.get(d["design"], d["case"]), source=str(path)))
-    return kept
+    return [OutputSchedule.from_dict(d, ctx.designs.get(d["design"], d["case"]), source=str(path))
+            for d in schedule_records(path, lib) if (d["design"], d["case"]) not in replaced]
 
 
 def schedules(args) -> int:

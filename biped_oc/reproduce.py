@@ -804,15 +804,18 @@ def _library_digest(robot: Biped) -> str | None:
     """SHA-256 of the robot's shipped gait library file (None: it has none)."""
     from .library import library_path
 
-    path = library_path(robot)
-    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    return _file_digest(library_path(robot))
 
 
 def _schedules_digest(robot: Biped) -> str | None:
     """SHA-256 of the robot's shipped output schedules (:mod:`biped_oc.schedule`; None: it has none)."""
     from .schedule import schedules_path
 
-    path = schedules_path(robot)
+    return _file_digest(schedules_path(robot))
+
+
+def _file_digest(path: Path) -> str | None:
+    """SHA-256 of a file's bytes (None: no such file)."""
     return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 

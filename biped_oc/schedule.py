@@ -184,15 +184,13 @@ def library_digest(library) -> str:
 _SHIPPED: dict = {}
 
 
-def shipped_schedule(controller, library):
-    """The shipped schedule of the controller's design around ``library``, or None (no file, or
-    none for this design, or a file made for another library or design)."""
-    design = getattr(controller, "design", None)
-    if design is None:
-        return None
-    path = schedules_path(controller.robot)
+def schedule_records(path, library) -> list[dict]:
+    """The schedule records a file holds around ``library`` (none: no file, or a file made for
+    another library); read once per file content. Raises :class:`FileFormatError` for a file
+    that is not a schedule file."""
+    path = Path(path)
     if not path.is_file():
-        return None
+        return []
     st = path.stat()
     key = (str(path), st.st_mtime_ns, st.st_size, st.st_ino)
     if key not in _SHIPPED:
@@ -203,10 +201,18 @@ def shipped_schedule(controller, library):
     rec = _SHIPPED[key]
     if rec.get("format") != FORMAT:
         raise FileFormatError(f"{path} is not a biped_oc output schedule file (format {rec.get('format')!r})")
-    if rec.get("library") != library_digest(library):
+    return list(rec.get("schedules", [])) if rec.get("library") == library_digest(library) else []
+
+
+def shipped_schedule(controller, library):
+    """The shipped schedule of the controller's design around ``library``, or None (no file, or
+    none for this design, or a file made for another library or design)."""
+    design = getattr(controller, "design", None)
+    if design is None:
         return None
+    path = schedules_path(controller.robot)
     digest = design_digest(design)
-    for d in rec.get("schedules", []):
+    for d in schedule_records(path, library):
         if d.get("design_digest") == digest and d.get("case") == design.case:
             return OutputSchedule.from_dict(d, design, source=str(path))
     return None

@@ -22,7 +22,7 @@ import numpy as np
 from . import _validation as val
 from .controller import Controller
 from .exceptions import BipedOCError, StateError
-from .simulation import Loop, SimulationResult, World, simulate
+from .simulation import Loop, SimulationResult, World, simulate, trend_prediction
 
 #: Fig. 2 initial position errors [rad].
 E_Q = np.array([-0.08, 0.15, -0.09, -0.1, 0.09])
@@ -505,10 +505,11 @@ def ramp(job: RampJob) -> RampOutcome:
     stats = _extremes(st)
     if c.library is not None and n > 1:
         which = 0 if job.kind == "force" else 1
-        # the slope of the step before, or with the trend prediction the step's own (force: always the one before)
-        ahead = int(which == 1 and c.predict == "trend")
-        stats["estimate_error"] = max(abs(s.estimate[which] - schedule(s.index - 1 + ahead * (s.index >= 3)))
-                                      for s in st[1:])
+        # against the environment of the step before; with the trend prediction, against what it
+        # predicts from the true slopes of the steps before (the estimate's error, not the rule's)
+        trend = which == 1 and c.predict == "trend"
+        stats["estimate_error"] = max(abs(s.estimate[which] - (trend_prediction([schedule(j) for j in range(s.index)])
+                                                               if trend else schedule(s.index - 1))) for s in st[1:])
     return RampOutcome(job.kind, job.rate, n, res.fell, res.fall_reason, schedule(n) if res.fell else None,
                        res.speeds().tolist(), [schedule(k) for k in range(n)], **stats)
 

@@ -69,13 +69,20 @@ def test_interpolation_is_exact_at_nodes_linear_between_and_clamped(ctx, case_ct
         assert np.all(np.linalg.norm(sched.params[:-1] + sched.params[1:], axis=1) > 1.0)
 
 
-def test_the_schedule_at_zero_is_the_designs_closed_loop(ctx, case_ctrl):
-    """At slope 0 the scheduled controller is the design's: the same torque at a state off the orbit."""
+def test_the_schedules_parameters_give_the_designs_closed_loop(ctx, case_ctrl):
+    """The schedule interpolates effective parameters: the design's own, rebuilt into outputs by
+    the schedule's map, give its torque at a state off the orbit (the gauge the interpolation relies
+    on); at slope 0 the step controller has the design's outputs themselves."""
     ad = case_ctrl.adaptive()
-    step = ad.for_environment(0.0, 0.0)
+    at_zero = ad.for_environment(0.0, 0.0).outputs
+    assert np.array_equal(at_zero.H_Tp, case_ctrl.outputs.H_Tp)
+    assert (at_zero.H_Tv is None) == (case_ctrl.outputs.H_Tv is None)
+    assert at_zero.H_Tv is None or np.array_equal(at_zero.H_Tv, case_ctrl.outputs.H_Tv)
+    rebuilt = with_outputs(case_ctrl, parameter_outputs(case_ctrl.design, design_parameters(case_ctrl.design)))
+    assert not np.allclose(rebuilt.outputs.H_Tp, case_ctrl.outputs.H_Tp) or case_ctrl.design.case == 2
     q, v, _ = case_ctrl.gait.evaluate(0.2)
     q, v = q + 0.01, v - 0.05
-    assert np.allclose(step.torque(0.2, q, v), case_ctrl.torque(0.2, q, v), rtol=0, atol=1e-9)
+    assert np.allclose(rebuilt.torque(0.2, q, v), case_ctrl.torque(0.2, q, v), rtol=0, atol=1e-9)
 
 
 def test_walks_the_steep_uphill_orbit_that_the_design_falls_from(ctx):
