@@ -103,6 +103,81 @@ def blend(s: float, order: int = 3) -> np.ndarray:
     return _BLEND[:, : order + 1] @ (s ** _POWERS6)
 
 
+def _error_gains(W: list, gain_list: list) -> list[np.ndarray]:
+    """``[C_0, C_1, C_2]`` (4, 5) each: ``Phi = sum_m C_m e^(m)`` for outputs ``y^(k) = sum_m W[k][m]
+    e^(m)`` (:meth:`~biped_oc.outputs.Outputs.error_weights`) with the gains of ``y, dy`` (lowest first)."""
+    return [W[-1][m] + sum(K[:, None] * Wk[m] for K, Wk in zip(gain_list, W[:-1])) for m in range(3)]
+
+
+class _LinearLaw:
+    """The time phase's IO law for outputs linear in the tracking errors (eq. 6), with the fewest
+    numpy calls (the sampled loop's and the integrators' hot path).
+
+    ``Phi`` at zero acceleration and the outputs ``y`` are affine in the state with a reference
+    part that is a piecewise polynomial in rho: ``(Phi(a=0), y) = [q, v, 0] Wc - [q_d, dq_d,
+    ddq_d](rho) Wc`` with ``Wc = [C^T | W_0^T]`` ``(15, 8)``. The reference part is the gait's table
+    times ``Wc`` (:meth:`~biped_oc.gait.Gait.combined_table`), stacked under ``Wc``'s state rows per
+    interval, so that ``[q, v, t^0..t^n] G_i`` gives both in one product (``t`` the phase within
+    interval ``i``); the post-impact blend's polynomial in ``rho / rho_c`` may be stacked under it
+    too (:meth:`folded`). ``Y = C_2`` (4, 5) is the acceleration matrix. The same law as
+    :meth:`Controller._residual` and :meth:`Controller._imposed` on the gait's reference, to rounding."""
+
+    def __init__(self, gait: Gait, outputs, gain_list: list):
+        C = _error_gains(outputs.error_weights(), gain_list)
+        W0 = outputs.error_weights()[0]
+        Wc = np.hstack([np.vstack([Cm.T for Cm in C]), np.vstack([Wm.T for Wm in W0])])  # (15, 8)
+        self.h, powers, table = gait.combined_table(Wc)
+        n = table.shape[0]
+        self.n_coef, self.last = powers.size, n - 1
+        self.G = np.ascontiguousarray(np.concatenate([np.broadcast_to(Wc[: 2 * NQ], (n, 2 * NQ, 2 * NU)), -table], axis=1))
+        self.Y = C[2]
+        self.KKT = _KKT.copy()  # the law's matrix with this Y in place
+        self.KKT[NQ:, :NQ] = self.Y
+        self.gait, self.outputs = gait, outputs
+
+    def _z(self, rho: float, q: np.ndarray, v: np.ndarray) -> tuple[list, int]:
+        """``[q, v, t^0..t^n]`` (a list) and the interval ``i`` of phase rho."""
+        s = rho / self.h
+        i = min(int(s), self.last)
+        return q.tolist() + v.tolist() + _power_list(s - i, self.n_coef), i
+
+    def __call__(self, rho: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Phi at a = 0, y)`` ``(4,)`` each at phase rho [s] (in the gait's domain) and (q, v)."""
+        z, i = self._z(rho, q, v)
+        out = np.array(z).dot(self.G[i])
+        return out[:NU], out[NU:]
+
+    def folded(self, coef: np.ndarray) -> np.ndarray:
+        """``G`` with the blend's polynomial ``coef`` ``(6, 4)`` in ``s = rho / rho_c`` stacked under
+        each interval's rows (``W_c c`` subtracted from ``Phi``): the product for ``[q, v, t^k, s^j]``."""
+        extra = np.zeros((_POWERS6.size, 2 * NU))
+        extra[:, :NU] = -coef
+        return np.concatenate([self.G, np.broadcast_to(extra, (self.G.shape[0],) + extra.shape)], axis=1)
+
+    def solve(self, robot: Biped, rho: float, q: np.ndarray, v: np.ndarray, G=None, rho_c=None, corr=None):
+        """The IO law at (rho, q, v): ``((a, u) (9,), terms)`` as :meth:`Controller._law_with_terms`
+        (``terms = (M, h, Y, Phi(a=0), None, y)``). ``G, rho_c``: the :meth:`folded` product and the
+        blend's length [s], or ``corr``: the correction ``W_c c`` ``(4,)`` to subtract."""
+        z, i = self._z(rho, q, v)
+        if rho_c is not None:
+            z += _power_list(rho / rho_c, _POWERS6.size)
+        out = np.array(z).dot((self.G if G is None else G)[i])
+        phi0, y = out[:NU], out[NU:]
+        if corr is not None:
+            phi0 = phi0 - corr
+        K = self.KKT.copy()
+        rhs = np.concatenate((robot.terms_into(q, v, K), phi0))
+        return -dgesv(K, rhs)[2], (K[:NQ, :NQ], rhs[:NQ], self.Y, phi0, None, y)  # K (a, u) = -(h, Phi)
+
+
+def _power_list(t: float, n: int) -> list:
+    """``[1, t, ..., t^(n-1)]`` as floats (cheaper than a numpy power for a handful)."""
+    p = [1.0] * n
+    for k in range(1, n):
+        p[k] = p[k - 1] * t
+    return p
+
+
 LEAN_LIMIT = 0.3
 """Largest torso lean of the speed regulator [rad]."""
 LEAN_DIRECTION = np.array([0.0, 0.0, 1.0, -1.0, 0.0])
@@ -248,6 +323,7 @@ class Controller:
         #: (4, r + 1): the coefficients of w, ..., w^(r) in the imposed dynamics, per output
         self._blend_gains = np.column_stack(self._gain_list() + [np.ones(NU)])
         self._corr_poly = None  # (c's bytes, its polynomial): see _correction_polynomial
+        self._blend_product = None  # (c's bytes, the _LinearLaw, its folded product): see _folded_blend
         self.phase = phase
         self._state = state_phase(gait) if phase == "state" else None
         #: whether the law runs on many states in one numpy pass (_law_batch, closed_loop_batch): time phase, batched outputs
@@ -255,13 +331,13 @@ class Controller:
         if self._state is not None or regulator > 0:
             # Phi = sum_m C_m e^(m) and y^(k) = sum_m W_k[m] e^(m) in the tracking errors
             self._W = outputs.error_weights()
-            self._C = [self._W[-1][m] + sum(K[:, None] * W[m] for K, W in zip(self._gain_list(), self._W[:-1]))
-                       for m in range(3)]
+            self._C = _error_gains(self._W, self._gain_list())
         #: the speed regulator (None: the paper's controller)
         self.regulator = SpeedRegulator(regulator, gait, self._C) if regulator > 0 else None
         if self.regulator:
             self.n_c += 1
             self.c_end = max(self.rho_c, gait.T)
+        self._linear = None  # the _LinearLaw of (gait, outputs), built at the first use (see _linear_law)
         self.design: Design | None = None
         #: the gait library the simulation picks each step's reference from (None: the gait, every step)
         self.library = None
@@ -434,12 +510,10 @@ class Controller:
     def _correction_term(self, rho: float, c: np.ndarray) -> np.ndarray:
         """``W_c(rho) c`` ``(4,)`` (:meth:`correction_matrix`) at one phase, from the step's
         cached polynomial (what :meth:`_correction_batch` evaluates at many)."""
-        out = np.zeros(NU)
         if self._n_b and rho < self.rho_c:
-            out += (rho / self.rho_c) ** _POWERS6 @ self._correction_polynomial(c[: self._n_b])
-        if self.regulator:
-            out += self.regulator.column(rho) * c[-1]
-        return out
+            out = ((rho / self.rho_c) ** _POWERS6).dot(self._correction_polynomial(c[: self._n_b]))
+            return out + self.regulator.column(rho) * c[-1] if self.regulator else out
+        return self.regulator.column(rho) * c[-1] if self.regulator else np.zeros(NU)
 
     def _correction_batch(self, rho: np.ndarray, c: np.ndarray) -> np.ndarray:
         """``(N, 4)``: ``W_c(rho_i) c`` (:meth:`correction_matrix`) at ``N`` phases at once."""
@@ -489,15 +563,34 @@ class Controller:
         outputs (time phase; None for the state phase, whose ``ref`` is None too)."""
         M, h = self.robot.terms(q, v)
         if self._state is None:
-            ref = self._reference(rho)
-            phi0, y = self._residual(ref, q, v, _ZERO, c)
-            return M, h, self.outputs.acceleration_matrix(ref, q, v), phi0, ref, y
+            lin = self._linear_law()
+            if lin is None:
+                ref = self._reference(rho)
+                phi0, y = self._residual(ref, q, v, _ZERO, c)
+                return M, h, self.outputs.acceleration_matrix(ref, q, v), phi0, ref, y
+            phi0, y = lin(rho, q, v)
+            if self.n_c and c is not None and rho < self.c_end:
+                phi0 = phi0 - self._correction_term(rho, c)
+            return M, h, lin.Y, phi0, None, y
         e, de, P, cc, R, dtau, tq, t11 = self._state.errors(q, v)
         C0, C1, C2 = self._C
         phi0 = C0 @ e + C1 @ de - C2 @ cc
         if self.n_c and c is not None and rho < self.c_end:
             phi0 = phi0 - self._correction_term(rho, c)
         return M, h, C2 @ P, phi0, None, None
+
+    def _linear_law(self) -> _LinearLaw | None:
+        """The :class:`_LinearLaw` of this controller's gait and outputs (time phase, outputs with
+        :meth:`~biped_oc.outputs.Outputs.error_weights`), built once per (gait, outputs) pair: a
+        copy with another reference or outputs (:meth:`with_gait`) builds its own. None: the
+        output protocol's general path (:meth:`_residual`)."""
+        lin = self._linear
+        if lin is not None and lin.gait is self.gait and lin.outputs is self.outputs:
+            return lin
+        if not hasattr(self.outputs, "error_weights"):
+            return None
+        self._linear = lin = _LinearLaw(self.gait, self.outputs, self._gain_list())
+        return lin
 
     def _gain_list(self):
         """Coefficients of y, dy (lowest first) in the imposed output dynamics."""
@@ -644,9 +737,30 @@ class Controller:
         """:meth:`decoupling_condition` of ``N`` matrices, ``(N,)`` (``Y (N, 4, 5)``, ``M (N, 5, 5)``).
         Through np.linalg, not LAPACK's dgesv: a value within rounding of ``COND_MAX`` may fall on
         the other side of it than the one-state check (it guards against singular matrices)."""
-        sv = np.linalg.svd(Y @ np.linalg.solve(M, B), compute_uv=False)  # (N, 4), descending
+        return Controller._condition_of(Y @ np.linalg.solve(M, B))
+
+    @staticmethod
+    def _condition_of(D: np.ndarray) -> np.ndarray:
+        """The 2-norm condition numbers of ``N`` matrices ``D`` ``(N, 4, 4)``, ``(N,)`` (inf if singular)."""
+        sv = np.linalg.svd(D, compute_uv=False)  # (N, 4), descending
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(sv[:, -1] > 0, sv[:, 0] / sv[:, -1], np.inf)
+
+    @staticmethod
+    def decoupling_bad_batch(Y, M) -> np.ndarray:
+        """The indices of the ``N`` decoupling matrices whose condition number is not below
+        ``COND_MAX`` (``Y (4, 5)`` or ``(N, 4, 5)``, ``M (N, 5, 5)``): :meth:`decoupling_condition_batch`
+        ``>= COND_MAX``, each matrix first screened by the bound ``cond_2(D) <= |D|_F |D^-1|_F``
+        (an inverse instead of an SVD for the matrices it clears: nearly all of them)."""
+        D = Y @ np.linalg.solve(M, B)
+        try:
+            Dinv = np.linalg.inv(D)
+        except np.linalg.LinAlgError:  # an exactly singular matrix among them: all by the SVD
+            return np.flatnonzero(~(Controller._condition_of(D) < COND_MAX))
+        with np.errstate(over="ignore", invalid="ignore"):
+            bound = np.sqrt((D * D).sum(axis=(1, 2)) * (Dinv * Dinv).sum(axis=(1, 2)))
+        doubt = np.flatnonzero(~(bound < COND_MAX))
+        return doubt[~(Controller._condition_of(D[doubt]) < COND_MAX)] if doubt.size else doubt
 
     def _law(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
         """The control law at one state, no input checks: ``(a, u, status, cond, ref)``.
@@ -675,17 +789,41 @@ class Controller:
 
     def _law_with_terms(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
         """:meth:`_law` and the IO terms it solved with: ``(a, u, status, cond, ref, terms)``."""
-        terms = self._io_terms(rho, q, v, c)
+        lin = self._linear_law() if self._state is None else None
+        if lin is not None:
+            sol, terms = self._linear_solve(lin, rho, q, v, c)
+        else:
+            terms = self._io_terms(rho, q, v, c)
+            sol = self._imposed(terms[0], terms[1], terms[2], -terms[3])
         M, h, Y, phi0, ref = terms[:5]
         cond = self.decoupling_condition(Y, M) if check else float("nan")
-        sol = self._imposed(M, h, Y, -phi0)
-        if (check and not cond < COND_MAX) or not math.isfinite(sol.sum()):
+        if (check and not cond < COND_MAX) or not math.isfinite(sum(sol.tolist())):
             raise SingularMatrixError(
                 f"decoupling matrix Y M^-1 B is singular (cond {cond:.3g}) at rho = {float(rho):.6g} s, "
                 f"q = {np.array2string(q, precision=4)}, v = {np.array2string(v, precision=4)}",
                 cond=cond, where=f"rho={float(rho)}",
             )
         return sol[:NQ], sol[NQ:], "io", cond, ref, terms
+
+    def _linear_solve(self, lin: _LinearLaw, rho: float, q: np.ndarray, v: np.ndarray, c):
+        """:meth:`_LinearLaw.solve` with this step's correction: the blend folded into its product
+        (without a regulator), or its term subtracted."""
+        if not (self.n_c and c is not None and rho < self.c_end):
+            return lin.solve(self.robot, rho, q, v)
+        if self.regulator is None:
+            return lin.solve(self.robot, rho, q, v, self._folded_blend(lin, c), self.rho_c)
+        return lin.solve(self.robot, rho, q, v, corr=self._correction_term(rho, c))
+
+    def _folded_blend(self, lin: _LinearLaw, c: np.ndarray) -> np.ndarray:
+        """:meth:`_LinearLaw.folded` for the correction state ``c`` (kept for the step: ``c`` is
+        constant during it)."""
+        key = c.tobytes()
+        cached = self._blend_product  # read once: another thread may replace it
+        if cached is not None and cached[0] == key and cached[1] is lin:
+            return cached[2]
+        G = lin.folded(self._correction_polynomial(c[: self._n_b]))
+        self._blend_product = (key, lin, G)
+        return G
 
     @staticmethod
     def _imposed(M, h, Y, target) -> np.ndarray:
@@ -832,7 +970,7 @@ class ConstrainedController(Controller, family="qp"):
         lim = self.limits
         if max(map(abs, u.tolist())) > lim.torque:  # (4 numbers: Python's max beats two numpy reductions)
             return False
-        Ft, Fn = self.robot.reaction(q, v, a).tolist()
+        Ft, Fn = self.robot.reaction_values(q, v, a)
         return Fn >= lim.normal_force and abs(Ft) <= lim.mu * Fn
 
     def _limit(self, rho, q, v, c, a, u, status, terms):

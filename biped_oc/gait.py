@@ -311,6 +311,15 @@ class Gait:
         i = min(int(rho / self._h), self._table.shape[0] - 1)
         return ((rho / self._h - i) ** self._powers @ self._table_flat[i]).reshape(4, NQ)
 
+    def combined_table(self, W: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """The reference's ``(q_d, dq_d, ddq_d)`` ``(15,)`` times ``W`` ``(15, k)`` as the piecewise
+        polynomial :meth:`reference_table` evaluates: ``(h, powers (n_coef,), table (intervals,
+        n_coef, k))``; at a phase rho with ``i = min(int(rho / h), intervals - 1)``,
+        ``((rho / h - i) ** powers) @ table[i]`` is ``reference_table(rho)[:3].ravel() @ W``
+        (a linear output's reference part in one product, :class:`biped_oc.controller._LinearLaw`)."""
+        W = np.asarray(W, dtype=float)
+        return self._h, self._powers, self._table_flat[:, :, : 3 * NQ] @ W
+
     def actuated(self, rho, order: int = 3, right: bool = False) -> list[np.ndarray]:
         """Actuated joints q[1:] and their rho-derivatives, each ``(4,)`` or ``(N, 4)``: the Bezier
         polynomials on [0, T], then the extension (:data:`EXTENSIONS`). Where a derivative jumps

@@ -359,6 +359,13 @@ _LOWER_FLAT = np.ravel_multi_index(_LOWER, (NQ, NQ))
 _UPPER_T_FLAT = np.ravel_multi_index(_UPPER_T, (NQ, NQ))
 
 
+@functools.lru_cache(maxsize=None)
+def _symmetric_index(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices in a C-ordered ``(n, n)`` array of the top-left ``(5, 5)`` block's strict lower
+    triangle and of their transposed places (:meth:`Biped.terms_into`)."""
+    return _LOWER[0] * n + _LOWER[1], _UPPER_T[0] * n + _UPPER_T[1]
+
+
 def symmetric(M: np.ndarray) -> np.ndarray:
     """The full symmetric ``(5, 5)`` matrix from Pinocchio's upper triangle (CRBA fills only that), a new array."""
     S = np.array(M)
@@ -424,7 +431,7 @@ class Biped:
         self.tangent = np.array([np.cos(self.slope), np.sin(self.slope)])
         self.normal = np.array([-np.sin(self.slope), np.cos(self.slope)])
         # reaction(): F = G a_com - G g, G = m (tangent; normal) on the world (x, z): the hot path's
-        # floats (G's four entries, then G g), immutable
+        # floats (G's four entries, then G g), immutable; it uses G g and the axes (m a_com from Pinocchio)
         (tx, tz), (nx, nz), m = self.tangent.tolist(), self.normal.tolist(), self.total_mass
         gx, gz = self._field.tolist()
         self._reaction_coef = (m * tx, m * tz, m * nx, m * nz, m * tx * gx + m * tz * gz, m * nx * gx + m * nz * gz)
@@ -563,6 +570,17 @@ class Biped:
         d = self._ws.data
         M = symmetric(pin.crba(self.model, d, q))
         return M, pin.nonLinearEffects(self.model, d, q, v).copy()
+
+    def terms_into(self, q: np.ndarray, v: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """:meth:`terms` for the control law's matrix: ``M`` (whole) into the top-left block of ``K``
+        (a C-ordered ``(n, n)`` array, n >= 5), and ``h``, a view of Pinocchio's buffer (valid until
+        the next call on this robot; no input checks)."""
+        d = self._ws.data
+        K[:NQ, :NQ] = pin.crba(self.model, d, q)
+        low, up = _symmetric_index(K.shape[1])
+        flat = K.ravel()  # (a view)
+        flat[low] = flat[up]
+        return pin.nonLinearEffects(self.model, d, q, v)
 
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """:meth:`inverse_dynamics` without input checks, a new array ``(5,)`` [N m]."""
@@ -724,11 +742,15 @@ class Biped:
 
     def reaction(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """:meth:`ground_reaction` without input checks (the controllers' and the simulation's hot path)."""
-        d = self._ws.data
-        pin.centerOfMass(self.model, d, q, v, a)
-        ax, _, az = d.acom[0].tolist()
-        gtx, gtz, gnx, gnz, ot, on = self._reaction_coef
-        return np.array((gtx * ax + gtz * az - ot, gnx * ax + gnz * az - on))
+        return np.array(self.reaction_values(q, v, a))
+
+    def reaction_values(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> tuple[float, float]:
+        """:meth:`reaction` as two floats (tangential, normal) [N]: what the contact checks compare."""
+        # the rate of the linear momentum, m a_com, in one call (cheaper than centerOfMass and acom)
+        px, _, pz = pin.computeCentroidalMomentumTimeVariation(self.model, self._ws.data, q, v, a).linear.tolist()
+        tx, tz, nx, nz = self._axes
+        _, _, _, _, ot, on = self._reaction_coef
+        return tx * px + tz * pz - ot, nx * px + nz * pz - on
 
     def energy(self, q, v) -> tuple[float, float]:
         """(kinetic, potential) energy [J]; the potential includes the COM push field."""

@@ -52,7 +52,6 @@ import pinocchio as pin
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from ._validation import COND_MAX
 from .exceptions import BipedOCError, _Fall
 from .model import NQ
 
@@ -61,37 +60,50 @@ _EVENT_XTOL = 1e-13
 
 
 class _PlantODE:
-    """The plant between two ticks: ``x' = (v, aba(q, v, B (u + friction(v))))``, RK4 steps, and its
-    event coordinates and ground reaction, on one robot in one environment."""
+    """The plant between two ticks: ``x' = (v, aba(q, v, tau + B friction(v)))`` with the joint
+    torques ``tau = B u`` ``(5,)`` (:func:`_joint_torques`), RK4 steps, and its event coordinates
+    and ground reaction, on one robot in one environment."""
 
     def __init__(self, robot, friction, method: str = "RK4", events=None):
         self.robot, self.friction = robot, friction
         self._events = robot.event_coordinates if events is None else events
-        self.model, self.data = robot.model, robot._ws.data
-        self.tau = np.zeros(NQ)
+        self.f = self._vector_field(robot.model, robot._ws.data, friction)
         if method != "RK4":
             self.rk4 = self._scipy
 
-    def f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        q, v = x[:NQ], x[NQ:]
-        tau = self.tau
-        tau[1:] = u if self.friction is None else u + self.friction.torque(v)
-        return np.concatenate((v, pin.aba(self.model, self.data, q, v, tau)))
+    @staticmethod
+    def _vector_field(model, data, friction):
+        """``f(x, tau)`` ``(10,)``: ``(v, aba(q, v, tau + B friction(v)))`` (a closure: the plant's hot
+        path, four calls per plant step)."""
+        aba, concatenate = pin.aba, np.concatenate
 
-    def rk4(self, x: np.ndarray, u: np.ndarray, h: float, k1: np.ndarray | None = None) -> np.ndarray:
+        if friction is None:
+            def f(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+                v = x[NQ:]
+                return concatenate((v, aba(model, data, x[:NQ], v, tau)))
+        else:
+            def f(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+                v = x[NQ:]
+                t = tau.copy()
+                t[1:] += friction.torque(v)
+                return concatenate((v, aba(model, data, x[:NQ], v, t)))
+        return f
+
+    def rk4(self, x: np.ndarray, tau: np.ndarray, h: float, k1: np.ndarray | None = None) -> np.ndarray:
         f = self.f
-        k1 = f(x, u) if k1 is None else k1
-        k2 = f(x + (0.5 * h) * k1, u)
-        k3 = f(x + (0.5 * h) * k2, u)
-        k4 = f(x + h * k3, u)
+        k1 = f(x, tau) if k1 is None else k1
+        h2 = 0.5 * h
+        k2 = f(x + h2 * k1, tau)
+        k3 = f(x + h2 * k2, tau)
+        k4 = f(x + h * k3, tau)
         return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
-    def _scipy(self, x: np.ndarray, u: np.ndarray, h: float, k1=None) -> np.ndarray:
+    def _scipy(self, x: np.ndarray, tau: np.ndarray, h: float, k1=None) -> np.ndarray:
         """The plant step by ``solve_ivp`` (DOP853, rtol 1e-11, atol 1e-12): the reference of
         ``Loop(plant_method="DOP853")`` (it stands in for :meth:`rk4`)."""
         if h <= 0.0:
             return x
-        sol = solve_ivp(lambda _, y: self.f(y, u), (0.0, h), x, method="DOP853", rtol=1e-11, atol=1e-12)
+        sol = solve_ivp(lambda _, y: self.f(y, tau), (0.0, h), x, method="DOP853", rtol=1e-11, atol=1e-12)
         return sol.y[:, -1]
 
     def events(self, x: np.ndarray) -> np.ndarray:
@@ -99,18 +111,26 @@ class _PlantODE:
         clearances)."""
         return self._events(x[:NQ])
 
-    def reaction(self, x: np.ndarray, fx: np.ndarray) -> np.ndarray:
+    def reaction(self, x: np.ndarray, fx: np.ndarray) -> tuple[float, float]:
         """The ground reaction (tangential, normal) [N] at ``x`` with ``fx = f(x, u)``."""
-        return self.robot.reaction(x[:NQ], x[NQ:], fx[NQ:])
+        return self.robot.reaction_values(x[:NQ], x[NQ:], fx[NQ:])
 
-    def locate(self, x, u, h, which: int, g0: float, g1: float):
+    def locate(self, x, tau, h, which: int, g0: float, g1: float):
         """The first zero of event coordinate ``which`` inside the step ``(0, h]`` from ``x``
         (``g0``, ``g1`` its values at both ends, of opposite signs): ``(s, x(s))``."""
         def g(s):
-            return self.events(self.rk4(x, u, s))[which] if s > 0 else g0
+            return self.events(self.rk4(x, tau, s))[which] if s > 0 else g0
 
         s = h if g1 == 0.0 else brentq(g, 0.0, h, xtol=_EVENT_XTOL, rtol=4 * np.finfo(float).eps)
-        return s, self.rk4(x, u, s)
+        return s, self.rk4(x, tau, s)
+
+
+_UNACTUATED = np.zeros(1)
+
+
+def _joint_torques(u: np.ndarray) -> np.ndarray:
+    """``tau = B u`` ``(5,)``: the motors' torques on the joints (the stance ankle has none)."""
+    return np.concatenate((_UNACTUATED, u))
 
 
 def _relabel_torque(u: np.ndarray) -> np.ndarray:
@@ -167,6 +187,7 @@ class _Ticks:
                     rho_s, q_s, v_s = (np.array(a) for a in self.lib)
                     self.estimate = run.estimate(k, rho_s, q_s, v_s, q_s[-1], t)
             self.ctrl = run.reference(k, self.estimate)
+            self.rho_limit = self.ctrl.step_time_limit
             self.estimate_used = self.estimate
             # a soft landing is not over at the contact signal: start on the model's impact map
             reset = self.impact_reset and self.n > 0
@@ -181,7 +202,7 @@ class _Ticks:
             vh = self.v_hold
             self.hold -= 1
         ctrl, rho = self.ctrl, t - self.T_c
-        if rho > ctrl.step_time_limit:
+        if rho > self.rho_limit:
             tail = "" if self.passed else ": the swing foot never passed the stance foot"
             raise _Fall(f"no landing within the time limit ({ctrl.step_time_limit:.3f} s){tail}", t)
         try:
@@ -197,7 +218,8 @@ class _Ticks:
         self.queue.append(u_c)
         u = self.queue.popleft()
         self.transient = self.held > 0  # a torque computed before the last landing
-        self.held = max(self.held - 1, 0)
+        if self.transient:
+            self.held -= 1
         limit = self.limit
         if limit is not None and max(map(abs, u.tolist())) > limit:  # (4 numbers: Python beats numpy here)
             u = np.clip(u, -limit, limit)
@@ -221,8 +243,9 @@ class _Ticks:
         condition number reaches ``COND_MAX``, the rows after it dropped."""
         if not self.ctrl_terms:
             return
-        Y, M = (np.array(a) for a in zip(*self.ctrl_terms))
-        bad = np.flatnonzero(~(self.ctrl.decoupling_condition_batch(Y, M) < COND_MAX))
+        Ys, Ms = zip(*self.ctrl_terms)
+        Y = Ys[0] if all(y is Ys[0] for y in Ys) else np.array(Ys)  # (one matrix for linear outputs)
+        bad = self.ctrl.decoupling_bad_batch(Y, np.array(Ms))
         if not bad.size:
             return
         row = self.ctrl_first + int(bad[0])
@@ -276,25 +299,25 @@ class _Sampled:
     def transient(self) -> bool:
         return self.ticks.transient
 
-    def _substep(self, x, u, t, h, ev, k1=None):
-        """One plant step of length ``h`` from (t, x) with torque ``u`` (``k1 = f(x, u)`` if known),
+    def _substep(self, x, tau, t, h, ev, k1=None):
+        """One plant step of length ``h`` from (t, x) with joint torques ``tau`` (``k1 = f(x, tau)`` if known),
         events handled. Returns ``(x, ev, left)``: ``left`` the time of the step after a landing
         inside it, to be walked in the new stance (None: no landing)."""
         ode = self.ode
         if k1 is None:
-            k1 = ode.f(x, u)
+            k1 = ode.f(x, tau)
             if self.contact and not self.transient:
                 self._check_contact(x, k1, t)
-        x1 = ode.rk4(x, u, h, k1)
-        if not math.isfinite(x1.sum()):  # (one number: NaN and inf propagate into the sum)
+        x1 = ode.rk4(x, tau, h, k1)
+        if not math.isfinite(sum(x1.tolist())):  # (one number: NaN and inf propagate into the sum)
             raise _Fall("integrator failed: the plant's state is not finite", t + h)
         ev1 = ode.events(x1)
         if not self.passed:
             s_pass = s_scuff = None
             if ev1[0] >= 0.0 > ev[0]:
-                s_pass, xp = ode.locate(x, u, h, 0, ev[0], ev1[0])
+                s_pass, xp = ode.locate(x, tau, h, 0, ev[0], ev1[0])
             if ev1[1] < 0.0 <= ev[1] and (ev1[0] < 0.0 or s_pass is not None):
-                s_scuff, x_scuff = ode.locate(x, u, h, 1, ev[1], ev1[1])
+                s_scuff, x_scuff = ode.locate(x, tau, h, 1, ev[1], ev1[1])
             if s_scuff is not None and (s_pass is None or s_scuff < s_pass):
                 from .terrain import scuff_reason
 
@@ -305,22 +328,22 @@ class _Sampled:
                     raise _Fall("swing foot below the ground when it passes the stance foot", t + s_pass)
                 self.passed = self.ticks.passed = True
                 if ev1[1] <= 0.0:  # passed and came down within the same plant step
-                    return self._land(xp, u, t + s_pass, h - s_pass, evp)
+                    return self._land(xp, tau, t + s_pass, h - s_pass, evp)
         elif ev1[1] <= 0.0 < ev[1]:
-            return self._land(x, u, t, h, ev)
+            return self._land(x, tau, t, h, ev)
         if ev1[2] < self.run.hip_min:
             raise _Fall("hip too low (the robot collapses)", t + h)
         return x1, ev1, None
 
-    def _land(self, x, u, t, h, ev):
+    def _land(self, x, tau, t, h, ev):
         """The landing inside the plant step (t, t + h] from x: located, impact, record; the
         plant of the next step. Returns (post-impact x, its events, time left of the step)."""
         ode = self.ode
-        x1 = ode.rk4(x, u, h)
+        x1 = ode.rk4(x, tau, h)
         ev1 = ode.events(x1)
         if ev1[1] > 0.0:  # (the step split at the pass ends above the ground: no landing in it)
             return x1, ev1, None
-        s, xm = ode.locate(x, u, h, 1, ev[1], ev1[1])
+        s, xm = ode.locate(x, tau, h, 1, ev[1], ev1[1])
         t_imp = t + s
         if ode.events(xm)[0] <= 0:
             raise _Fall("swing foot came down behind the stance foot", t_imp)
@@ -363,7 +386,8 @@ class _Sampled:
         while True:
             t = t0 + n * dt
             u, rho, y, qh, vh = ticks.tick(t, x, self.k)
-            k1 = self.ode.f(x, u)
+            tau = _joint_torques(u)
+            k1 = self.ode.f(x, tau)
             F = self.ode.reaction(x, k1)
             add((t, rho, self.k, x[:NQ], x[NQ:], u, y, F, run.foot_w, self.env[0], qh, vh))
             self.step_u.append(u)
@@ -374,21 +398,22 @@ class _Sampled:
             # the plant over the tick
             tt = t
             for j in range(self.nsub):
-                x, ev, left = self._substep(x, u, tt, h, ev, k1 if j == 0 else None)
+                x, ev, left = self._substep(x, tau, tt, h, ev, k1 if j == 0 else None)
                 tt += h
                 while left is not None:  # landed: the rest of this plant step in the new stance
                     u = _relabel_torque(u)
+                    tau = _joint_torques(u)
                     ticks.landed()
-                    x, ev, left = (x, ev, None) if left <= 0 else self._substep(x, u, tt - left, left, ev)
+                    x, ev, left = (x, ev, None) if left <= 0 else self._substep(x, tau, tt - left, left, ev)
             if self.contact and not ticks.transient:
-                self._check_contact(x, self.ode.f(x, u), t + dt)
+                self._check_contact(x, self.ode.f(x, tau), t + dt)
             n += 1
 
 
 def check_reaction(F, mu: float, t: float) -> None:
     """A fall at ``t`` if the ground reaction ``F`` (tangential, normal) [N] is not a contact's:
     a normal force that is not positive, or a reaction outside the friction cone ``mu``."""
-    Ft, Fn = F.tolist()
+    Ft, Fn = F
     if not Fn > 0:
         raise _Fall(f"normal ground force <= 0 ({Fn:.4g} N): the stance foot lifts off", t)
     if abs(Ft) > mu * Fn:

@@ -430,3 +430,73 @@ def test_app_custom_output_matches_the_equivalent_linear_outputs(custom_output_a
 
 def test_app_jacobian_self_check(custom_output_app, gait):
     assert custom_output_app.check_jacobians(custom_output_app.AbsoluteAngleOutputs(), gait) < 1e-7
+
+
+# --------------------------------------------------------------------------- the linear law's fast path
+@pytest.mark.parametrize("robot_name, name", [("paper", "default"), ("paper", "physical_lean"), ("paper", "clf"),
+                                              ("rabbit", "default")])
+@pytest.mark.parametrize("case", CASES)
+def test_the_linear_law_is_the_general_law(robot_name, name, case, rng):
+    """The time phase's law for linear outputs (``controller._LinearLaw``: the reference table times
+    the outputs, the blend folded in, the mass matrix written into the law's matrix) gives the same
+    acceleration, torque and terms as the output protocol's general path (``_residual`` and
+    ``_imposed``) at random states over the whole domain, with and without the step's correction
+    (a regulator's lean too: ``physical_lean``), to rounding (measured <= 2e-13 relative)."""
+    import copy
+
+    from biped_oc.context import Context
+
+    c = Context.load(robot_name).controller(case, name)
+    general = copy.copy(c)
+    general._linear_law = lambda: None
+    assert c._linear_law() is not None
+    for _ in range(25):
+        rho = float(rng.uniform(0.0, c.gait.rho_max))
+        ref = c._reference(rho)
+        q, v = ref.q + rng.uniform(-0.05, 0.05, 5), ref.v + rng.uniform(-0.5, 0.5, 5)
+        for cc in (c.correction_coefficients(q + 0.02, v - 0.2), None):
+            a1, u1, _, _, _, t1 = c._law_with_terms(rho, q, v, cc, True)
+            a2, u2, _, _, _, t2 = general._law_with_terms(rho, q, v, cc, True)
+            assert rel(u1, u2) < 1e-11 and rel(a1, a2) < 1e-11, (rho, u1, u2)
+            for k in (0, 1, 2, 3, 5):  # M, h, Y, Phi(a = 0), y
+                assert rel(t1[k], t2[k]) < 1e-11, (k, t1[k], t2[k])
+
+
+def test_the_linear_law_follows_its_outputs(controllers, rng):
+    """A copy of a controller with other outputs (the output schedule's ``with_outputs``) builds its
+    own linear law: its torque is the general path's for the new outputs, not the original's."""
+    import copy
+
+    from biped_oc.schedule import with_outputs
+
+    c = controllers[2]
+    c._linear_law()
+    other = with_outputs(c, Outputs(c.outputs.H_Tp, c.outputs.H_Tv + 0.2 * np.eye(5)))
+    general = copy.copy(other)
+    general._linear_law = lambda: None
+    rho, q, v = near_gait(c.gait, rng)
+    u_other, u_general, u_c = (x._law_with_terms(rho, q, v, None, True)[1] for x in (other, general, c))
+    assert rel(u_other, u_general) < 1e-11
+    assert rel(u_other, u_c) > 1e-3
+
+
+def test_the_screened_decoupling_check_is_the_exact_one(rng):
+    """``decoupling_bad_batch`` (a Frobenius bound clears most matrices, the SVD decides the rest)
+    flags exactly the matrices whose condition number is not below ``COND_MAX``: among random ones,
+    a singular, a near-singular (cond ~1e10) and a merely poor one (cond ~1e7, which the bound
+    does not clear but the SVD passes); one constant Y for all gives the same as Y per matrix."""
+    from biped_oc._validation import COND_MAX
+
+    n = 200
+    A = rng.normal(size=(n, 5, 5))
+    M = A @ A.transpose(0, 2, 1) + 5.0 * np.eye(5)
+    Y = np.broadcast_to(rng.normal(size=(4, 5)), (n, 4, 5)).copy()
+    Y[7, 3] = Y[7, 0]
+    Y[9, 3] = Y[9, 0] + 1e-9 * Y[9, 3]
+    Y[11, 3] = Y[11, 0] + 1e-7 * Y[11, 3]
+    exact = np.flatnonzero(~(Controller.decoupling_condition_batch(Y, M) < COND_MAX))
+    assert list(exact) == [7, 9]
+    assert 1e6 < Controller.decoupling_condition_batch(Y[11:12], M[11:12])[0] < COND_MAX
+    assert list(Controller.decoupling_bad_batch(Y, M)) == [7, 9]
+    assert list(Controller.decoupling_bad_batch(Y[0], M)) == []
+    assert list(Controller.decoupling_bad_batch(Y[0], M[:1])) == []

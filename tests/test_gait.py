@@ -507,3 +507,18 @@ def test_the_rebuilt_gait_cache_stays_bounded(gait):
     assert len(gait_module._GAIT_CACHE) == gait_module._GAIT_CACHE_SIZE
     assert next(reversed(gait_module._GAIT_CACHE))[1] == 0.001 * (n - 1)
     gait_module._GAIT_CACHE.clear()
+
+
+def test_the_combined_table_is_the_reference_times_the_weights(gait, rng):
+    """``Gait.combined_table(W)`` (the linear law's reference part) evaluated by its own index rule
+    equals ``reference_table(rho)[:3].ravel() @ W`` across the domain (past T too, and on the
+    knots), to rounding; another W gives another table (the product is not a constant)."""
+    W = rng.normal(size=(15, 3))
+    h, powers, table = gait.combined_table(W)
+    rho = np.r_[rng.uniform(0.0, gait.rho_max, 60), gait._knots[:5], gait.T, gait.rho_max]
+    for r in rho:
+        i = min(int(r / h), table.shape[0] - 1)
+        got = ((r / h - i) ** powers) @ table[i]
+        want = gait.reference_table(r)[:3].ravel() @ W
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max()), (r, got, want)
+    assert not np.allclose(gait.combined_table(2.0 * W)[2], table)

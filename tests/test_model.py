@@ -766,3 +766,19 @@ def test_missing_or_malformed_urdf_raises(tmp_path):
     bad.write_text('<robot name="x"><link name="a"></robot')
     with pytest.raises(ModelError, match=r"cannot load .*bad.urdf: not well-formed XML"):
         Biped.from_urdf(bad)
+
+
+def test_terms_into_writes_the_whole_mass_matrix_and_returns_the_bias(robot, rng):
+    """``Biped.terms_into`` (the linear law's hot path) puts the whole symmetric ``M`` into the
+    top-left block of a 9 x 9 matrix, leaves the other entries alone, and returns ``h``: both equal
+    :meth:`Biped.terms` at random states."""
+    for _ in range(5):
+        q, v = rng.uniform(-1, 1, 5), rng.uniform(-3, 3, 5)
+        K = rng.normal(size=(9, 9))
+        rest = K.copy()
+        h = robot.terms_into(q, v, K).copy()
+        M_ref, h_ref = robot.terms(q, v)
+        assert np.array_equal(K[:5, :5], M_ref) and np.array_equal(K[:5, :5], K[:5, :5].T)
+        assert np.array_equal(h, h_ref)
+        rest[:5, :5] = K[:5, :5]
+        assert np.array_equal(K, rest)

@@ -437,6 +437,9 @@ def test_a_law_that_turns_singular_inside_the_right_hand_side_is_a_fall_at_its_p
 
     monkeypatch.setattr(gait, "reference_table", nan_late)
     monkeypatch.setattr(gait, "reference_tables", nan_late_batch)
+    # the scalar law's linear path (controller._LinearLaw) holds the table times the outputs: the
+    # general path reads the reference at every call
+    monkeypatch.setattr(c, "_linear_law", lambda: None)
     q0, v0, _ = gait.evaluate(0.0)
     res = simulate(c, q0, v0, steps=1, method=method)
     assert res.fell and "controller failed" in res.fall_reason and "singular" in res.fall_reason, res.fall_reason
