@@ -135,11 +135,22 @@ class _LinearLaw:
         self.KKT[NQ:, :NQ] = self.Y
         self.gait, self.outputs = gait, outputs
 
-    def _z(self, rho: float, q: np.ndarray, v: np.ndarray) -> tuple[list, int]:
-        """``[q, v, t^0..t^n]`` (a list) and the interval ``i`` of phase rho."""
+    def _z(self, rho: float, q: np.ndarray, v: np.ndarray, rho_c: float | None = None) -> tuple[list, int]:
+        """``[q, v, t^0..t^n]`` (then ``s^0..s^5``, ``s = rho / rho_c``, with ``rho_c``) as a list, and
+        the interval ``i`` of phase rho."""
         s = rho / self.h
         i = min(int(s), self.last)
-        return q.tolist() + v.tolist() + _power_list(s - i, self.n_coef), i
+        t, p = s - i, 1.0
+        z = q.tolist() + v.tolist()
+        for _ in range(self.n_coef):
+            z.append(p)
+            p *= t
+        if rho_c is not None:
+            t, p = rho / rho_c, 1.0
+            for _ in range(_POWERS6.size):
+                z.append(p)
+                p *= t
+        return z, i
 
     def __call__(self, rho: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(Phi at a = 0, y)`` ``(4,)`` each at phase rho [s] (in the gait's domain) and (q, v)."""
@@ -158,9 +169,7 @@ class _LinearLaw:
         """The IO law at (rho, q, v): ``((a, u) (9,), terms)`` as :meth:`Controller._law_with_terms`
         (``terms = (M, h, Y, Phi(a=0), None, y)``). ``G, rho_c``: the :meth:`folded` product and the
         blend's length [s], or ``corr``: the correction ``W_c c`` ``(4,)`` to subtract."""
-        z, i = self._z(rho, q, v)
-        if rho_c is not None:
-            z += _power_list(rho / rho_c, _POWERS6.size)
+        z, i = self._z(rho, q, v, rho_c)
         out = np.array(z).dot((self.G if G is None else G)[i])
         phi0, y = out[:NU], out[NU:]
         if corr is not None:
@@ -168,14 +177,6 @@ class _LinearLaw:
         K = self.KKT.copy()
         rhs = np.concatenate((robot.terms_into(q, v, K), phi0))
         return -dgesv(K, rhs)[2], (K[:NQ, :NQ], rhs[:NQ], self.Y, phi0, None, y)  # K (a, u) = -(h, Phi)
-
-
-def _power_list(t: float, n: int) -> list:
-    """``[1, t, ..., t^(n-1)]`` as floats (cheaper than a numpy power for a handful)."""
-    p = [1.0] * n
-    for k in range(1, n):
-        p[k] = p[k - 1] * t
-    return p
 
 
 LEAN_LIMIT = 0.3

@@ -219,11 +219,15 @@ class MujocoBiped:
     def to_package(self, qpos: np.ndarray, qvel: np.ndarray, stance: int) -> tuple[np.ndarray, np.ndarray]:
         """The package's ``(q, v)`` ``(5,)`` from MuJoCo's ``qpos``, ``qvel`` ``(7,)`` with leg
         ``stance`` (0: a, 1: b) on the ground."""
+        x = self.to_package_state(qpos, qvel, stance)
+        return x[:NQ], x[NQ:]
+
+    def to_package_state(self, qpos: np.ndarray, qvel: np.ndarray, stance: int) -> np.ndarray:
+        """:meth:`to_package` as one state ``(q, v)`` ``(10,)`` (the loop's hot path)."""
         (hs, ks), (hw, kw) = _LEG_DOFS[stance], _LEG_DOFS[1 - stance]
-        out = []
-        for x, gamma in ((qpos.tolist(), self.slope), (qvel.tolist(), 0.0)):
-            out.append(np.array((x[2] + x[hs] + x[ks] - gamma, -x[ks], -x[hs], x[hw], x[kw])))
-        return out[0], out[1]
+        p, w = qpos.tolist(), qvel.tolist()
+        return np.array((p[2] + p[hs] + p[ks] - self.slope, -p[ks], -p[hs], p[hw], p[kw],
+                         w[2] + w[hs] + w[ks], -w[ks], -w[hs], w[hw], w[kw]))
 
     def _hip(self, q: np.ndarray, v: np.ndarray):
         """The hip's position over the stance foot in the ground's frame, its Jacobian ``(2, 5)``
@@ -297,14 +301,15 @@ class MujocoBiped:
         m, d, f6 = self.model, self.data, self._force6
         F = [[0.0, 0.0], [0.0, 0.0]]
         other = None
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = c.geom1, c.geom2
+        if not d.ncon:
+            return np.array(F), other
+        con = d.contact  # (the arrays of all contacts at once: cheaper than a struct per contact)
+        for i, ((g1, g2), frame) in enumerate(zip(con.geom.tolist(), con.frame.tolist())):
             geom = g2 if g1 == self.ground else g1
             self.mj.mj_contactForce(m, d, i, f6)
             # the world frame's (x, z) of the contact frame's force (rows: normal, tangents), the
             # normal from geom1 to geom2
-            n0, n1, n2, t0, t1, t2, s0, s1, s2 = c.frame.tolist()
+            n0, n1, n2, t0, t1, t2, s0, s1, s2 = frame
             fn, ft, fs = f6[:3].tolist()
             sign = -1.0 if g1 != self.ground else 1.0
             fx, fz = sign * (fn * n0 + ft * t0 + fs * s0), sign * (fn * n2 + ft * t2 + fs * s2)
@@ -320,7 +325,8 @@ class MujocoBiped:
         """The feet's centres ``(2, 2)`` (leg a, leg b; x, z) [m] in the ground's frame."""
         xp = self.data.geom_xpos
         a, b = self.foot_geoms
-        return np.array(((xp[a, 0], xp[a, 2]), (xp[b, 0], xp[b, 2])))
+        (ax, _, az), (bx, _, bz) = xp[a].tolist(), xp[b].tolist()
+        return np.array(((ax, az), (bx, bz)))
 
 
 # --------------------------------------------------------------------------- the walk
@@ -368,8 +374,7 @@ class _MujocoWalk:
 
     def _state(self) -> np.ndarray:
         d = self.mb.data
-        q, v = self.mb.to_package(d.qpos, d.qvel, self.stance)
-        return np.concatenate((q, v))
+        return self.mb.to_package_state(d.qpos, d.qvel, self.stance)
 
     def _new_step(self, k: int, t: float) -> None:
         mb = self.mb
@@ -484,7 +489,7 @@ class _MujocoWalk:
     def _check(self, t: float) -> np.ndarray:
         """At a tick: the falls, the swing foot's lift-off and passing; the feet's forces ``(2, 2)``."""
         mb, run, d = self.mb, self.run, self.mb.data
-        if not math.isfinite(d.qpos.sum() + d.qvel.sum()):  # (NaN and inf propagate into the sum)
+        if not math.isfinite(sum(d.qpos.tolist()) + sum(d.qvel.tolist())):  # (NaN and inf propagate into the sum)
             raise _Fall("MuJoCo's state is not finite", t)
         F, other = mb.foot_forces()
         if other is not None:
