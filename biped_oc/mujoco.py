@@ -270,9 +270,10 @@ class MujocoBiped:
         """MuJoCo's actuator controls (hip_a, knee_a, hip_b, knee_b) of the package's torque
         ``u`` ``(4,)`` [N m] with leg ``stance`` on the ground."""
         (hs, ks), (hw, kw) = _LEG_DOFS[stance], _LEG_DOFS[1 - stance]
-        ctrl = np.empty(NU)
-        ctrl[hs - 3], ctrl[ks - 3], ctrl[hw - 3], ctrl[kw - 3] = -u[1], -u[0], u[2], u[3]
-        return ctrl
+        u0, u1, u2, u3 = u.tolist()
+        ctrl = [0.0] * NU
+        ctrl[hs - 3], ctrl[ks - 3], ctrl[hw - 3], ctrl[kw - 3] = -u1, -u0, u2, u3
+        return np.array(ctrl)
 
     # ------------------------------------------------------------------ dynamics
     def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -298,11 +299,16 @@ class MujocoBiped:
     def foot_forces(self) -> np.ndarray:
         """The ground's force on each foot ``(2, 2)`` (leg a, leg b; tangential, normal) [N] in
         the ground's frame, and whether another geom (the torso) touches the ground: ``(F, other)``."""
+        F, other = self._foot_forces()
+        return np.array(F), other
+
+    def _foot_forces(self):
+        """:meth:`foot_forces` as nested lists of floats (the loop's hot path)."""
         m, d, f6 = self.model, self.data, self._force6
         F = [[0.0, 0.0], [0.0, 0.0]]
         other = None
         if not d.ncon:
-            return np.array(F), other
+            return F, other
         con = d.contact  # (the arrays of all contacts at once: cheaper than a struct per contact)
         for i, ((g1, g2), frame) in enumerate(zip(con.geom.tolist(), con.frame.tolist())):
             geom = g2 if g1 == self.ground else g1
@@ -319,14 +325,18 @@ class MujocoBiped:
                 leg[1] += fz
             else:
                 other = m.geom(geom).name
-        return np.array(F), other
+        return F, other
 
     def foot_positions(self) -> np.ndarray:
         """The feet's centres ``(2, 2)`` (leg a, leg b; x, z) [m] in the ground's frame."""
+        return np.array(self._foot_positions())
+
+    def _foot_positions(self) -> tuple:
+        """:meth:`foot_positions` as nested tuples of floats (the loop's hot path)."""
         xp = self.data.geom_xpos
         a, b = self.foot_geoms
         (ax, _, az), (bx, _, bz) = xp[a].tolist(), xp[b].tolist()
-        return np.array(((ax, az), (bx, bz)))
+        return (ax, az), (bx, bz)
 
 
 # --------------------------------------------------------------------------- the walk
@@ -487,33 +497,35 @@ class _MujocoWalk:
         return d.ncon > 0 and self._swing_geom() in d.contact.geom.ravel().tolist()  # (ncon, 2)
 
     def _check(self, t: float) -> np.ndarray:
-        """At a tick: the falls, the swing foot's lift-off and passing; the feet's forces ``(2, 2)``."""
+        """At a tick: the falls, the swing foot's lift-off and passing; the feet's forces (two
+        (tangential, normal) lists of floats [N], legs a and b)."""
         mb, run, d = self.mb, self.run, self.mb.data
-        if not math.isfinite(sum(d.qpos.tolist()) + sum(d.qvel.tolist())):  # (NaN and inf propagate into the sum)
+        qpos = d.qpos.tolist()
+        if not math.isfinite(sum(qpos) + sum(d.qvel.tolist())):  # (NaN and inf propagate into the sum)
             raise _Fall("MuJoCo's state is not finite", t)
-        F, other = mb.foot_forces()
+        F, other = mb._foot_forces()
         if other is not None:
             raise _Fall(f"the {other} touched the ground", t)
-        if d.qpos[1] < run.hip_min:
+        if qpos[1] < run.hip_min:
             raise _Fall("hip too low (the robot collapses)", t)
-        feet = mb.foot_positions()
+        feet = mb._foot_positions()
         st, sw = self.stance, 1 - self.stance
-        slide = abs(feet[st, 0] - self.foot_start)
+        slide = abs(feet[st][0] - self.foot_start)
         if slide > SLIDE_LIMIT:
             raise _Fall(f"the stance foot slid {slide * 100:.2g} cm along the ground", t)
-        if self.through and feet[sw, 1] > 0.0:
+        if self.through and feet[sw][1] > 0.0:
             self.through = False
             self._set_contact(sw, True)
-        on_ground = F[sw, 1] > 0.0
+        on_ground = F[sw][1] > 0.0
         if not self.lifted:
-            if not on_ground and feet[sw, 1] > 0.0:
+            if not on_ground and feet[sw][1] > 0.0:
                 self.lifted = True
             elif t - self.t_step > LIFTOFF_TIME:
                 raise _Fall(f"the trailing foot did not lift off within {LIFTOFF_TIME * 1000:g} ms", t)
         elif not self.passed:
             if on_ground:
                 raise _Fall("swing foot scuffed the ground behind the stance foot", t)
-            if feet[sw, 0] > feet[st, 0]:
+            if feet[sw][0] > feet[st][0]:
                 self.passed = self.ticks.passed = True
         return F
 
