@@ -705,8 +705,17 @@ class Controller:
 
     def _io_batch(self, rho: np.ndarray, q: np.ndarray, v: np.ndarray, c):
         """The batched IO law and its terms: ``(a, u, statuses, M (N, 5, 5), Y (N, 4, 5), y (N, 4))``
-        (``y`` the outputs: they do not depend on the acceleration)."""
+        (``y`` the outputs: they do not depend on the acceleration). Linear outputs: one
+        :meth:`_LinearLaw.solve` per state (cheaper than the numpy batch for the integrator's few
+        stages and the step's samples alike)."""
         n = rho.size
+        lin = self._linear_law()
+        if lin is not None:
+            rows = [self._linear_solve(lin, r, qi, vi, c) for r, qi, vi in zip(rho.tolist(), q, v)]
+            sol = np.array([r[0] for r in rows])
+            self._check_finite_batch(sol, rho, q, v, c)
+            return (sol[:, :NQ], sol[:, NQ:], ["io"] * n, np.array([r[1][0] for r in rows]),
+                    np.broadcast_to(lin.Y, (n, NU, NQ)), np.array([r[1][5] for r in rows]))
         R = self.gait.reference_tables(rho)
         ref = Reference(rho, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
         M, h = self.robot.terms_batch(q, v)
@@ -721,10 +730,14 @@ class Controller:
             phi0 -= self._correction_batch(rho, c)
         rhs[:, NQ:] = -phi0
         sol = np.array([dgesv(K[i], rhs[i])[2] for i in range(n)])
-        if not math.isfinite(sol.sum()):  # as _law: a singular solve is an error, not a NaN (raises)
+        self._check_finite_batch(sol, rho, q, v, c)
+        return sol[:, :NQ], sol[:, NQ:], ["io"] * n, M, K[:, NQ:, :NQ], ders[0]
+
+    def _check_finite_batch(self, sol, rho, q, v, c) -> None:
+        """As :meth:`_law`: a singular solve among the batch's ``(N, 9)`` is an error, not a NaN (raises)."""
+        if not math.isfinite(sol.sum()):
             i = int(np.flatnonzero(~np.isfinite(sol).all(axis=1))[0])
             self._law(float(rho[i]), q[i], v[i], c, False)
-        return sol[:, :NQ], sol[:, NQ:], ["io"] * n, M, K[:, NQ:, :NQ], ders[0]
 
     @staticmethod
     def decoupling_condition(Y, M) -> float:

@@ -441,7 +441,8 @@ def test_the_linear_law_is_the_general_law(robot_name, name, case, rng):
     the outputs, the blend folded in, the mass matrix written into the law's matrix) gives the same
     acceleration, torque and terms as the output protocol's general path (``_residual`` and
     ``_imposed``) at random states over the whole domain, with and without the step's correction
-    (a regulator's lean too: ``physical_lean``), to rounding (measured <= 2e-13 relative)."""
+    (a regulator's lean too: ``physical_lean``), to rounding (measured <= 2e-13 relative); the
+    batched law and ``closed_loop_batch`` alike."""
     import copy
 
     from biped_oc.context import Context
@@ -460,6 +461,17 @@ def test_the_linear_law_is_the_general_law(robot_name, name, case, rng):
             assert rel(u1, u2) < 1e-11 and rel(a1, a2) < 1e-11, (rho, u1, u2)
             for k in (0, 1, 2, 3, 5):  # M, h, Y, Phi(a = 0), y
                 assert rel(t1[k], t2[k]) < 1e-11, (k, t1[k], t2[k])
+    # the batched law (the integrator's stages and the step's samples) and closed_loop_batch
+    rho = rng.uniform(0.0, c.gait.rho_max, 6)
+    R = c.gait.reference_tables(rho)
+    q, v = R[:, 0] + rng.uniform(-0.05, 0.05, (6, 5)), R[:, 1] + rng.uniform(-0.5, 0.5, (6, 5))
+    for cc in (c.correction_coefficients(q[0], v[0]), None):
+        fast, slow = c._io_batch(rho, q, v, cc), general._io_batch(rho, q, v, cc)
+        for k in (0, 1, 3, 4, 5):  # a, u, M, Y, y
+            assert rel(fast[k], slow[k]) < 1e-11, k
+        if c.batched:
+            fast, slow = c.closed_loop_batch(rho, q, v, cc), general.closed_loop_batch(rho, q, v, cc)
+            assert rel(fast[1], slow[1]) < 1e-11 and fast[3] == slow[3] and fast[4] == slow[4]
 
 
 def test_the_linear_law_follows_its_outputs(controllers, rng):

@@ -164,7 +164,9 @@ def test_outputs_follow_the_imposed_linear_dynamics(case, small_error, controlle
     q0, v0 = x_d0
     cl0 = c.solve(0.0, q0 + 0.1 * FIG2_E, v0 + 0.1 * FIG2_DE)
     y0 = cl0.y
-    np.testing.assert_allclose(y[0], y0, rtol=1e-14, atol=0)
+    # (to rounding: the samples' outputs come from the linear law's table product, solve's from
+    # the outputs' derivatives of the reference; measured 2e-14 apart)
+    np.testing.assert_allclose(y[0], y0, rtol=1e-12, atol=0)
     assert np.max(np.abs(y0)) > 1e-2  # a real initial output error
     if case == 2:  # eq. (15): dy/dt = -K_p y
         expected = np.exp(-c.Kp * t[:, None]) * y0
