@@ -137,46 +137,50 @@ class Estimator:
         self.bias = (sensors.imu_bias * b[0], sensors.gyro_bias * b[1])
         self.alpha = 0.0 if sensors.velocity == "difference" else math.exp(-2.0 * math.pi * sensors.cutoff * self.dt)
         # as if it had been running: the last sample one tick back along the current velocity
+        # (the joint estimates are lists of floats: four numbers each, cheaper than numpy's calls)
         self.q_joints = self._encoders(q - self.dt * np.asarray(v))
-        self.v_joints = np.array(v[1:], dtype=float)
+        self.v_joints = np.asarray(v, dtype=float)[1:].tolist()
 
-    def _encoders(self, q: np.ndarray) -> np.ndarray:
+    def _encoders(self, q: np.ndarray) -> list:
+        """The encoders' readings of the joints ``q[1:]`` (a list of four floats) [rad]."""
         res = self.s.resolution
-        return np.array(q[1:], dtype=float) if res == 0.0 else np.round(q[1:] / res) * res
+        joints = np.asarray(q, dtype=float)[1:].tolist()
+        return joints if res == 0.0 else [round(x / res) * res for x in joints]  # (round: half to even, as numpy)
 
     def applied(self, u: np.ndarray) -> None:
         """The torque ``u`` (4,) applied from this tick to the next (the observer's prediction)."""
         if self.s.velocity == "observer":
             q, v = self.last
-            self.accel = self.model.aba(q, v, u)[1:]
+            self.accel = self.model.aba(q, v, u)[1:].tolist()
 
     def touchdown(self) -> None:
         """The contact signal: the legs swap roles and the joint estimates follow their joints
         (``R``'s actuated block: ``q1+ = -q4``, ..., ``q4+ = -q1``); with ``touchdown="impact"`` the
         velocities jump to the model's impact map of the last estimate at the next reading."""
-        self.q_joints = -self.q_joints[::-1]
-        self.v_joints = -self.v_joints[::-1]
+        self.q_joints = [-x for x in reversed(self.q_joints)]
+        self.v_joints = [-x for x in reversed(self.v_joints)]
         self.accel = None
-        self._reset = self.model.impact(*self.last).v[1:] if self.s.touchdown == "impact" else None
+        self._reset = self.model.impact(*self.last).v[1:].tolist() if self.s.touchdown == "impact" else None
 
     def measure(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The estimate ``(q_hat, v_hat)`` ``(5,)`` each from the true state at this tick."""
-        s = self.s
+        s, dt = self.s, self.dt
         qj = self._encoders(q)
         if self._reset is not None:  # after a touchdown: the impact map's velocities
             self.v_joints, self._reset = self._reset, None
         else:
-            diff = (qj - self.q_joints) / self.dt
-            pred = self.v_joints if self.accel is None else self.v_joints + self.dt * self.accel
-            self.v_joints = self.alpha * pred + (1.0 - self.alpha) * diff
+            a, b = self.alpha, 1.0 - self.alpha
+            acc = self.accel
+            pred = self.v_joints if acc is None else [w + dt * x for w, x in zip(self.v_joints, acc)]
+            self.v_joints = [a * p + b * ((x - x0) / dt) for p, x, x0 in zip(pred, qj, self.q_joints)]
         self.q_joints = qj
-        noise = self.rng.standard_normal(2) if (s.imu_noise or s.gyro_noise) else (0.0, 0.0)
-        theta = q[0] + q[1] + q[2] + self.bias[0] + s.imu_noise * noise[0]
-        omega = v[0] + v[1] + v[2] + self.bias[1] + s.gyro_noise * noise[1]
-        q_hat = np.empty(NQ)
-        v_hat = np.empty(NQ)
-        q_hat[1:], v_hat[1:] = qj, self.v_joints
-        q_hat[0] = theta - qj[0] - qj[1]
-        v_hat[0] = omega - self.v_joints[0] - self.v_joints[1]
+        vj = self.v_joints
+        noise = self.rng.standard_normal(2).tolist() if (s.imu_noise or s.gyro_noise) else (0.0, 0.0)
+        q0, q1, q2 = q[:3].tolist()
+        v0, v1, v2 = v[:3].tolist()
+        theta = q0 + q1 + q2 + self.bias[0] + s.imu_noise * noise[0]
+        omega = v0 + v1 + v2 + self.bias[1] + s.gyro_noise * noise[1]
+        q_hat = np.array([theta - qj[0] - qj[1]] + qj)
+        v_hat = np.array([omega - vj[0] - vj[1]] + vj)
         self.last = (q_hat, v_hat)
         return q_hat, v_hat
