@@ -25,7 +25,7 @@ from biped_oc.model import B
 from biped_oc.sampled import _relabel_torque
 from biped_oc.sensing import Sensors
 from biped_oc.simulation import Loop, load_result
-from biped_oc.studies import E_Q, E_V
+from biped_oc.studies import BASIN_START_TOLERANCE, E_Q, E_V
 
 
 @pytest.fixture(scope="module")
@@ -249,3 +249,26 @@ def test_the_robot_loop_app_measures_and_tabulates(tmp_path, capsys):
     with pytest.raises(SystemExit):
         app.main(["--robots", "1", "--variants", "2 kHz"])
     assert "unknown loop variants ['2 kHz']" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_the_walk_on_the_linear_law_is_the_walk_on_the_general_law(ctx, case):
+    """The sampled loop's ticks run the linear law's fast path (``controller._LinearLaw``); the same
+    3-step walk of the default design (physical world, 1 kHz, one tick of delay, from the Fig. 2
+    errors) on the output protocol's general path lands at the same times in the same states, to
+    rounding (measured 4e-12), and applies the same torques at every tick."""
+    import copy
+
+    c = ctx.controller(case, "default")
+    general = copy.copy(c)
+    general._linear_law = lambda: None
+    q0, v0, _ = c.gait.evaluate(0.0)
+    runs = [simulate(x, q0 + E_Q, v0 + E_V, 3, world="physical", loop=Loop.sampled(1000.0, 1),
+                     start_tolerance=BASIN_START_TOLERANCE)
+            for x in (c, general)]
+    assert not any(r.fell for r in runs) and all(len(r.steps) == 3 for r in runs)
+    for a, b in zip(*(r.steps for r in runs)):
+        assert abs(a.t_impact - b.t_impact) < 1e-10
+        np.testing.assert_allclose(np.r_[a.q_plus, a.v_plus], np.r_[b.q_plus, b.v_plus], rtol=0, atol=1e-9)
+    assert runs[0].u.shape == runs[1].u.shape
+    np.testing.assert_allclose(runs[0].u, runs[1].u, rtol=0, atol=1e-8 * np.abs(runs[1].u).max())
