@@ -344,6 +344,13 @@ class Controller:
         self.library = None
         self.schedule, self.predict = None, "last"  # (an adaptive controller's: see adaptive)
 
+    def __getstate__(self):
+        """Pickled without the caches built from the gait (the linear law's tables, about 1.3 MB):
+        a process pool ships a controller with every task, and the worker rebuilds them."""
+        state = self.__dict__.copy()
+        state["_linear"] = state["_blend_product"] = state["_corr_poly"] = None
+        return state
+
     @classmethod
     def from_design(cls, robot: Biped, gait: Gait, case=2, which: str = "default", *,
                     allow_mismatch: bool = False) -> "Controller":

@@ -270,7 +270,7 @@ class MujocoBiped:
         """MuJoCo's actuator controls (hip_a, knee_a, hip_b, knee_b) of the package's torque
         ``u`` ``(4,)`` [N m] with leg ``stance`` on the ground."""
         (hs, ks), (hw, kw) = _LEG_DOFS[stance], _LEG_DOFS[1 - stance]
-        u0, u1, u2, u3 = u.tolist()
+        u0, u1, u2, u3 = np.asarray(u, dtype=float).tolist()
         ctrl = [0.0] * NU
         ctrl[hs - 3], ctrl[ks - 3], ctrl[hw - 3], ctrl[kw - 3] = -u1, -u0, u2, u3
         return np.array(ctrl)

@@ -144,8 +144,8 @@ class Estimator:
     def _encoders(self, q: np.ndarray) -> list:
         """The encoders' readings of the joints ``q[1:]`` (a list of four floats) [rad]."""
         res = self.s.resolution
-        joints = np.asarray(q, dtype=float)[1:].tolist()
-        return joints if res == 0.0 else [round(x / res) * res for x in joints]  # (round: half to even, as numpy)
+        joints = np.asarray(q, dtype=float)[1:]
+        return (joints if res == 0.0 else np.round(joints / res) * res).tolist()
 
     def applied(self, u: np.ndarray) -> None:
         """The torque ``u`` (4,) applied from this tick to the next (the observer's prediction)."""

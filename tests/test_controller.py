@@ -494,9 +494,10 @@ def test_the_linear_law_follows_its_outputs(controllers, rng):
 
 def test_the_screened_decoupling_check_is_the_exact_one(rng):
     """``decoupling_bad_batch`` (a Frobenius bound clears most matrices, the SVD decides the rest)
-    flags exactly the matrices whose condition number is not below ``COND_MAX``: among random ones,
-    a singular, a near-singular (cond ~1e10) and a merely poor one (cond ~1e7, which the bound
-    does not clear but the SVD passes); one constant Y for all gives the same as Y per matrix."""
+    flags exactly the matrices whose condition number is not below ``COND_MAX``: among random ones
+    a singular (all go to the SVD then), a near-singular (cond ~1e10) and a poor one (cond ~6e7);
+    one constant Y for all gives the same as Y per matrix; and without a singular one, a matrix of
+    cond 1e9 is flagged while one of cond 6.7e7 that the bound does not clear is passed by the SVD."""
     from biped_oc._validation import COND_MAX
 
     n = 200
@@ -512,3 +513,36 @@ def test_the_screened_decoupling_check_is_the_exact_one(rng):
     assert list(Controller.decoupling_bad_batch(Y, M)) == [7, 9]
     assert list(Controller.decoupling_bad_batch(Y[0], M)) == []
     assert list(Controller.decoupling_bad_batch(Y[0], M[:1])) == []
+    # no exactly singular matrix (the screen itself decides): with M = I, D = Y B = Y[:, 1:] has
+    # the singular values chosen; one is too poor (cond 1e9), one only fails the bound (cond
+    # 6.7e7, bound 1.3e8: the SVD passes it), the rest are well conditioned
+    U, _ = np.linalg.qr(rng.normal(size=(4, 4)))
+    V, _ = np.linalg.qr(rng.normal(size=(4, 4)))
+    Ys = np.concatenate([np.zeros((5, 4, 1)), np.broadcast_to(U @ np.diag([1, 1, 1, 0.5]) @ V.T, (5, 4, 4))], axis=2)
+    Ys[1, :, 1:] = U @ np.diag([1.0, 1.0, 1.0, 1e-9]) @ V.T
+    Ys[3, :, 1:] = U @ np.diag([1.0, 1.0, 1.0, 1.5e-8]) @ V.T
+    I5 = np.broadcast_to(np.eye(5), (5, 5, 5))
+    cond = Controller.decoupling_condition_batch(Ys, I5)
+    D3 = Ys[3, :, 1:]
+    assert cond[1] > COND_MAX > np.linalg.norm(D3) * np.linalg.norm(np.linalg.inv(D3)) / 2 and cond[3] < COND_MAX
+    assert np.linalg.norm(D3) * np.linalg.norm(np.linalg.inv(D3)) > COND_MAX  # the bound does not clear it
+    assert list(Controller.decoupling_bad_batch(Ys, I5)) == [1]
+
+
+def test_a_used_controller_pickles_without_its_caches(controllers, rng):
+    """A process pool ships a controller with every task: after its linear law and folded blend
+    have been built (about 1.3 MB) it still pickles small, and the copy, which rebuilds them,
+    gives the same torque."""
+    import pickle
+
+    c = Controller(controllers[2].robot, controllers[2].gait, shipped_outputs(2), Kp=100.0, correction=0.5)
+    before = len(pickle.dumps(c))
+    rho, q, v = near_gait(c.gait, rng, rho=0.05)
+    cc = c.correction_coefficients(q, v)
+    u = c._law_with_terms(rho, q, v, cc, True)[1]
+    assert c._linear is not None and c._blend_product is not None
+    blob = pickle.dumps(c)
+    assert len(blob) < before + 10_000, (before, len(blob))
+    copy_ = pickle.loads(blob)
+    assert copy_._linear is None
+    np.testing.assert_array_equal(copy_._law_with_terms(rho, q, v, cc, True)[1], u)
