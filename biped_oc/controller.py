@@ -123,9 +123,9 @@ class _LinearLaw:
     :meth:`Controller._residual` and :meth:`Controller._imposed` on the gait's reference, to rounding."""
 
     def __init__(self, gait: Gait, outputs, gain_list: list):
-        C = _error_gains(outputs.error_weights(), gain_list)
-        W0 = outputs.error_weights()[0]
-        Wc = np.hstack([np.vstack([Cm.T for Cm in C]), np.vstack([Wm.T for Wm in W0])])  # (15, 8)
+        W = outputs.error_weights()
+        C = _error_gains(W, gain_list)
+        Wc = np.hstack([np.vstack([Cm.T for Cm in C]), np.vstack([Wm.T for Wm in W[0]])])  # (15, 8)
         self.h, powers, table = gait.combined_table(Wc)
         n = table.shape[0]
         self.n_coef, self.last = powers.size, n - 1
@@ -570,32 +570,30 @@ class Controller:
         """``(M, h, Y, phi0, ref, y)``: the imposed output dynamics are ``Y a + phi0 = 0``; ``y`` the
         outputs (time phase; None for the state phase, whose ``ref`` is None too)."""
         M, h = self.robot.terms(q, v)
-        if self._state is None:
-            lin = self._linear_law()
-            if lin is None:
-                ref = self._reference(rho)
-                phi0, y = self._residual(ref, q, v, _ZERO, c)
-                return M, h, self.outputs.acceleration_matrix(ref, q, v), phi0, ref, y
-            phi0, y = lin(rho, q, v)
-            if self.n_c and c is not None and rho < self.c_end:
-                phi0 = phi0 - self._correction_term(rho, c)
-            return M, h, lin.Y, phi0, None, y
-        e, de, P, cc, R, dtau, tq, t11 = self._state.errors(q, v)
-        C0, C1, C2 = self._C
-        phi0 = C0 @ e + C1 @ de - C2 @ cc
+        lin = self._linear_law()
+        if lin is not None:
+            (phi0, y), Y, ref = lin(rho, q, v), lin.Y, None
+        elif self._state is None:
+            ref = self._reference(rho)
+            phi0, y = self._residual(ref, q, v, _ZERO, None)
+            Y = self.outputs.acceleration_matrix(ref, q, v)
+        else:
+            e, de, P, cc, R, dtau, tq, t11 = self._state.errors(q, v)
+            C0, C1, C2 = self._C
+            phi0, Y, ref, y = C0 @ e + C1 @ de - C2 @ cc, C2 @ P, None, None
         if self.n_c and c is not None and rho < self.c_end:
             phi0 = phi0 - self._correction_term(rho, c)
-        return M, h, C2 @ P, phi0, None, None
+        return M, h, Y, phi0, ref, y
 
     def _linear_law(self) -> _LinearLaw | None:
         """The :class:`_LinearLaw` of this controller's gait and outputs (time phase, outputs with
         :meth:`~biped_oc.outputs.Outputs.error_weights`), built once per (gait, outputs) pair: a
-        copy with another reference or outputs (:meth:`with_gait`) builds its own. None: the
-        output protocol's general path (:meth:`_residual`)."""
+        copy with another reference or outputs (:meth:`with_gait`) builds its own. None (the state
+        phase, other outputs): the general path (:meth:`_residual`, the state phase's errors)."""
         lin = self._linear
         if lin is not None and lin.gait is self.gait and lin.outputs is self.outputs:
             return lin
-        if not hasattr(self.outputs, "error_weights"):
+        if self._state is not None or not hasattr(self.outputs, "error_weights"):
             return None
         self._linear = lin = _LinearLaw(self.gait, self.outputs, self._gain_list())
         return lin
@@ -703,7 +701,7 @@ class Controller:
             raise StateError(f"{self!r} has no batched law (state phase or unbatched outputs): use solve()")
         a, u, status, M, Y, y = self._io_batch(rho, q, v, c)
         a, u, status = self._limit_batch(rho, q, v, c, a, u, status)
-        bad = np.flatnonzero(~(self.decoupling_condition_batch(Y, M) < COND_MAX))
+        bad = self.decoupling_bad_batch(Y, M)
         return a, u, y, status, int(bad[0]) if bad.size else rho.size
 
     def _limit_batch(self, rho, q, v, c, a, u, status):
@@ -810,7 +808,7 @@ class Controller:
 
     def _law_with_terms(self, rho: float, q: np.ndarray, v: np.ndarray, c, check: bool):
         """:meth:`_law` and the IO terms it solved with: ``(a, u, status, cond, ref, terms)``."""
-        lin = self._linear_law() if self._state is None else None
+        lin = self._linear_law()
         if lin is not None:
             sol, terms = self._linear_solve(lin, rho, q, v, c)
         else:

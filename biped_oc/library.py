@@ -122,6 +122,11 @@ class GaitLibrary:
         """The slope axis [rad], with 0."""
         return self._axes[1][0]
 
+    @property
+    def slope_gaits(self) -> list:
+        """The gaits of the slope axis' nodes (:attr:`slopes`), the base gait at 0."""
+        return self._axes[1][1]
+
     def with_extension(self, extension: str) -> "GaitLibrary":
         """The same library with another reference beyond T (every gait's variant)."""
         if extension == self.base.extension:

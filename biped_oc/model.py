@@ -430,12 +430,12 @@ class Biped:
         self.leg_length = self.l_shin + self.l_thigh
         self.tangent = np.array([np.cos(self.slope), np.sin(self.slope)])
         self.normal = np.array([-np.sin(self.slope), np.cos(self.slope)])
-        # reaction(): F = G a_com - G g, G = m (tangent; normal) on the world (x, z): the hot path's
-        # floats (G's four entries, then G g), immutable; it uses G g and the axes (m a_com from Pinocchio)
+        # reaction(): F = T (m a_com) - m T g, T = (tangent; normal) on the world (x, z), m a_com from
+        # Pinocchio: the hot path's floats (T's four entries, then m T g), immutable
         (tx, tz), (nx, nz), m = self.tangent.tolist(), self.normal.tolist(), self.total_mass
         gx, gz = self._field.tolist()
-        self._reaction_coef = (m * tx, m * tz, m * nx, m * nz, m * tx * gx + m * tz * gz, m * nx * gx + m * nz * gz)
         self._axes = (tx, tz, nx, nz)
+        self._reaction_offset = (m * tx * gx + m * tz * gz, m * nx * gx + m * nz * gz)
         self._foot = model.getFrameId("swing_foot")
         self._free_foot = self.free_model.getFrameId("swing_foot")
         self._torso_top = model.getFrameId("torso_top")
@@ -749,7 +749,7 @@ class Biped:
         # the rate of the linear momentum, m a_com, in one call (cheaper than centerOfMass and acom)
         px, _, pz = pin.computeCentroidalMomentumTimeVariation(self.model, self._ws.data, q, v, a).linear.tolist()
         tx, tz, nx, nz = self._axes
-        _, _, _, _, ot, on = self._reaction_coef
+        ot, on = self._reaction_offset
         return tx * px + tz * pz - ot, nx * px + nz * pz - on
 
     def energy(self, q, v) -> tuple[float, float]:

@@ -112,7 +112,7 @@ class _PlantODE:
         return self._events(x[:NQ])
 
     def reaction(self, x: np.ndarray, fx: np.ndarray) -> tuple[float, float]:
-        """The ground reaction (tangential, normal) [N] at ``x`` with ``fx = f(x, u)``."""
+        """The ground reaction (tangential, normal) [N] at ``x`` with ``fx = f(x, tau)``."""
         return self.robot.reaction_values(x[:NQ], x[NQ:], fx[NQ:])
 
     def locate(self, x, tau, h, which: int, g0: float, g1: float):
@@ -204,7 +204,7 @@ class _Ticks:
         ctrl, rho = self.ctrl, t - self.T_c
         if rho > self.rho_limit:
             tail = "" if self.passed else ": the swing foot never passed the stance foot"
-            raise _Fall(f"no landing within the time limit ({ctrl.step_time_limit:.3f} s){tail}", t)
+            raise _Fall(f"no landing within the time limit ({self.rho_limit:.3f} s){tail}", t)
         try:
             u_c, y, status, Y, M = ctrl._tick(rho, qh, vh, self.c)
         except BipedOCError as exc:

@@ -176,7 +176,7 @@ def save_schedules(path, robot, library, schedules: list) -> Path:
 
 def library_digest(library) -> str:
     """A digest of the library's slope axis: its nodes and their gaits (any extension)."""
-    slopes, gaits = library._axes[1]
+    slopes, gaits = library.slopes, library.slope_gaits
     blob = [library.base.digest()] + [[float(s), g.digest()] for s, g in zip(slopes, gaits)]
     return hashlib.sha256(json.dumps(blob).encode()).hexdigest()[:16]
 

@@ -524,8 +524,9 @@ def test_the_screened_decoupling_check_is_the_exact_one(rng):
     I5 = np.broadcast_to(np.eye(5), (5, 5, 5))
     cond = Controller.decoupling_condition_batch(Ys, I5)
     D3 = Ys[3, :, 1:]
-    assert cond[1] > COND_MAX > np.linalg.norm(D3) * np.linalg.norm(np.linalg.inv(D3)) / 2 and cond[3] < COND_MAX
-    assert np.linalg.norm(D3) * np.linalg.norm(np.linalg.inv(D3)) > COND_MAX  # the bound does not clear it
+    bound3 = np.linalg.norm(D3) * np.linalg.norm(np.linalg.inv(D3))  # (Frobenius norms)
+    assert cond[1] > COND_MAX and cond[3] < COND_MAX
+    assert COND_MAX < bound3 < 2 * COND_MAX  # the bound does not clear it, though not by far
     assert list(Controller.decoupling_bad_batch(Ys, I5)) == [1]
 
 

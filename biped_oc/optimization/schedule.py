@@ -70,7 +70,7 @@ def design_schedule(controller, library, cap: float = CAP, progress=None) -> Out
         raise StateError("a schedule tunes a design: this controller has none (Controller.from_design)")
     if controller._state is not None or controller.regulator is not None:
         raise StateError("a schedule is for the gait library, which works with the time phase and no speed regulator")
-    slopes, gaits = library._axes[1]
+    slopes, gaits = library.slopes, library.slope_gaits
     x0 = design_parameters(design)
     params = np.tile(x0, (slopes.size, 1))
     info = {"cap": cap, "lambda_before": [None] * slopes.size, "lambda_after": [None] * slopes.size}
