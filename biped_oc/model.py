@@ -354,20 +354,14 @@ class _Workspace:
 
 
 _LOWER = np.tril_indices(NQ, -1)
-_UPPER_T = (_LOWER[1], _LOWER[0])
 _LOWER_FLAT = np.ravel_multi_index(_LOWER, (NQ, NQ))
-_UPPER_T_FLAT = np.ravel_multi_index(_UPPER_T, (NQ, NQ))
-
-
-@functools.lru_cache(maxsize=None)
-def _symmetric_index(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Flat indices in a C-ordered ``(n, n)`` array of the top-left ``(5, 5)`` block's strict lower
-    triangle and of their transposed places (:meth:`Biped.terms_into`)."""
-    return _LOWER[0] * n + _LOWER[1], _UPPER_T[0] * n + _UPPER_T[1]
+_UPPER_T_FLAT = np.ravel_multi_index((_LOWER[1], _LOWER[0]), (NQ, NQ))
 
 
 def symmetric(M: np.ndarray) -> np.ndarray:
-    """The full symmetric ``(5, 5)`` matrix from Pinocchio's upper triangle (CRBA fills only that), a new array."""
+    """The full symmetric ``(5, 5)`` matrix from Pinocchio's upper triangle, a new array (the
+    algorithms fill only that in ``data.M`` and ``data.Minv``; Python's ``pin.crba`` returns the
+    whole matrix, its binding mirrors the triangle)."""
     S = np.array(M)
     flat = S.ravel()  # a view: S is a new C-ordered array
     flat[_LOWER_FLAT] = flat[_UPPER_T_FLAT]
@@ -576,10 +570,7 @@ class Biped:
         (a C-ordered ``(n, n)`` array, n >= 5), and ``h``, a view of Pinocchio's buffer (valid until
         the next call on this robot; no input checks)."""
         d = self._ws.data
-        K[:NQ, :NQ] = pin.crba(self.model, d, q)
-        low, up = _symmetric_index(K.shape[1])
-        flat = K.ravel()  # (a view)
-        flat[low] = flat[up]
+        K[:NQ, :NQ] = pin.crba(self.model, d, q)  # (whole: Python's crba mirrors the upper triangle)
         return pin.nonLinearEffects(self.model, d, q, v)
 
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -596,9 +587,8 @@ class Biped:
         n = q.shape[0]
         M, h = np.empty((n, NQ, NQ)), np.empty((n, NQ))
         for i in range(n):
-            M[i] = pin.crba(m, d, q[i])
+            M[i] = pin.crba(m, d, q[i])  # (whole: Python's crba mirrors the upper triangle)
             h[i] = pin.nonLinearEffects(m, d, q[i], v[i])
-        M[:, _LOWER[0], _LOWER[1]] = M[:, _UPPER_T[0], _UPPER_T[1]]
         return M, h
 
     def rnea_derivatives(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -637,11 +627,15 @@ class Biped:
     def event_coordinates(self, q: np.ndarray) -> np.ndarray:
         """``(foot along the ground, foot height, hip height)`` [m] in ground axes, from one forward
         kinematics pass (no input checks): what the simulation's event functions watch."""
+        return np.array(self.event_values(q))
+
+    def event_values(self, q: np.ndarray) -> tuple[float, float, float]:
+        """:meth:`event_coordinates` as three floats (the sampled plant's hot path)."""
         foot, hip = self._foot_and_hip(q)
         fx, _, fz = foot.tolist()
         hx, _, hz = hip.tolist()
         tx, tz, nx, nz = self._axes
-        return np.array((tx * fx + tz * fz, nx * fx + nz * fz, nx * hx + nz * hz))
+        return tx * fx + tz * fz, nx * fx + nz * fz, nx * hx + nz * hz
 
     def event_points(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World (x, z) [m] of the swing foot and the hip, stance foot at the origin, from one

@@ -202,7 +202,6 @@ class MujocoBiped:
         self.ls, self.lt = robot.l_shin, robot.l_thigh
         self.foot_geoms = tuple(self.model.geom(f"foot_{n}").id for n in _LEGS)
         self.ground = self.model.geom("ground").id
-        self._force6 = np.zeros(6)
         self.slope = 0.0
         self.set_environment(robot.slope, robot.force)
 
@@ -222,10 +221,12 @@ class MujocoBiped:
         x = self.to_package_state(qpos, qvel, stance)
         return x[:NQ], x[NQ:]
 
-    def to_package_state(self, qpos: np.ndarray, qvel: np.ndarray, stance: int) -> np.ndarray:
-        """:meth:`to_package` as one state ``(q, v)`` ``(10,)`` (the loop's hot path)."""
+    def to_package_state(self, qpos, qvel, stance: int) -> np.ndarray:
+        """:meth:`to_package` as one state ``(q, v)`` ``(10,)`` (the loop's hot path: ``qpos``, ``qvel``
+        arrays or lists of floats)."""
         (hs, ks), (hw, kw) = _LEG_DOFS[stance], _LEG_DOFS[1 - stance]
-        p, w = qpos.tolist(), qvel.tolist()
+        p = qpos if isinstance(qpos, list) else qpos.tolist()
+        w = qvel if isinstance(qvel, list) else qvel.tolist()
         return np.array((p[2] + p[hs] + p[ks] - self.slope, -p[ks], -p[hs], p[hw], p[kw],
                          w[2] + w[hs] + w[ks], -w[ks], -w[hs], w[hw], w[kw]))
 
@@ -270,10 +271,16 @@ class MujocoBiped:
         """MuJoCo's actuator controls (hip_a, knee_a, hip_b, knee_b) of the package's torque
         ``u`` ``(4,)`` [N m] with leg ``stance`` on the ground."""
         (hs, ks), (hw, kw) = _LEG_DOFS[stance], _LEG_DOFS[1 - stance]
+        return np.array(self._motor_values(u, stance))
+
+    @staticmethod
+    def _motor_values(u, stance: int) -> list:
+        """:meth:`motor_command` as a list of floats (the loop's hot path)."""
+        (hs, ks), (hw, kw) = _LEG_DOFS[stance], _LEG_DOFS[1 - stance]
         u0, u1, u2, u3 = np.asarray(u, dtype=float).tolist()
         ctrl = [0.0] * NU
         ctrl[hs - 3], ctrl[ks - 3], ctrl[hw - 3], ctrl[kw - 3] = -u1, -u0, u2, u3
-        return np.array(ctrl)
+        return ctrl
 
     # ------------------------------------------------------------------ dynamics
     def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> None:
@@ -304,19 +311,20 @@ class MujocoBiped:
 
     def _foot_forces(self):
         """:meth:`foot_forces` as nested lists of floats (the loop's hot path)."""
-        m, d, f6 = self.model, self.data, self._force6
+        m, d = self.model, self.data
         F = [[0.0, 0.0], [0.0, 0.0]]
         other = None
         if not d.ncon:
             return F, other
         con = d.contact  # (the arrays of all contacts at once: cheaper than a struct per contact)
-        for i, ((g1, g2), frame) in enumerate(zip(con.geom.tolist(), con.frame.tolist())):
+        efc = d.efc_force
+        for (g1, g2), frame, adr in zip(con.geom.tolist(), con.frame.tolist(), con.efc_address.tolist()):
             geom = g2 if g1 == self.ground else g1
-            self.mj.mj_contactForce(m, d, i, f6)
-            # the world frame's (x, z) of the contact frame's force (rows: normal, tangents), the
-            # normal from geom1 to geom2
+            # the contact frame's force (normal, tangents): with elliptic cones (mjcf's) MuJoCo's
+            # constraint forces themselves (what mj_contactForce copies); none for an excluded contact
+            fn, ft, fs = efc[adr: adr + 3].tolist() if adr >= 0 else (0.0, 0.0, 0.0)
+            # its world (x, z), the normal from geom1 to geom2
             n0, n1, n2, t0, t1, t2, s0, s1, s2 = frame
-            fn, ft, fs = f6[:3].tolist()
             sign = -1.0 if g1 != self.ground else 1.0
             fx, fz = sign * (fn * n0 + ft * t0 + fs * s0), sign * (fn * n2 + ft * t2 + fs * s2)
             if geom in self.foot_geoms:
@@ -458,15 +466,16 @@ class _MujocoWalk:
         h, n = self.h, 0
         while True:
             t = t0 + n * self.loop.dt
-            x = self._state()
-            F = self._check(t)
+            qpos, qvel = d.qpos.tolist(), d.qvel.tolist()
+            x = mb.to_package_state(qpos, qvel, self.stance)
+            F = self._check(t, qpos, qvel)
             if self.pending is not None:  # the touchdown's record, once its transient is over
                 if self.pending_left == 0:
                     self._record(x)
                 else:
                     self.pending_left -= 1
             u, rho, y, qh, vh = ticks.tick(t, x, self.k)
-            d.ctrl[:] = mb.motor_command(u, self.stance)
+            d.ctrl[:] = mb._motor_values(u, self.stance)
             Fs = F[self.stance]
             add((t, rho, self.k, x[:NQ], x[NQ:], u, y, Fs, run.foot_w, self.env[0], qh, vh))
             self.step_u.append(u)
@@ -496,12 +505,12 @@ class _MujocoWalk:
         d = self.mb.data
         return d.ncon > 0 and self._swing_geom() in d.contact.geom.ravel().tolist()  # (ncon, 2)
 
-    def _check(self, t: float) -> np.ndarray:
-        """At a tick: the falls, the swing foot's lift-off and passing; the feet's forces (two
-        (tangential, normal) lists of floats [N], legs a and b)."""
-        mb, run, d = self.mb, self.run, self.mb.data
-        qpos = d.qpos.tolist()
-        if not math.isfinite(sum(qpos) + sum(d.qvel.tolist())):  # (NaN and inf propagate into the sum)
+    def _check(self, t: float, qpos: list, qvel: list) -> list:
+        """At a tick with MuJoCo's state ``qpos``, ``qvel`` (lists of floats): the falls, the swing
+        foot's lift-off and passing; the feet's forces (two (tangential, normal) lists of floats
+        [N], legs a and b)."""
+        mb, run = self.mb, self.run
+        if not math.isfinite(sum(qpos) + sum(qvel)):  # (NaN and inf propagate into the sum)
             raise _Fall("MuJoCo's state is not finite", t)
         F, other = mb._foot_forces()
         if other is not None:

@@ -66,7 +66,7 @@ class _PlantODE:
 
     def __init__(self, robot, friction, method: str = "RK4", events=None):
         self.robot, self.friction = robot, friction
-        self._events = robot.event_coordinates if events is None else events
+        self._events = robot.event_values if events is None else events
         self.f = self._vector_field(robot.model, robot._ws.data, friction)
         if method != "RK4":
             self.rk4 = self._scipy

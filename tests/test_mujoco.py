@@ -98,6 +98,17 @@ def test_the_robot_stands_on_its_feet_with_its_weight_on_the_ground():
     F, other = mb.foot_forces()
     assert other is None
     assert F[:, 1].sum() == pytest.approx(robot.total_mass * 9.81, rel=0.3)
+    # each foot's force is MuJoCo's own mj_contactForce of its contact, in the world's (x, z)
+    d = mb.data
+    assert d.ncon == 2 and (F[:, 1] > 0).all()
+    for i in range(d.ncon):
+        f6 = np.zeros(6)
+        mb.mj.mj_contactForce(mb.model, d, i, f6)
+        frame = d.contact.frame[i].reshape(3, 3)  # rows: normal (geom1 -> geom2), tangents
+        g1, g2 = d.contact.geom[i]
+        world = (f6[:3] @ frame) * (1.0 if g1 == mb.ground else -1.0)
+        leg = mb.foot_geoms.index(g2 if g1 == mb.ground else g1)
+        np.testing.assert_allclose(F[leg], world[[0, 2]], rtol=1e-14, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", ROBOTS)
