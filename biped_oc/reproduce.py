@@ -113,6 +113,8 @@ ROBOT_ROUNDS = (
 itself from 3x the Fig. 2 errors, the drawn robots' score weighed twice. The shipped result, on
 100 robots of another seed (``apps/robot_loop.py``, physical world, 1 kHz with a tick of delay):
 79 % / 99 % walk 15 steps and settle for Cases 1 / 2 (97 % / 100 % walk them)."""
+EXTENSION_LOOP = Loop.sampled(1000.0, 1)
+"""The loop in which :meth:`Reproduction.choose_extension` measures the robot family's s*."""
 CLF_FAMILY = "clf"
 """The CLF-QP family (stage ``clf``), on the ``robot`` family's outputs."""
 CLF_START = {"c": 1.0, "weight": 1000.0, "nominal": "zero"}
@@ -271,7 +273,7 @@ STAGE_FIELDS = {
                 "walk_steps", "seed"),
     "basins": ("basin_max", "basin_tol", "walk_steps", "grid", "grid_steps", "grid_a", "grid_b", "walked",
                "both_worlds"),
-    "robot": ("robot", "robot_rounds", "seed", "top_k", "walk_steps"),
+    "robot": ("robot", "robot_rounds", "seed", "top_k", "walk_steps", "basin_max", "basin_tol"),
     "clf": ("clf", "clf_rounds", "seed", "top_k", "walk_steps"),
     "convergence": ("walk_steps", "walked"),
     "ramps": ("ramp_steps", "walked"),
@@ -605,7 +607,34 @@ class Reproduction:
                 return got
             self.log(f"  {ROBOT_FAMILY}: no shipped designs for this gait: searching them")
         start = {case: self.context.designs.get(ROBOT_BASE, case) for case in (1, 2)}
-        return self._warm_rounds(ROBOT_FAMILY, self.plan.robot_rounds, start, lambda case, d: {})
+        out = self._warm_rounds(ROBOT_FAMILY, self.plan.robot_rounds, start, lambda case, d: {})
+        out["extension"] = self.choose_extension(out)
+        self.log(f"  {ROBOT_FAMILY}: s* at 1 kHz by reference beyond T: {out['extension']['s_star']}; "
+                 f"chosen: {out['extension']['chosen']}")
+        return out
+
+    def choose_extension(self, stage: dict) -> dict:
+        """The reference beyond T of the ``robot`` family (:data:`~biped_oc.gait.EXTENSIONS`), both
+        cases alike: the one whose lesser s* of the two cases is the larger, s* on the model in the
+        physical world at 1 kHz with one tick of delay (the family's own measure); a tie keeps the
+        extension the search ran with. A slow step (from large errors, uphill) outlasts T: on
+        RABBIT the polynomials continued land it farther than a smooth stop, and its next step is
+        not the fast long one whose landing impulse leaves the friction cone (A2)."""
+        from .controller import Controller
+        from .gait import EXTENSIONS
+
+        ctx, p = self.context, self.plan
+        designs = {case: _stage_design(stage, case, ROBOT_FAMILY) for case in (1, 2)}
+        own = designs[1].extension
+        opts = WalkOptions(world=World.physical(), loop=EXTENSION_LOOP)
+        tasks = {(ext, case): functools.partial(
+                     s_star, Controller.from_design(ctx.robot, ctx.gait, designs[case].with_(extension=ext)), self.ex,
+                     s_max=p.basin_max, tol=p.basin_tol, steps=p.walk_steps, options=opts, workers=self.workers)
+                 for ext in EXTENSIONS for case in (1, 2)}
+        res = dict(zip(tasks, run_concurrently(list(tasks.values()), self.ex)))
+        s = {ext: {f"case{case}": res[(ext, case)].s_star for case in (1, 2)} for ext in EXTENSIONS}
+        chosen = max(EXTENSIONS, key=lambda e: (min(s[e].values()), e == own))
+        return {"chosen": chosen, "searched_with": own, "s_star": s, "loop": EXTENSION_LOOP.to_dict()}
 
     def clf_designs(self, robot: dict) -> dict:
         """The ``clf`` family: the CLF-QP (:mod:`biped_oc.clf`, nominal ``"zero"`` of :data:`CLF_START`) on the
@@ -852,9 +881,13 @@ def _same_outputs(a: Design, b: Design) -> bool:
 def _stage_design(stage: dict, case: int, family: str) -> Design:
     """A family's design from its stage record (a search's result or the shipped design)."""
     entry = stage[f"case{case}"]
-    if stage["source"] == "search":
-        return OptimizationResult.from_dict(entry).design(family)
-    return Design.from_dict(entry, name=family)
+    if stage["source"] != "search":
+        return Design.from_dict(entry, name=family)
+    design = OptimizationResult.from_dict(entry).design(family)
+    if "extension" not in stage:
+        return design
+    choice = stage["extension"]
+    return design.with_(extension=choice["chosen"], record={**design.record, "extension_choice": choice})
 
 
 def gait_distance(a, b, samples: int = 101) -> float:

@@ -276,6 +276,47 @@ def test_the_robot_family_is_searched_in_rounds_from_the_physical_designs(first_
         c1, c2 = (OptimizationResult.from_dict(r[f"case{c}"]) for c in (1, 2))
         assert c2.settings["H_Tp"] == c1.outputs.H_Tp.tolist() and c2.settings["objective"] == "robot"
     assert second.settings["robot_seed"] == 7 and second.settings["robot_scales"] == [1.0]
+    # then the reference beyond T, chosen by s* at 1 kHz, goes into the family's designs and records
+    from biped_oc.gait import EXTENSIONS
+    from biped_oc.reproduce import ROBOT_FAMILY, _stage_design
+
+    choice = got["extension"]
+    assert choice["chosen"] in EXTENSIONS and choice["searched_with"] == "hold"
+    assert set(choice["s_star"]) == set(EXTENSIONS) and all(set(v) == {"case1", "case2"} for v in choice["s_star"].values())
+    for case in (1, 2):
+        d = _stage_design(got, case, ROBOT_FAMILY)
+        assert d.extension == choice["chosen"] and d.record["extension_choice"] == choice
+
+
+@pytest.mark.parametrize("s, chosen", [({"hold": (2.4, 3.1), "polynomial": (4.7, 6.0)}, "polynomial"),
+                                       ({"hold": (5.8, 5.1), "polynomial": (5.6, 5.1)}, "hold"),  # a tie: the search's own
+                                       ({"hold": (1.0, 6.0), "polynomial": (2.0, 2.0)}, "polynomial")])  # the lesser case
+def test_the_robot_familys_extension_is_the_one_whose_lesser_s_star_is_larger(tmp_path, monkeypatch, gait, s, chosen):
+    """Reproduction.choose_extension: s* of both cases with each extension (here a stub that
+    reads the controller's extension and case), the larger lesser one chosen, a tie the search's."""
+    from types import SimpleNamespace
+
+    from biped_oc import reproduce
+    from biped_oc.design import designs_dir
+    from biped_oc.reproduce import EXTENSION_LOOP, ROBOT_FAMILY
+
+    gait.save(tmp_path / "gait.json")
+    DesignFile.load(designs_dir() / "paper.json").save(tmp_path / "designs.json")
+
+    calls = []
+
+    def fake_s_star(controller, executor, **kw):
+        calls.append(kw["options"].loop)
+        return SimpleNamespace(s_star=s[controller.gait.extension][controller.outputs.case - 1])
+
+    monkeypatch.setattr(reproduce, "s_star", fake_s_star)
+    rep = Reproduction(tmp_path, Plan(**TINY), SerialExecutor(), log=lambda *_: None)
+    stage = rep._shipped_family(ROBOT_FAMILY)
+    assert stage["case1"]["extension"] == "hold"  # (the paper robot's shipped family)
+    got = rep.choose_extension(stage)
+    assert got["chosen"] == chosen and got["searched_with"] == "hold"
+    assert got["s_star"] == {e: {"case1": v[0], "case2": v[1]} for e, v in s.items()}
+    assert len(calls) == 4 and all(lp == EXTENSION_LOOP for lp in calls)
 
 
 @pytest.mark.parametrize("tol, carried", [(None, True), (1e-9, False)])
