@@ -533,7 +533,7 @@ class Reproduction:
         gait, or on a gait within :data:`GAIT_CARRY_TOL` of it (the same request designed on
         another machine: SLSQP's last digits differ between hosts; the designs are then carried
         over unchanged, and the record says from which gait and how far); with ``base``, only
-        if they are on the outputs of the run's ``base`` designs. Else None."""
+        if they are on the outputs and the extension of the run's ``base`` designs. Else None."""
         from .design import shipped_designs
         from .exceptions import StateError
         from .gait import Gait
@@ -544,7 +544,8 @@ class Reproduction:
             got = [shipped.get(family, case) for case in (1, 2)]
         except StateError:
             return None
-        if base is not None and not all(_same_outputs(d, ctx.designs.get(base, d.case)) for d in got):
+        if base is not None and not all(_same_outputs(d, b := ctx.designs.get(base, d.case)) and d.extension == b.extension
+                                        for d in got):
             return None
         record = {"source": "shipped", "note": shipped.sets[family].get("note", "")}
         if not all(d.gait_digest == ctx.gait.digest() for d in got):
@@ -638,12 +639,12 @@ class Reproduction:
 
     def clf_designs(self, robot: dict) -> dict:
         """The ``clf`` family: the CLF-QP (:mod:`biped_oc.clf`, nominal ``"zero"`` of :data:`CLF_START`) on the
-        run's ``robot`` outputs, its ``eps`` (``K_p``), post-impact correction, decay ``c`` and
+        run's ``robot`` outputs and reference beyond T, its ``eps`` (``K_p``), post-impact correction, decay ``c`` and
         relaxation weight searched by the ``robot`` objective in ``Plan.clf_rounds``
         (:data:`CLF_ROUNDS`), from the robot family's gains (a correction of 0 starts at
         :data:`CLF_START_CORRECTION`: without one the min-norm law has no monodromy) and
         :data:`CLF_START`. The shipped designs when they were made on this gait and outputs
-        (``Plan.clf == "shipped"``)."""
+        (``Plan.clf == "shipped"``: on the same outputs and extension)."""
         if not self._plan_choice("clf"):
             if (got := self._shipped_family(CLF_FAMILY, base=ROBOT_FAMILY)) is not None:
                 return got
@@ -654,6 +655,7 @@ class Reproduction:
 
         def fields(case, d):
             return {"controller": "clf", "search_outputs": False, "search_gains": True, "search_clf": True,
+                    "extension": d.extension,
                     "H_Tp": d.H_Tp.tolist(), "H_Tv": None if case == 1 else d.H_Tv.tolist(), "Kp": float(d.Kp[0]),
                     "correction": d.correction, "clf_c": d.clf.c, "clf_weight": d.clf.weight, "clf_nominal": d.clf.nominal}
 

@@ -358,6 +358,25 @@ def test_shipped_designs_carry_over_to_the_same_gait_designed_elsewhere(tmp_path
             assert {k: v for k, v in mine.items() if k != "gait_digest"} == {k: v for k, v in theirs.items() if k != "gait_digest"}
 
 
+def test_the_clf_family_is_carried_only_on_the_robot_familys_outputs_and_extension(tmp_path, gait):
+    """The CLF-QP family is the CLF-QP on the robot family's outputs and reference beyond T: the
+    shipped one is carried over while the run's robot designs share both, and searched again
+    (None here) once the robot family's extension differs."""
+    from biped_oc.design import designs_dir
+    from biped_oc.reproduce import CLF_FAMILY, ROBOT_FAMILY
+
+    gait.save(tmp_path / "gait.json")
+    files = DesignFile.load(designs_dir() / "paper.json")
+    files.save(tmp_path / "designs.json")
+    rep = Reproduction(tmp_path, Plan(**TINY), SerialExecutor(), log=lambda *_: None)
+    assert rep._shipped_family(CLF_FAMILY, ROBOT_FAMILY) is not None
+    for case in (1, 2):
+        files.put(files.get(ROBOT_FAMILY, case).with_(extension="polynomial"))
+    files.save(tmp_path / "designs.json")
+    rep = Reproduction(tmp_path, Plan(**TINY), SerialExecutor(), log=lambda *_: None)
+    assert rep._shipped_family(CLF_FAMILY, ROBOT_FAMILY) is None
+
+
 def test_the_convergence_stage_removes_an_earlier_runs_walks_it_does_not_make(tmp_path, gait):
     """A run in a folder where an earlier one walked other designs: the walks it makes are written,
     the earlier run's walks of designs it does not walk are removed (they would pass for its own),
