@@ -197,6 +197,8 @@ class MujocoBiped:
             self.model = mujoco.MjModel.from_xml_string(self.xml)
         except ValueError as exc:
             raise ModelError(f"MuJoCo refused the model of {robot.name!r}: {exc}") from exc
+        if self.model.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:  # (the foot forces read the constraint forces)
+            raise ModelError(f"the MuJoCo model of {robot.name!r} must have elliptic friction cones")
         self.data = mujoco.MjData(self.model)
         self.mj = mujoco
         self.ls, self.lt = robot.l_shin, robot.l_thigh
@@ -318,11 +320,13 @@ class MujocoBiped:
             return F, other
         con = d.contact  # (the arrays of all contacts at once: cheaper than a struct per contact)
         efc = d.efc_force
-        for (g1, g2), frame, adr in zip(con.geom.tolist(), con.frame.tolist(), con.efc_address.tolist()):
+        for (g1, g2), frame, adr, dim in zip(con.geom.tolist(), con.frame.tolist(), con.efc_address.tolist(),
+                                             con.dim.tolist()):
             geom = g2 if g1 == self.ground else g1
-            # the contact frame's force (normal, tangents): with elliptic cones (mjcf's) MuJoCo's
-            # constraint forces themselves (what mj_contactForce copies); none for an excluded contact
-            fn, ft, fs = efc[adr: adr + 3].tolist() if adr >= 0 else (0.0, 0.0, 0.0)
+            # the contact frame's force (normal, tangents): with elliptic cones (mjcf's, checked at
+            # construction) MuJoCo's constraint forces themselves, the first min(dim, 3) of the
+            # contact's rows (what mj_contactForce copies); none for an excluded contact
+            fn, ft, fs = (efc[adr: adr + min(dim, 3)].tolist() + [0.0, 0.0])[:3] if adr >= 0 else (0.0, 0.0, 0.0)
             # its world (x, z), the normal from geom1 to geom2
             n0, n1, n2, t0, t1, t2, s0, s1, s2 = frame
             sign = -1.0 if g1 != self.ground else 1.0

@@ -617,8 +617,9 @@ class Reproduction:
     def choose_extension(self, stage: dict) -> dict:
         """The reference beyond T of the ``robot`` family (:data:`~biped_oc.gait.EXTENSIONS`), both
         cases alike: the one whose lesser s* of the two cases is the larger, s* on the model in the
-        physical world at 1 kHz with one tick of delay (the family's own measure); a tie keeps the
-        extension the search ran with. A slow step (from large errors, uphill) outlasts T: on
+        physical world at 1 kHz with one tick of delay (the family's own measure); one that is not
+        larger by more than the s* bracket's width (``Plan.basin_tol``: the search's resolution)
+        keeps the extension the search ran with. A slow step (from large errors, uphill) outlasts T: on
         RABBIT the polynomials continued land it farther than a smooth stop, and its next step is
         not the fast long one whose landing impulse leaves the friction cone (A2)."""
         from .controller import Controller
@@ -634,8 +635,9 @@ class Reproduction:
                  for ext in EXTENSIONS for case in (1, 2)}
         res = dict(zip(tasks, run_concurrently(list(tasks.values()), self.ex)))
         s = {ext: {f"case{case}": res[(ext, case)].s_star for case in (1, 2)} for ext in EXTENSIONS}
-        chosen = max(EXTENSIONS, key=lambda e: (min(s[e].values()), e == own))
-        return {"chosen": chosen, "searched_with": own, "s_star": s, "loop": EXTENSION_LOOP.to_dict()}
+        best = max(EXTENSIONS, key=lambda e: (min(s[e].values()), e == own))
+        chosen = best if min(s[best].values()) > min(s[own].values()) + p.basin_tol else own
+        return {"chosen": chosen, "searched_with": own, "s_star": s, "tol": p.basin_tol, "loop": EXTENSION_LOOP.to_dict()}
 
     def clf_designs(self, robot: dict) -> dict:
         """The ``clf`` family: the CLF-QP (:mod:`biped_oc.clf`, nominal ``"zero"`` of :data:`CLF_START`) on the

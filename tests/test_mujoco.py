@@ -111,6 +111,25 @@ def test_the_robot_stands_on_its_feet_with_its_weight_on_the_ground():
         np.testing.assert_allclose(F[leg], world[[0, 2]], rtol=1e-14, atol=1e-12)
 
 
+def test_the_foot_forces_read_each_contacts_own_constraint_rows():
+    """A contact's force is read at its own efc_address, the first min(dim, 3) rows (condim 1: the
+    normal alone), none for an excluded contact (address -1), signed by which geom is the ground
+    (a stand-in for MjData with three contacts, whose rows are not at 3 i)."""
+    from types import SimpleNamespace
+
+    mb = MujocoBiped(load_robot("paper"))
+    a, b, g = mb.foot_geoms[0], mb.foot_geoms[1], mb.ground
+    frame = [0, 0, 1, 1, 0, 0, 0, 1, 0]  # rows: normal +z, tangents +x, +y
+    efc = np.arange(10.0) + 1.0
+    contact = SimpleNamespace(geom=np.array([[g, a], [b, g], [b, g]]), frame=np.array([frame] * 3, dtype=float),
+                              efc_address=np.array([6, -1, 2]), dim=np.array([3, 3, 1]))
+    mb.data = SimpleNamespace(ncon=3, contact=contact, efc_force=efc)
+    F, other = mb._foot_forces()
+    assert other is None
+    assert F[0] == [efc[7], efc[6]]  # leg a: (tangential, normal) = (rows 7, 6), the ground geom1
+    assert F[1] == [-0.0, -efc[2]]  # leg b: the excluded contact's nothing and row 2 alone, geom1 the foot
+
+
 @pytest.mark.parametrize("name", ROBOTS)
 def test_a_short_mujoco_walk_of_the_default_design_keeps_this_librarys_step_speed_and_length(chains, name):
     robot, gait, ctrls = chains[name]

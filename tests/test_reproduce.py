@@ -290,10 +290,13 @@ def test_the_robot_family_is_searched_in_rounds_from_the_physical_designs(first_
 
 @pytest.mark.parametrize("s, chosen", [({"hold": (2.4, 3.1), "polynomial": (4.7, 6.0)}, "polynomial"),
                                        ({"hold": (5.8, 5.1), "polynomial": (5.6, 5.1)}, "hold"),  # a tie: the search's own
-                                       ({"hold": (1.0, 6.0), "polynomial": (2.0, 2.0)}, "polynomial")])  # the lesser case
+                                       ({"hold": (5.8, 5.1), "polynomial": (5.6, 5.5)}, "hold"),  # within the bracket (0.5)
+                                       ({"hold": (1.0, 6.0), "polynomial": (2.0, 2.0)}, "polynomial"),  # the lesser case
+                                       ({"hold": (3.0, 1.0), "polynomial": (2.0, 2.0)}, "polynomial")])  # not Case 1 alone
 def test_the_robot_familys_extension_is_the_one_whose_lesser_s_star_is_larger(tmp_path, monkeypatch, gait, s, chosen):
     """Reproduction.choose_extension: s* of both cases with each extension (here a stub that
-    reads the controller's extension and case), the larger lesser one chosen, a tie the search's."""
+    reads the controller's extension and case), the larger lesser one chosen when it is larger by
+    more than the s* bracket (TINY's basin_tol 0.5), else the search's own."""
     from types import SimpleNamespace
 
     from biped_oc import reproduce
@@ -314,7 +317,7 @@ def test_the_robot_familys_extension_is_the_one_whose_lesser_s_star_is_larger(tm
     stage = rep._shipped_family(ROBOT_FAMILY)
     assert stage["case1"]["extension"] == "hold"  # (the paper robot's shipped family)
     got = rep.choose_extension(stage)
-    assert got["chosen"] == chosen and got["searched_with"] == "hold"
+    assert got["chosen"] == chosen and got["searched_with"] == "hold" and got["tol"] == TINY["basin_tol"]
     assert got["s_star"] == {e: {"case1": v[0], "case2": v[1]} for e, v in s.items()}
     assert len(calls) == 4 and all(lp == EXTENSION_LOOP for lp in calls)
 
