@@ -240,6 +240,20 @@ def test_optimize_with_the_speed_regulator_writes_it_into_the_design(capsys, tmp
     assert ctrl.regulator.gain == 2.5 and ctrl.n_c == 1 and "regulator=2.5 s" in repr(ctrl)
 
 
+@pytest.mark.parametrize("argv, extension", [([], "hold"), (["--extension", "polynomial"], "polynomial")])
+def test_optimize_searches_and_writes_the_extension_it_is_given(capsys, tmp_path, argv, extension):
+    """--extension: the physical objective's search runs with that reference beyond T (its
+    settings record it) and the written design has it; without it, the objective's smooth stop."""
+    from biped_oc.design import DesignFile
+
+    d = tmp_path / "designs.json"
+    code, out, _ = run(capsys, "optimize", "--objective", "physical", "--case", "1", "--budget", "2", "--workers", "1",
+                       "--no-checkpoint", "--output", str(d), *argv)
+    assert code == 0, out
+    design = DesignFile.load(d).get("physical", 1)
+    assert design.extension == extension and design.record["settings"]["extension"] == extension
+
+
 def test_gait_no_design_writes_figures_by_default(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, out, _ = run(capsys, "gait", "--no-design")

@@ -31,6 +31,8 @@ def run(args) -> int:
         fixed["Kp"] = args.kp
     if args.regulator:
         fixed["regulator"] = args.regulator
+    if args.extension is not None:
+        fixed["extension"] = args.extension
     with executor(args) as ex:
         H_Tp = None
         if 2 in args.case and 1 not in args.case and not args.keep_outputs:
@@ -111,6 +113,9 @@ def add_parser(sub) -> None:
     p.add_argument("--regulator", type=nonnegative_float, default=0.0,
                    help="gain k [s] of the event-based speed regulator (torso lean per rad/s of missing hip rate; "
                         "default 0: none)")
+    p.add_argument("--extension", choices=["hold", "polynomial"], default=None,
+                   help="the reference beyond T the designs are searched and shipped with (default: the objective's, "
+                        "hold for physical and robot; `biped-oc reproduce` chooses the robot family's by s* at 1 kHz)")
     p.add_argument("--name", default=None,
                    help="design name in the file (default the objective, with _state for the state phase, _lean with a regulator)")
     p.add_argument("--case", type=int, nargs="+", choices=[1, 2], default=[1, 2], help="cases to optimize (default 1 2)")
