@@ -522,7 +522,7 @@ class Biped:
     # ------------------------------------------------------------------ SSP dynamics, eq. (1)
     def mass_matrix(self, q) -> np.ndarray:
         """Inertia matrix M(q), shape ``(5, 5)`` [kg m^2] (CRBA)."""
-        return symmetric(pin.crba(self.model, self._ws.data, self._q(q)))
+        return pin.crba(self.model, self._ws.data, self._q(q))  # (a new array, whole: the binding mirrors the triangle)
 
     def bias(self, q, v) -> np.ndarray:
         """h(q, v) of eq. (1): Coriolis, centrifugal, gravity and COM push, shape ``(5,)`` [N m]."""
@@ -562,7 +562,7 @@ class Biped:
     def terms(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(M, h)`` of eq. (1) at (q, v), new arrays ``(5, 5)``, ``(5,)`` (no input checks)."""
         d = self._ws.data
-        M = symmetric(pin.crba(self.model, d, q))
+        M = pin.crba(self.model, d, q)  # (a new array, whole: the binding mirrors the triangle)
         return M, pin.nonLinearEffects(self.model, d, q, v).copy()
 
     def terms_into(self, q: np.ndarray, v: np.ndarray, K: np.ndarray) -> np.ndarray:

@@ -224,11 +224,10 @@ class MujocoBiped:
         return x[:NQ], x[NQ:]
 
     def to_package_state(self, qpos, qvel, stance: int) -> np.ndarray:
-        """:meth:`to_package` as one state ``(q, v)`` ``(10,)`` (the loop's hot path: ``qpos``, ``qvel``
-        arrays or lists of floats)."""
+        """:meth:`to_package` as one state ``(q, v)`` ``(10,)`` (``qpos``, ``qvel``: arrays, or, on the
+        loop's hot path, lists of floats)."""
         (hs, ks), (hw, kw) = _LEG_DOFS[stance], _LEG_DOFS[1 - stance]
-        p = qpos if isinstance(qpos, list) else qpos.tolist()
-        w = qvel if isinstance(qvel, list) else qvel.tolist()
+        p, w = qpos, qvel
         return np.array((p[2] + p[hs] + p[ks] - self.slope, -p[ks], -p[hs], p[hw], p[kw],
                          w[2] + w[hs] + w[ks], -w[ks], -w[hs], w[hw], w[kw]))
 

@@ -286,6 +286,10 @@ def test_the_robot_family_is_searched_in_rounds_from_the_physical_designs(first_
     for case in (1, 2):
         d = _stage_design(got, case, ROBOT_FAMILY)
         assert d.extension == choice["chosen"] and d.record["extension_choice"] == choice
+    # (the tiny plan's s* tie keeps the searches' own: a choice of the other one is applied too)
+    other = next(e for e in EXTENSIONS if e != choice["searched_with"])
+    forced = {**got, "extension": {**choice, "chosen": other}}
+    assert all(_stage_design(forced, case, ROBOT_FAMILY).extension == other for case in (1, 2))
 
 
 @pytest.mark.parametrize("s, chosen", [({"hold": (2.4, 3.1), "polynomial": (4.7, 6.0)}, "polynomial"),
